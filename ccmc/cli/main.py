@@ -1,0 +1,14 @@
+"""Entry point of the ``ccmc`` command: imports every command module, then runs the app."""
+
+from __future__ import annotations
+
+from ccmc.cli import fk  # noqa: F401  (registers commands)
+from ccmc.cli.app import app
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

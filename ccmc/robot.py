@@ -1,0 +1,331 @@
+"""Robots as data: build a :class:`Robot` from a robot file (or a :class:`RobotSpec`)."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccmc.errors import InputError, SpecError, SpecIssue, did_you_mean, unknown_name
+from ccmc.kinematics.chain import Chain, FrameMount, JointElement
+from ccmc.kinematics.transforms import AXES, Array, elementary
+from ccmc.spec.loader import Source, load_source, validate
+from ccmc.spec.quantity import looks_like_quantity, parse_quantity
+from ccmc.spec.robot import RobotSpec
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+_MERGED_KEYS = ("constants", "joints", "frames", "lock")
+RESERVED_FRAMES = ("joints",)
+
+
+class Robot:
+    """A serial robot: joints, limits, named frames, FK and body Jacobians (mm, rad).
+
+    Build one with :func:`load_robot`. ``q`` always has one entry per joint in
+    ``joint_names`` order, locked and passive joints included.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        joint_names: Sequence[str],
+        prismatic: Sequence[bool],
+        lower: Array,
+        upper: Array,
+        passive: Sequence[bool],
+        lock: dict[str, float],
+        chain: Chain,
+        home: Array,
+        redundant: bool | None = None,
+        source: str = "",
+    ) -> None:
+        self.name = name
+        self.source = source
+        self.joint_names: tuple[str, ...] = tuple(joint_names)
+        self.n = len(self.joint_names)
+        self.prismatic = np.asarray(prismatic, dtype=bool)
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        self.passive = np.asarray(passive, dtype=bool)
+        self.lock = dict(lock)
+        self.locked = np.array([j in self.lock for j in self.joint_names], dtype=bool)
+        self.home = np.asarray(home, dtype=float)
+        self.chain = chain
+        self.frames: tuple[str, ...] = chain.frame_names
+        self.n_free = int(np.sum(~self.locked & ~self.passive))
+        self.redundant = bool(self.n_free >= 6) if redundant is None else bool(redundant)
+        for arr in (self.lower, self.upper, self.prismatic, self.passive, self.home):
+            arr.setflags(write=False)
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, joints={list(self.joint_names)}, frames={list(self.frames)})"
+
+    # -- input checks -------------------------------------------------------------------
+    def check_q(self, q: Any) -> Array:
+        """``q`` as a float array of length n; :class:`InputError` otherwise."""
+        try:
+            arr = np.asarray(q, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"q must be {self.n} numbers ({', '.join(self.joint_names)}), got {q!r}") from None
+        if arr.shape != (self.n,):
+            raise InputError(
+                f"q must have {self.n} entries ({', '.join(self.joint_names)}), got shape {arr.shape}"
+            )
+        if not np.all(np.isfinite(arr)):
+            bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(arr))]
+            raise InputError(f"q must be finite; not finite: {', '.join(bad)}")
+        return arr
+
+    def check_frame(self, frame: str) -> str:
+        if frame not in self.chain.mounts:
+            raise InputError(unknown_name("frame", frame, self.frames))
+        return frame
+
+    def joint_index(self, name: str) -> int:
+        if name not in self.joint_names:
+            raise InputError(unknown_name("joint", name, self.joint_names))
+        return self.joint_names.index(name)
+
+    # -- kinematics ---------------------------------------------------------------------
+    def fk(self, q: Any, frame: str) -> Array:
+        """4x4 pose of ``frame`` in base coordinates (mm) at joint vector ``q``."""
+        self.check_frame(frame)
+        prefix = self.chain.segment_transforms(self.check_q(q))
+        return self.chain.frame_pose(prefix, frame)
+
+    def jacobian(self, q: Any, frame: str) -> Array:
+        """Body Jacobian (6, n) of ``frame``: rows [v (mm); w (rad)] in the frame's own axes."""
+        self.check_frame(frame)
+        prefix = self.chain.segment_transforms(self.check_q(q))
+        pose = self.chain.frame_pose(prefix, frame)
+        return self.chain.frame_jacobian(prefix, pose, frame)
+
+    def kinematics(self, q: Any, frames: Sequence[str] | None = None) -> dict[str, tuple[Array, Array]]:
+        """Poses and body Jacobians of several frames from one FK pass: ``{frame: (T, J)}``."""
+        names = self.frames if frames is None else [self.check_frame(f) for f in frames]
+        prefix = self.chain.segment_transforms(self.check_q(q))
+        out = {}
+        for f in names:
+            pose = self.chain.frame_pose(prefix, f)
+            out[f] = (pose, self.chain.frame_jacobian(prefix, pose, f))
+        return out
+
+    def within_limits(self, q: Any) -> bool:
+        arr = self.check_q(q)
+        return bool(np.all(arr >= self.lower) and np.all(arr <= self.upper))
+
+
+# -- loading ---------------------------------------------------------------------------------
+
+
+def load_robot(path: str | Path) -> Robot:
+    """Read, validate and build a robot file. Raises :class:`SpecError` with file:line:col."""
+    source = _load_with_extends(Path(path), ())
+    spec = validate(RobotSpec, source)
+    default_name = Path(path).stem
+    return build_robot(spec, source, default_name)
+
+
+def _load_with_extends(path: Path, seen: tuple[Path, ...]) -> Source:
+    source = load_source(path)
+    base = source.data.get("extend")
+    if base is None:
+        return source
+    if not isinstance(base, str):
+        raise SpecError([source.issue(("extend",), f"extend must be a file name, got {base!r}")])
+    base_path = (path.parent / base).resolve()
+    if base_path in seen or base_path == path.resolve():
+        raise SpecError([source.issue(("extend",), f"'{base}' extends itself (a cycle of extend)")])
+    if not base_path.exists():
+        raise SpecError([source.issue(("extend",), f"file '{base}' not found (relative to {path.parent})")])
+    parent = _load_with_extends(base_path, (*seen, path.resolve()))
+    return _merge(parent, source)
+
+
+def _merge(parent: Source, child: Source) -> Source:
+    data = {k: v for k, v in parent.data.items() if k not in ("extend", "name", "description")}
+    for key, value in child.data.items():
+        if key in _MERGED_KEYS and isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    return Source(child.file, data, child.positions, parent=parent)
+
+
+class _Issues:
+    def __init__(self, source: Source | None) -> None:
+        self.source = source
+        self.items: list[SpecIssue] = []
+
+    def add(self, path: Sequence[str | int], message: str) -> None:
+        if self.source is None:
+            from ccmc.spec.loader import format_path
+
+            self.items.append(SpecIssue("<spec>", 0, 0, format_path(path), message))
+        else:
+            self.items.append(self.source.issue(path, message))
+
+    def raise_if_any(self) -> None:
+        if self.items:
+            raise SpecError(self.items)
+
+
+def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str = "robot") -> Robot:
+    """Turn a validated :class:`RobotSpec` into a :class:`Robot`; all semantic checks here."""
+    issues = _Issues(source)
+
+    constants: dict[str, float | str] = {}
+    for cname, cvalue in spec.constants.items():
+        if not _NAME.match(cname):
+            issues.add(("constants", cname), f"'{cname}' is not a valid name (letters, digits, _ and -)")
+        if cname in spec.joints:
+            issues.add(("constants", cname), f"'{cname}' is both a constant and a joint; rename one")
+        constants[cname] = cvalue
+
+    def value_of(raw: float | str, kind: str, path: tuple[str | int, ...]) -> float | None:
+        ref = raw
+        if isinstance(raw, str) and raw.strip() in constants:
+            ref = constants[raw.strip()]
+            if isinstance(ref, str) and ref.strip() in constants:
+                issues.add(path, f"constant '{raw}' refers to another constant; write its value")
+                return None
+        try:
+            return parse_quantity(ref, kind)
+        except ValueError as exc:
+            if isinstance(raw, str) and not looks_like_quantity(raw):
+                names = list(constants) + list(spec.joints)
+                issues.add(path, f"'{raw}' is not a number, a constant or a joint{did_you_mean(raw, names)}")
+            else:
+                issues.add(path, str(exc))
+            return None
+
+    joint_names = list(spec.joints)
+    lower = np.zeros(len(joint_names))
+    upper = np.zeros(len(joint_names))
+    home = np.zeros(len(joint_names))
+    prismatic = [False] * len(joint_names)
+    used = [False] * len(joint_names)
+    elements: list[JointElement] = []
+    joint_segment: dict[str, int] = {}
+    before = np.eye(4)
+
+    def parse_element(entry: dict[str, float | str], path: tuple[str | int, ...]) -> tuple[str, float | str] | None:
+        if len(entry) != 1:
+            keys = ", ".join(entry) or "nothing"
+            issues.add(path, f"each transform has exactly one key (one of {', '.join(AXES)}), got {keys}")
+            return None
+        ((kind, raw),) = entry.items()
+        if kind not in AXES:
+            issues.add((*path, kind), f"unknown transform '{kind}'{did_you_mean(kind, AXES)}; transforms: {', '.join(AXES)}")
+            return None
+        return kind, raw
+
+    def constant_transform(entry: dict[str, float | str], path: tuple[str | int, ...]) -> Array:
+        parsed = parse_element(entry, path)
+        if parsed is None:
+            return np.eye(4)
+        kind, raw = parsed
+        if isinstance(raw, str) and raw.strip() in spec.joints:
+            issues.add((*path, kind), f"joint '{raw}' cannot be used here; offsets are fixed transforms")
+            return np.eye(4)
+        value = value_of(raw, "length" if kind[0] == "t" else "angle", (*path, kind))
+        return elementary(kind, value) if value is not None else np.eye(4)
+
+    if not spec.chain:
+        issues.add(("chain",), "the chain is empty; list elementary transforms such as {tx: d1}")
+    for i, entry in enumerate(spec.chain):
+        path: tuple[str | int, ...] = ("chain", i)
+        parsed = parse_element(entry, path)
+        if parsed is None:
+            continue
+        kind, raw = parsed
+        if isinstance(raw, str) and raw.strip() in spec.joints:
+            jname = raw.strip()
+            j = joint_names.index(jname)
+            if used[j]:
+                issues.add((*path, kind), f"joint '{jname}' is used twice in the chain; each joint moves one axis")
+                continue
+            used[j] = True
+            prismatic[j] = kind[0] == "t"
+            joint_segment[jname] = len(elements)
+            elements.append(JointElement(before, kind, j))
+            before = np.eye(4)
+        else:
+            before = before @ constant_transform(entry, path)
+    tail = before
+
+    for j, (jname, jspec) in enumerate(spec.joints.items()):
+        jpath: tuple[str | int, ...] = ("joints", jname)
+        if not _NAME.match(jname):
+            issues.add(jpath, f"'{jname}' is not a valid joint name (letters, digits, _ and -)")
+        if not used[j]:
+            issues.add(jpath, f"joint '{jname}' is not used in the chain; add e.g. {{rz: {jname}}} or remove it")
+        kind = "length" if prismatic[j] else "angle"
+        lo = value_of(jspec.lower, kind, (*jpath, "lower"))
+        hi = value_of(jspec.upper, kind, (*jpath, "upper"))
+        h = value_of(jspec.home, kind, (*jpath, "home"))
+        if lo is not None and hi is not None:
+            if lo > hi:
+                issues.add((*jpath, "lower"), f"lower ({_fmt(lo)}) is above upper ({_fmt(hi)})")
+            lower[j], upper[j] = lo, hi
+        if h is not None:
+            home[j] = h
+            if lo is not None and hi is not None and not lo <= h <= hi:
+                issues.add((*jpath, "home"), f"home ({_fmt(h)}) is outside [{_fmt(lo)}, {_fmt(hi)}]")
+
+    mounts: dict[str, FrameMount] = {}
+    for fname, fspec in spec.frames.items():
+        fpath: tuple[str | int, ...] = ("frames", fname)
+        if fname in RESERVED_FRAMES or not _NAME.match(fname):
+            issues.add(fpath, f"'{fname}' cannot be a frame name ('joints' is reserved for joint space)")
+        offset = np.eye(4)
+        for k, entry in enumerate(fspec.offset):
+            offset = offset @ constant_transform(entry, (*fpath, "offset", k))
+        if fspec.after == "base":
+            mounts[fname] = FrameMount(-1, offset)
+        elif fspec.after == "end":
+            mounts[fname] = FrameMount(len(elements) - 1, tail @ offset)
+        elif fspec.after in joint_segment:
+            mounts[fname] = FrameMount(joint_segment[fspec.after], offset)
+        elif fspec.after not in spec.joints:
+            choices = ["base", "end", *joint_names]
+            issues.add((*fpath, "after"), f"'{fspec.after}' is not a position in the chain{did_you_mean(fspec.after, choices)}; use base, end or a joint name")
+    if not spec.frames:
+        issues.add(("frames",), "no frames; name at least one, e.g. {tool: {after: end}}")
+
+    lock: dict[str, float] = {}
+    for jname, band in spec.lock.items():
+        lpath: tuple[str | int, ...] = ("lock", jname)
+        if jname not in spec.joints:
+            issues.add(lpath, unknown_name("joint", jname, joint_names))
+            continue
+        j = joint_names.index(jname)
+        value = value_of(band, "length" if prismatic[j] else "angle", lpath)
+        if value is not None:
+            if value < 0:
+                issues.add(lpath, f"lock band must be >= 0, got {_fmt(value)}")
+            lock[jname] = value
+
+    issues.raise_if_any()
+    chain = Chain(elements, mounts, len(joint_names))
+    name = spec.name or default_name
+    return Robot(
+        name=name,
+        joint_names=joint_names,
+        prismatic=prismatic,
+        lower=lower,
+        upper=upper,
+        passive=[spec.joints[j].passive for j in joint_names],
+        lock=lock,
+        chain=chain,
+        home=home,
+        redundant=spec.redundant,
+        source=source.file if source else "",
+    )
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"

@@ -1,0 +1,216 @@
+"""YAML loading that remembers where every value came from.
+
+Files are composed with PyYAML's *safe* loader into a node tree and turned into
+plain Python data (dict, list, str, int, float, bool, None) by hand, so that no tag
+can construct an arbitrary object and every value keeps its line and column.
+pydantic errors are then mapped back to ``file:line:col: field: message``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from ccmc.errors import SpecError, SpecIssue
+
+PathKey = tuple[str | int, ...]
+M = TypeVar("M", bound=BaseModel)
+
+MAX_DEPTH = 64
+MAX_NODES = 200_000
+
+_SAFE_SCALAR_TAGS = {
+    "tag:yaml.org,2002:str",
+    "tag:yaml.org,2002:int",
+    "tag:yaml.org,2002:float",
+    "tag:yaml.org,2002:bool",
+    "tag:yaml.org,2002:null",
+}
+
+
+@dataclass
+class Source:
+    """Plain data read from one file, with the position of every value in it."""
+
+    file: str
+    data: Any
+    positions: dict[PathKey, tuple[int, int]] = field(default_factory=dict)
+    parent: Source | None = None
+    """For a file that ``extend``s another: the source of the values it did not set."""
+
+    def locate(self, path: Sequence[str | int]) -> tuple[str, int, int]:
+        """(file, line, column) of the value at ``path``, or of its nearest ancestor."""
+        key = tuple(path)
+        while True:
+            if key in self.positions:
+                return (self.file, *self.positions[key])
+            if self.parent is not None and key in self.parent.positions:
+                return self.parent.locate(key)
+            if not key:
+                return (self.file, 0, 0)
+            key = key[:-1]
+
+    def issue(self, path: Sequence[str | int], message: str) -> SpecIssue:
+        file, line, column = self.locate(path)
+        return SpecIssue(file, line, column, format_path(path), message)
+
+
+def format_path(path: Sequence[str | int]) -> str:
+    """``('joints', 'd3', 'lower')`` -> ``joints.d3.lower``; list indices as ``[i]``."""
+    out = ""
+    for part in path:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else str(part)
+    return out
+
+
+class _Builder:
+    """Turns a composed YAML node tree into plain data, recording positions."""
+
+    def __init__(self, file: str) -> None:
+        self.file = file
+        self.positions: dict[PathKey, tuple[int, int]] = {}
+        self.nodes = 0
+        self._scalars = yaml.SafeLoader("")
+
+    def fail(self, node: yaml.Node, path: PathKey, message: str) -> SpecError:
+        mark = node.start_mark
+        return SpecError([SpecIssue(self.file, mark.line + 1, mark.column + 1, format_path(path), message)])
+
+    def build(self, node: yaml.Node, path: PathKey) -> Any:
+        self.nodes += 1
+        if self.nodes > MAX_NODES:
+            raise self.fail(node, path, f"the file has more than {MAX_NODES} values (aliases expand too far?)")
+        if len(path) > MAX_DEPTH:
+            raise self.fail(node, path, f"nesting is deeper than {MAX_DEPTH} levels")
+        mark = node.start_mark
+        self.positions.setdefault(path, (mark.line + 1, mark.column + 1))
+        if isinstance(node, yaml.MappingNode):
+            if node.tag not in ("tag:yaml.org,2002:map",):
+                raise self.fail(node, path, f"unsupported YAML tag '{node.tag}'; use plain mappings")
+            out: dict[str, Any] = {}
+            for key_node, value_node in node.value:
+                if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
+                    raise self.fail(key_node, path, "mapping keys must be plain names")
+                key = str(self._scalar(key_node, path))
+                if key in out:
+                    raise self.fail(key_node, (*path, key), f"duplicate key '{key}'")
+                kmark = key_node.start_mark
+                self.positions[(*path, key)] = (kmark.line + 1, kmark.column + 1)
+                out[key] = self.build(value_node, (*path, key))
+            return out
+        if isinstance(node, yaml.SequenceNode):
+            if node.tag != "tag:yaml.org,2002:seq":
+                raise self.fail(node, path, f"unsupported YAML tag '{node.tag}'; use plain lists")
+            return [self.build(item, (*path, i)) for i, item in enumerate(node.value)]
+        assert isinstance(node, yaml.ScalarNode)
+        return self._scalar(node, path)
+
+    def _scalar(self, node: yaml.ScalarNode, path: PathKey) -> Any:
+        if node.tag not in _SAFE_SCALAR_TAGS:
+            raise self.fail(node, path, f"unsupported YAML tag '{node.tag}'; only plain values are allowed")
+        try:
+            value = self._scalars.construct_object(node, deep=True)
+        except (yaml.YAMLError, ValueError, OverflowError) as exc:
+            raise self.fail(node, path, f"cannot read value {node.value!r}: {exc}") from None
+        if isinstance(value, float) and not math.isfinite(value):
+            raise self.fail(node, path, f"value {node.value!r} is not a finite number")
+        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 1e300:
+            raise self.fail(node, path, f"value {node.value!r} is too large")
+        return value
+
+
+def load_source(path: str | Path) -> Source:
+    """Read a YAML file into a :class:`Source`; raise :class:`SpecError` on any problem."""
+    file = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError([SpecIssue(file, 0, 0, "", "file not found")]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError([SpecIssue(file, 0, 0, "", f"cannot read file: {exc}")]) from None
+    return parse_source(text, file)
+
+
+def parse_source(text: str, file: str = "<string>") -> Source:
+    """Parse YAML text into a :class:`Source`."""
+    builder = _Builder(file)
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line, col = (mark.line + 1, mark.column + 1) if mark else (0, 0)
+        problem = exc.problem or exc.context or "invalid YAML"
+        raise SpecError([SpecIssue(file, line, col, "", f"YAML syntax error: {problem}")]) from None
+    except yaml.YAMLError as exc:
+        raise SpecError([SpecIssue(file, 0, 0, "", f"YAML error: {exc}")]) from None
+    except RecursionError:
+        raise SpecError([SpecIssue(file, 0, 0, "", f"nesting is deeper than {MAX_DEPTH} levels")]) from None
+    if node is None:
+        raise SpecError([SpecIssue(file, 1, 1, "", "the file is empty")])
+    try:
+        data = builder.build(node, ())
+    except RecursionError:
+        raise SpecError([SpecIssue(file, 0, 0, "", f"nesting is deeper than {MAX_DEPTH} levels")]) from None
+    if not isinstance(data, dict):
+        raise builder.fail(node, (), "the top level must be a mapping of keys to values")
+    return Source(file, data, builder.positions)
+
+
+def _error_path(error: Any, data: Any) -> PathKey:
+    """Drop the parts of a pydantic ``loc`` that are not in the data (union tags)."""
+    path: list[str | int] = []
+    current = data
+    for part in error["loc"]:
+        if isinstance(current, dict) and part in current:
+            path.append(part)
+            current = current[part]
+        elif isinstance(current, list) and isinstance(part, int) and 0 <= part < len(current):
+            path.append(part)
+            current = current[part]
+    ctx = error.get("ctx") or {}
+    if error["type"] == "unknown_key" and "key" in ctx:
+        path.append(ctx["key"])
+    return tuple(path)
+
+
+def _message(error: Any) -> str:
+    kind = error["type"]
+    msg = str(error["msg"])
+    if kind == "missing":
+        return "required key is missing"
+    if kind in {"union_tag_invalid", "literal_error", "enum"}:
+        got = error.get("input")
+        return f"{msg} (got {got!r})" if got is not None and "got" not in msg else msg
+    if kind.endswith("_type") or kind.endswith("_parsing"):
+        return f"{msg} (got {error.get('input')!r})"
+    if msg.startswith("Value error, "):
+        return msg[len("Value error, ") :]
+    if msg.startswith("Assertion failed, "):
+        return msg[len("Assertion failed, ") :]
+    return msg
+
+
+def validate(model: type[M], source: Source) -> M:
+    """Validate ``source.data`` against a pydantic model; map errors to file positions."""
+    try:
+        return model.model_validate(source.data)
+    except ValidationError as exc:
+        issues = []
+        seen: set[tuple[PathKey, str]] = set()
+        for err in exc.errors(include_url=False):
+            path = _error_path(err, source.data)
+            message = _message(err)
+            if (path, message) in seen:
+                continue
+            seen.add((path, message))
+            issues.append(source.issue(path, message))
+        raise SpecError(issues) from None

@@ -1,0 +1,425 @@
+"""Compile a task with a robot into one parametrized cvxpy problem (eq. 18-20), once.
+
+The problem is built when the task or robot changes (the paper's RC_RECOMPUTE) and its
+Parameters are refreshed every control step (RC_UPDATE). The spec is resolved here:
+frames and DOF names checked against the robot, weights to numbers (eq. 21), targets and
+bounds to per-step functions, ``when`` against the robot's redundancy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from ccmc.errors import CompileError, SpecError, SpecIssue, did_you_mean
+from ccmc.kinematics.transforms import Array
+from ccmc.robot import Robot
+from ccmc.spec.loader import format_path
+from ccmc.spec.quantity import parse_quantity
+from ccmc.spec.task import (
+    CARTESIAN_DOFS,
+    DIMENSION_SCALE,
+    IMPORTANCE,
+    Dofs,
+    IntervalSpec,
+    JointLimitsSpec,
+    LinearSpec,
+    NormSpec,
+    ObjectiveSpec,
+    PolygonSpec,
+    Relative,
+    TaskSpec,
+)
+from ccmc.task import Task
+from ccmc.terms import (
+    ConstraintTerm,
+    FrameObjective,
+    FrameRows,
+    IntervalConstraint,
+    JointLimits,
+    JointLock,
+    LinearConstraint,
+    NormConstraint,
+    PolygonConstraint,
+    StepState,
+)
+from ccmc.terms.frame import BoundFn, constant_bound, relative_bound
+
+PathKey = tuple[str | int, ...]
+
+
+@dataclass
+class CompiledTask:
+    """A task compiled for one robot: the variable dq, the terms, the cvxpy problem."""
+
+    robot: Robot
+    task: Task
+    dq: cp.Variable
+    objectives: list[FrameObjective]
+    constraints: list[ConstraintTerm]
+    problem: cp.Problem
+    frames: tuple[str, ...]
+    command_frame: str
+    joint_limits: list[JointLimits] = field(default_factory=list)
+    _elastic: cp.Problem | None = None
+    _elastic_rows: list[tuple[ConstraintTerm, cp.Expression, list[str]]] = field(default_factory=list)
+
+    def update(self, state: StepState) -> None:
+        """Set every Parameter for this step (no cvxpy object is created)."""
+        for term in self.objectives:
+            term.update(state)
+        for con in self.constraints:
+            con.update(state)
+
+    def objective(self, name: str) -> FrameObjective:
+        for term in self.objectives:
+            if term.name == name:
+                return term
+        from ccmc.errors import InputError, unknown_name
+
+        raise InputError(unknown_name("objective", name, [t.name for t in self.objectives]))
+
+    def elastic(self) -> tuple[cp.Problem, list[tuple[ConstraintTerm, cp.Expression, list[str]]]]:
+        """The elastic copy: every hard-constraint row gets a slack; minimize their sum.
+
+        It shares the Parameters of the main problem, so it needs no update of its own; it
+        is built on the first infeasible step, once.
+        """
+        if self._elastic is None:
+            cons: list[cp.Constraint] = []
+            total: Any = 0
+            rows = []
+            for con in self.constraints:
+                c, s, names = con.build_elastic(self.dq)
+                cons += c
+                total = total + cp.sum(s)
+                rows.append((con, s, names))
+            regular = sum((t.build(self.dq) for t in self.objectives), start=cp.Constant(0.0))
+            self._elastic = cp.Problem(cp.Minimize(total + 1e-6 * regular), cons)
+            self._elastic_rows = rows
+        return self._elastic, self._elastic_rows
+
+
+class _Resolver:
+    """Turns spec fields into numbers, collecting located errors."""
+
+    def __init__(self, robot: Robot, task: Task) -> None:
+        self.robot = robot
+        self.task = task
+        self.issues: list[SpecIssue] = []
+
+    def error(self, path: PathKey, message: str) -> None:
+        if self.task.source is not None:
+            self.issues.append(self.task.source.issue(path, message))
+        else:
+            self.issues.append(SpecIssue("<task>", 0, 0, format_path(path), message))
+
+    def frame(self, frame: str, path: PathKey) -> bool:
+        if frame == "joints" or frame in self.robot.frames:
+            return True
+        choices = [*self.robot.frames, "joints"]
+        self.error(
+            path,
+            f"frame '{frame}' does not exist on robot '{self.robot.name}'{did_you_mean(frame, choices)}; "
+            f"frames: {', '.join(choices)}",
+        )
+        return False
+
+    def dof_names(self, frame: str) -> tuple[str, ...]:
+        return self.robot.joint_names if frame == "joints" else CARTESIAN_DOFS
+
+    def units(self, frame: str) -> list[str]:
+        if frame == "joints":
+            return ["mm" if p else "rad" for p in self.robot.prismatic]
+        return ["mm", "mm", "mm", "rad", "rad", "rad"]
+
+    def dofs(self, dofs: Dofs, frame: str, path: PathKey) -> tuple[Array, list[str]] | None:
+        names = self.dof_names(frame)
+        if dofs is None:
+            return np.arange(len(names)), list(names)
+        given = dofs.replace(",", " ").split() if isinstance(dofs, str) else list(dofs)
+        if not given:
+            self.error(path, "dofs is empty; list e.g. [x, y]")
+            return None
+        index = []
+        for d in given:
+            if d not in names:
+                what = "joint" if frame == "joints" else "DOF"
+                self.error(path, f"unknown {what} '{d}'{did_you_mean(d, names)}; choose from {', '.join(names)}")
+                return None
+            if names.index(d) in index:
+                self.error(path, f"DOF '{d}' is listed twice")
+                return None
+            index.append(names.index(d))
+        return np.array(index, dtype=np.intp), given
+
+    def weights(self, spec: ObjectiveSpec, path: PathKey) -> Array | None:
+        k = len(self.dof_names(spec.frame))
+        raw: list[Any]
+        w = spec.weights
+        if isinstance(w, str) and w not in IMPORTANCE:
+            if not w or any(c not in IMPORTANCE for c in w):
+                self.error((*path, "weights"), f"weights '{w}': use letters H, M, L (e.g. 'HHHLLH') or numbers")
+                return None
+            raw = list(w)
+        elif isinstance(w, list):
+            raw = w
+        else:
+            raw = [w] * k
+        if len(raw) != k:
+            self.error((*path, "weights"), f"{spec.frame} has {k} DOF, got {len(raw)} weights")
+            return None
+        importance = np.array([IMPORTANCE[v] if isinstance(v, str) else float(v) for v in raw])
+        if np.any(importance < 0) or not np.all(np.isfinite(importance)):
+            self.error((*path, "weights"), "weights must be finite and >= 0")
+            return None
+        scale = self.scale(spec.frame, spec.scale, (*path, "scale"))
+        return None if scale is None else importance * scale
+
+    def scale(self, frame: str, scale: float | list[float] | None, path: PathKey) -> Array | None:
+        k = len(self.dof_names(frame))
+        if scale is None:
+            if frame == "joints":
+                return np.where(self.robot.prismatic, DIMENSION_SCALE, 1.0)
+            return np.array([DIMENSION_SCALE] * 3 + [1.0] * 3)
+        arr = np.full(k, float(scale)) if isinstance(scale, int | float) else np.asarray(scale, dtype=float)
+        if arr.shape != (k,) or np.any(arr < 0):
+            self.error(path, f"scale must be one number or {k} numbers >= 0")
+            return None
+        return arr
+
+    def target(self, spec: Any, path: PathKey, size: int) -> tuple[str, Array | None] | None:
+        target = spec.target
+        frame = spec.frame
+        command = self.task.spec.command
+        if target is None:
+            return ("command" if frame == command else "zero"), None
+        if isinstance(target, list):
+            if len(target) != size:
+                self.error((*path, "target"), f"a constant target for {frame} needs {size} numbers, got {len(target)}")
+                return None
+            return "constant", np.asarray(target, dtype=float)
+        if frame == "joints" and target != "zero":
+            self.error((*path, "target"), f"target '{target}' needs a Cartesian frame; joint-space targets are zero or a constant")
+            return None
+        if target == "carried" and frame == command:
+            return "command", None
+        return target, None
+
+    def bound(self, bound: Any, frame: str, dof_index: Array, path: PathKey) -> BoundFn | None:
+        units = [self.units(frame)[i] for i in dof_index]
+        k = len(dof_index)
+        if isinstance(bound, Relative):
+            if frame == "joints":
+                self.error(path, "a relative bound needs a Cartesian frame (it scales with |dx_d|)")
+                return None
+            of = bound.of
+            if of is None:
+                kinds = {u for u in units}
+                if len(kinds) > 1:
+                    self.error(path, "relative bound over translation and rotation DOF: say of: translation, rotation or all")
+                    return None
+                of = "translation" if kinds == {"mm"} else "rotation"
+            return relative_bound(bound.relative, of, k)
+        if isinstance(bound, list):
+            if len(bound) != k:
+                self.error(path, f"{len(bound)} bounds for {k} DOF")
+                return None
+            values = []
+            for i, (b, u) in enumerate(zip(bound, units, strict=True)):
+                if isinstance(b, Relative):
+                    self.error((*path, i), "relative bounds cannot be mixed into a list; use one relative bound")
+                    return None
+                v = self._number(b, u, (*path, i))
+                if v is None:
+                    return None
+                values.append(v)
+            return constant_bound(np.array(values))
+        if isinstance(bound, str) and len(set(units)) > 1:
+            self.error(path, "a bound with a unit covers DOF of one kind; split translation and rotation")
+            return None
+        v = self._number(bound, units[0], path)
+        return None if v is None else constant_bound(np.full(k, v))
+
+    def _number(self, value: float | str, unit: str, path: PathKey) -> float | None:
+        try:
+            return parse_quantity(value, "length" if unit == "mm" else "angle")
+        except ValueError as exc:
+            self.error(path, str(exc))
+            return None
+
+    def raise_if_any(self) -> None:
+        if self.issues:
+            raise SpecError(self.issues)
+
+
+def _applies(when: str, robot: Robot) -> bool:
+    return when == "always" or (when == "redundant") == robot.redundant
+
+
+def _unique(name: str, taken: set[str]) -> str:
+    out, i = name, 2
+    while out in taken:
+        out, i = f"{name} #{i}", i + 1
+    taken.add(out)
+    return out
+
+
+def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
+    """Build the cvxpy problem of ``task`` for ``robot`` (once). Raises SpecError/CompileError."""
+    if isinstance(task, TaskSpec):
+        task = Task.from_spec(task)
+    spec = task.spec
+    res = _Resolver(robot, task)
+    n = robot.n
+    if spec.command == "joints" or not res.frame(spec.command, ("command",)):
+        if spec.command == "joints":
+            res.error(("command",), "the command frame must be a Cartesian frame, not joints")
+    if not spec.objectives:
+        res.error(("objectives",), "a task needs at least one objective, e.g. {frame: joints, weights: L}")
+    frames: set[str] = {spec.command}
+    names: set[str] = set()
+    objectives: list[FrameObjective] = []
+    constraints: list[ConstraintTerm] = []
+    joint_limits: list[JointLimits] = []
+
+    for i, ospec in enumerate(spec.objectives):
+        path: PathKey = ("objectives", i)
+        if not res.frame(ospec.frame, (*path, "frame")):
+            continue
+        size = len(res.dof_names(ospec.frame))
+        w = res.weights(ospec, path)
+        target = res.target(ospec, path, size)
+        if w is None or target is None or not _applies(ospec.when, robot):
+            continue
+        frames.add(ospec.frame)
+        rows = FrameRows(ospec.frame, np.arange(size), target[0], target[1], size)
+        name = _unique(ospec.name or ospec.frame, names)
+        scale = res.scale(ospec.frame, ospec.scale, (*path, "scale"))
+        objectives.append(FrameObjective(name, rows, w, n, scale))
+
+    for i, cspec in enumerate(spec.constraints):
+        path = ("constraints", i)
+        if isinstance(cspec, JointLimitsSpec):
+            if cspec.joints == "all":
+                index = np.arange(n)
+            else:
+                bad = [j for j in cspec.joints if j not in robot.joint_names]
+                if bad:
+                    res.error((*path, "joints"), f"unknown joint '{bad[0]}'{did_you_mean(bad[0], robot.joint_names)}; joints: {', '.join(robot.joint_names)}")
+                    continue
+                index = np.array([robot.joint_names.index(j) for j in cspec.joints], dtype=np.intp)
+            if _applies(cspec.when, robot):
+                name = _unique(cspec.name or "joint-limits", names)
+                jl = JointLimits(name, index, list(robot.joint_names), res.units("joints"), n)
+                constraints.append(jl)
+                joint_limits.append(jl)
+            continue
+        if not res.frame(cspec.frame, (*path, "frame")):
+            continue
+        size = len(res.dof_names(cspec.frame))
+        picked = res.dofs(cspec.dofs, cspec.frame, (*path, "dofs"))
+        target = res.target(cspec, path, size)
+        if picked is None or target is None:
+            continue
+        dof_index, dof_names = picked
+        rows = FrameRows(cspec.frame, dof_index, target[0], target[1], size)
+        default = f"{cspec.kind} {cspec.frame}"
+        units = [res.units(cspec.frame)[j] for j in dof_index]
+        term: ConstraintTerm | None = None
+        if isinstance(cspec, IntervalSpec):
+            if cspec.bound is not None:
+                hi = res.bound(cspec.bound, cspec.frame, dof_index, (*path, "bound"))
+                if hi is None:
+                    continue
+                lo: BoundFn | None = _negated(hi)
+                up: BoundFn | None = hi
+            else:
+                lo = res.bound(cspec.lower, cspec.frame, dof_index, (*path, "lower")) if cspec.lower is not None else None
+                up = res.bound(cspec.upper, cspec.frame, dof_index, (*path, "upper")) if cspec.upper is not None else None
+                if (cspec.lower is not None and lo is None) or (cspec.upper is not None and up is None):
+                    continue
+            if _applies(cspec.when, robot):
+                term = IntervalConstraint(_unique(cspec.name or default, names), rows, dof_names, units, n, lo, up)
+        elif isinstance(cspec, NormSpec | PolygonSpec):
+            bfn = res.bound(cspec.bound, cspec.frame, dof_index[:1], (*path, "bound"))
+            if len(set(units)) > 1:
+                res.error((*path, "dofs"), f"a {cspec.kind} bound covers DOF of one kind (all mm or all rad)")
+                continue
+            if isinstance(cspec, PolygonSpec) and len(dof_index) != 2:
+                res.error((*path, "dofs"), f"a polygon (eq. 4) approximates a 2-D norm: give exactly 2 DOF, got {len(dof_index)}")
+                continue
+            if bfn is None or not _applies(cspec.when, robot):
+                continue
+            cname = _unique(cspec.name or default, names)
+            if isinstance(cspec, NormSpec):
+                term = NormConstraint(cname, rows, n, bfn, units[0])
+            else:
+                term = PolygonConstraint(cname, rows, n, bfn, cspec.sides, cspec.fit, units[0])
+        elif isinstance(cspec, LinearSpec):
+            H = np.asarray(cspec.H, dtype=float)
+            if H.size and H.shape[1] != len(dof_index):
+                res.error((*path, "H"), f"H has {H.shape[1]} columns but {len(dof_index)} DOF are selected")
+                continue
+            if not H.size:
+                res.error((*path, "H"), "H is empty")
+                continue
+            if _applies(cspec.when, robot):
+                term = LinearConstraint(_unique(cspec.name or default, names), rows, n, H, np.asarray(cspec.h))
+        if term is not None:
+            frames.add(cspec.frame)
+            constraints.append(term)
+
+    res.raise_if_any()
+    if robot.lock:
+        index = np.array([robot.joint_names.index(j) for j in robot.lock], dtype=np.intp)
+        bands = np.array(list(robot.lock.values()))
+        constraints.append(JointLock("lock", index, bands, list(robot.joint_names), res.units("joints"), n))
+
+    dq = cp.Variable(n, name="dq")
+    costs = []
+    for obj in objectives:
+        expr = obj.build(dq)
+        _check_dpp(expr, obj.name)
+        costs.append(expr)
+    cons: list[cp.Constraint] = []
+    for con in constraints:
+        built = con.build(dq)
+        for c in built:
+            _check_dpp(c, con.name)
+        cons += built
+    problem = cp.Problem(cp.Minimize(cp.sum(cp.hstack(costs))), cons)
+    if not problem.is_dcp(dpp=True):
+        raise CompileError("the compiled problem is not DPP; report this as a ccmc bug")
+    cartesian = tuple(f for f in sorted(frames) if f != "joints")
+    return CompiledTask(
+        robot=robot,
+        task=task,
+        dq=dq,
+        objectives=objectives,
+        constraints=constraints,
+        problem=problem,
+        frames=cartesian,
+        command_frame=spec.command,
+        joint_limits=joint_limits,
+    )
+
+
+def _negated(fn: BoundFn) -> BoundFn:
+    def lower(state: StepState) -> Array:
+        return -fn(state)
+
+    return lower
+
+
+def _check_dpp(obj: Any, name: str) -> None:
+    if not obj.is_dcp(dpp=True):
+        raise CompileError(f"term '{name}' is not DPP (disciplined parametrized); it cannot be compiled once")
+
+
+def term_names(compiled: CompiledTask) -> Sequence[str]:
+    return [t.name for t in compiled.objectives] + [c.name for c in compiled.constraints]

@@ -1,0 +1,202 @@
+"""The exact-or-nothing controller: one constrained least-squares solve per step (Section IV)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ccmc.backends import DEFAULT_BACKEND, make_backend
+from ccmc.compiler import CompiledTask, compile_task
+from ccmc.errors import InputError, SolverError
+from ccmc.kinematics.transforms import Array
+from ccmc.result import Status, StepResult
+from ccmc.robot import Robot
+from ccmc.spec.task import IMPORTANCE, TaskSpec, Weights
+from ccmc.task import Task
+from ccmc.terms import StepState
+
+VERIFY_TOL = 1e-6
+"""Hard constraints are checked on the executed dq to this absolute tolerance (mm / rad)."""
+
+
+class Controller:
+    """Compiles ``task`` for ``robot`` once; ``step(q, command)`` returns a :class:`StepResult`.
+
+    Either the step meets every hard constraint (checked here, independently of the
+    solver) and ``dq`` is returned, or ``dq`` is zero and ``status`` says why. With
+    ``raise_errors=True`` faults raise instead (for debugging, never in a control loop).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        task: Task | TaskSpec,
+        backend: str = DEFAULT_BACKEND,
+        *,
+        raise_errors: bool = False,
+        **backend_options: Any,
+    ) -> None:
+        self.robot = robot
+        self.compiled: CompiledTask = compile_task(robot, task)
+        self.task = self.compiled.task
+        self.compile_count = 1
+        self.backend = make_backend(backend, self.compiled, **backend_options)
+        self.raise_errors = raise_errors
+        self._zero = np.zeros(robot.n)
+        self._frames = self.compiled.frames
+        self._eye = np.eye(robot.n)
+
+    # -- weights (Section IV-A-3: changed between steps without a rebuild) -----------------
+    @property
+    def objective_names(self) -> list[str]:
+        return [o.name for o in self.compiled.objectives]
+
+    def set_weights(self, objective: str, weights: Weights) -> None:
+        """Set an objective's importance per DOF (H/M/L or numbers); the dimensional scale stays."""
+        term = self.compiled.objective(objective)
+        k = len(term.weights)
+        raw: list[Any]
+        if isinstance(weights, str) and weights not in IMPORTANCE:
+            raw = list(weights)
+        elif isinstance(weights, list | tuple | np.ndarray):
+            raw = list(weights)
+        else:
+            raw = [weights] * k
+        try:
+            importance = np.array([IMPORTANCE[v] if isinstance(v, str) else float(v) for v in raw])
+        except (KeyError, ValueError, TypeError):
+            raise InputError(f"weights must be H, M, L or numbers, got {weights!r}") from None
+        if importance.shape != (k,) or np.any(importance < 0) or not np.all(np.isfinite(importance)):
+            raise InputError(f"objective '{objective}' needs {k} finite weights >= 0, got {weights!r}")
+        term.set_weights(importance * term.scale)
+
+    # -- the control step ------------------------------------------------------------------
+    def step(self, q: Any, command: Any) -> StepResult:
+        """One control cycle: Δq for joint vector ``q`` and command ``dx_d`` (6, command frame)."""
+        t0 = time.perf_counter()
+        try:
+            qv = self.robot.check_q(q)
+            cmd = self._check_command(command)
+        except InputError as exc:
+            if self.raise_errors:
+                raise
+            return self._hold("invalid-input", str(exc), t0)
+        try:
+            return self._step(qv, cmd, t0)
+        except Exception as exc:  # a fault inside the loop never moves the robot
+            if self.raise_errors:
+                raise
+            return self._hold("solver-error", f"{type(exc).__name__}: {exc}", t0)
+
+    def _check_command(self, command: Any) -> Array:
+        try:
+            cmd = np.asarray(command, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"command must be 6 numbers [x, y, z, rx, ry, rz], got {command!r}") from None
+        if cmd.shape != (6,):
+            raise InputError(f"command must be 6 numbers [x, y, z, rx, ry, rz] (mm, rad), got shape {cmd.shape}")
+        if not np.all(np.isfinite(cmd)):
+            raise InputError("command must be finite")
+        return cmd
+
+    def state(self, q: Array, command: Array) -> StepState:
+        """Kinematics of every frame the task uses, from one FK pass."""
+        chain = self.robot.chain
+        prefix = chain.segment_transforms(q)
+        poses: dict[str, Array] = {}
+        jacobians: dict[str, Array] = {"joints": self._eye}
+        for f in self._frames:
+            pose = chain.frame_pose(prefix, f)
+            poses[f] = pose
+            jacobians[f] = chain.frame_jacobian(prefix, pose, f)
+        return StepState(
+            q=q,
+            command=command,
+            command_frame=self.compiled.command_frame,
+            poses=poses,
+            jacobians=jacobians,
+            lower=self.robot.lower,
+            upper=self.robot.upper,
+        )
+
+    def _step(self, q: Array, cmd: Array, t0: float) -> StepResult:
+        state = self.state(q, cmd)
+        self.compiled.update(state)
+        outside = [j for jl in self.compiled.joint_limits for j in jl.outside(state)]
+        ts = time.perf_counter()
+        outcome = self.backend.solve()
+        solve_time = time.perf_counter() - ts
+        if outcome.status == "infeasible":
+            blocking = self.diagnose()
+            msg = "no motion meets every hard constraint"
+            if blocking:
+                msg += "; blocking: " + "; ".join(blocking)
+            return self._hold("infeasible", msg, t0, blocking=tuple(blocking), solve_time=solve_time)
+        if outcome.status != "optimal" or outcome.dq is None:
+            if self.raise_errors:
+                raise SolverError(outcome.detail)
+            return self._hold("solver-error", outcome.detail, t0, solve_time=solve_time)
+        dq = outcome.dq
+        for jl in self.compiled.joint_limits:
+            dq = jl.clip(dq)
+        violations = [v for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]
+        if violations:
+            text = "; ".join(str(v) for v in violations)
+            return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
+        status: Status = "outside-limits" if outside else "ok"
+        message = f"started outside joint limits ({', '.join(outside)}); no joint moves further out" if outside else ""
+        achieved = state.jacobians[state.command_frame] @ dq
+        return StepResult(
+            dq=dq,
+            status=status,
+            message=message,
+            achieved=achieved,
+            residuals={o.name: o.residual(dq) for o in self.compiled.objectives},
+            active=tuple(r for con in self.compiled.constraints for r in con.active(dq, VERIFY_TOL)),
+            solve_time=solve_time,
+            step_time=time.perf_counter() - t0,
+        )
+
+    def diagnose(self) -> list[str]:
+        """For the current (infeasible) step: the hard-constraint rows that conflict, with amounts.
+
+        Re-solves an elastic copy (a slack per row, minimize their sum); rows that need slack
+        are reported largest first, e.g. ``joint-limits d3 lower: needs -100.4 mm, limit -100 mm``.
+        """
+        import cvxpy as cp
+
+        problem, rows = self.compiled.elastic()
+        try:
+            problem.solve(solver=cp.CLARABEL)
+        except cp.SolverError:
+            return []
+        dq = self.compiled.dq.value
+        if dq is None:
+            return []
+        found: list[tuple[float, str]] = []
+        for con, slack, names in rows:
+            values = np.atleast_1d(np.asarray(slack.value, dtype=float))
+            for i in np.flatnonzero(values > 1e-7):
+                found.append((float(values[i]), f"{names[i]}: {con.describe_slack(int(i), float(values[i]), dq)}"))
+        found.sort(key=lambda item: -item[0])
+        return [text for _, text in found]
+
+    def _hold(
+        self,
+        status: Status,
+        message: str,
+        t0: float,
+        *,
+        blocking: tuple[str, ...] = (),
+        solve_time: float = 0.0,
+    ) -> StepResult:
+        return StepResult(
+            dq=self._zero.copy(),
+            status=status,
+            message=message,
+            blocking=blocking,
+            solve_time=solve_time,
+            step_time=time.perf_counter() - t0,
+        )

@@ -1,0 +1,55 @@
+"""What a control step returns: :class:`StepResult`, and the closed set of statuses."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ccmc.kinematics.transforms import Array
+
+Status = Literal["ok", "outside-limits", "infeasible", "invalid-input", "solver-error", "unverified"]
+
+STATUSES: dict[str, str] = {
+    "ok": "the commanded motion within all hard constraints; dq is executed",
+    "outside-limits": "the start was outside joint limits; dq moves no joint further out and meets every other constraint",
+    "infeasible": "the hard constraints cannot all be met; dq is zero and `blocking` names the conflicting rows",
+    "invalid-input": "q or the command has the wrong shape or is not finite; dq is zero",
+    "solver-error": "the solver failed or returned no finite solution; dq is zero",
+    "unverified": "the solver's dq failed ccmc's own check of the hard constraints; dq is zero",
+}
+"""Every status a step can return, with what it means. Only ``MOVING`` statuses move the robot."""
+
+MOVING = frozenset({"ok", "outside-limits"})
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """The outcome of one ``Controller.step`` (mm, rad, seconds).
+
+    ``dq`` is all zeros unless ``status`` is in ``MOVING``. ``achieved`` is the linearized
+    displacement of the command frame, J_c dq. ``residuals`` maps each objective to its
+    weighted residual norm; ``active`` lists hard-constraint rows at their bound;
+    ``blocking`` the rows that make an infeasible step infeasible, each with the amount.
+    """
+
+    dq: Array
+    status: Status
+    message: str = ""
+    blocking: tuple[str, ...] = ()
+    achieved: Array = field(default_factory=lambda: np.zeros(6))
+    residuals: dict[str, float] = field(default_factory=dict)
+    active: tuple[str, ...] = ()
+    solve_time: float = 0.0
+    step_time: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """True when the step executed the commanded motion (status ``ok``)."""
+        return self.status == "ok"
+
+    @property
+    def moved(self) -> bool:
+        """True when dq is to be executed (``ok`` or ``outside-limits``)."""
+        return self.status in MOVING

@@ -1,0 +1,202 @@
+"""pydantic models of task files: Table I of the paper as data (see README, "Task files").
+
+A task names the command frame, objectives (eq. 6, 9, 13, 16, 18) and hard constraints
+(eq. 3-5, 7, 8, 10-12, 17, 19), each in a task frame (a robot frame or ``joints``), and
+when each applies (``redundant``, ``deficient`` or ``always``: Table I's r,d column).
+The builder methods give the Python API of the appendix's ``rc_add_objective`` /
+``rc_add_constraint``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from ccmc.spec.base import Spec
+
+CARTESIAN_DOFS = ("x", "y", "z", "rx", "ry", "rz")
+"""DOF names of a Cartesian frame: translation (mm) and rotation (rad) in its own axes."""
+
+IMPORTANCE = {"H": 1.0, "M": 0.5, "L": 0.1}
+"""Symbolic importance of the appendix: RC_WHI, RC_MED, RC_WLO."""
+
+DIMENSION_SCALE = math.pi / 180.0
+"""Default dimensional scale of translational / prismatic DOF (eq. 21): 1 mm weighs like 1 deg."""
+
+When = Literal["always", "redundant", "deficient"]
+Weight = float | Literal["H", "M", "L"]
+Weights = list[Weight] | Weight | str
+"""Per-DOF importance: a list (one per DOF), one value for all, or letters such as 'HHHLLH'."""
+TargetName = Literal["command", "carried", "zero"]
+Target = TargetName | list[float]
+Dofs = list[str] | str | None
+"""DOF names: a list, or one string such as 'x y' or 'rx ry rz'; None means all."""
+
+
+class Relative(Spec):
+    """A bound relative to the command's magnitude: ``relative * |dx_d[of]|``.
+
+    ``of`` defaults to the kind of the constrained DOF (translation or rotation), the
+    reading of Table I's ``0.001 * |dx_d|``.
+    """
+
+    relative: float = Field(ge=0, description="factor on the command magnitude")
+    of: Literal["translation", "rotation", "all"] | None = None
+
+
+Bound = float | str | Relative
+"""Absolute (mm or rad, or text with a unit such as '0.5 deg') or relative to the command."""
+
+
+class _Term(Spec):
+    name: str | None = Field(None, description="name used in results and messages (default: derived)")
+    when: When = Field("always", description="Table I's r,d column: redundant, deficient or always")
+
+
+class _FrameTerm(_Term):
+    frame: str = Field(description="a robot frame, or 'joints' for joint space")
+    target: Target | None = Field(
+        None,
+        description="command, carried (command mapped by eq. 14-15), zero, or a constant vector; "
+        "default: command in the command frame, zero elsewhere",
+    )
+
+
+class ObjectiveSpec(_FrameTerm):
+    """Minimize ``||W (dx_f - target)||`` (eq. 6, 9, 13, 16)."""
+
+    weights: Weights = Field(description="importance per DOF: H, M, L (1.0, 0.5, 0.1) or numbers")
+    scale: float | list[float] | None = Field(
+        None, description="dimensional scale per DOF (default pi/180 for mm DOF, 1 for rad DOF, eq. 21)"
+    )
+
+
+class IntervalSpec(_FrameTerm):
+    """Per-DOF bounds on the error e = dx_f - target (eq. 8, 10): |e_i| <= bound, or lower/upper."""
+
+    kind: Literal["interval"]
+    dofs: Dofs = None
+    bound: Bound | None = Field(None, description="symmetric bound |e_i| <= bound")
+    lower: Bound | list[Bound] | None = Field(None, description="e_i >= lower (use with upper)")
+    upper: Bound | list[Bound] | None = Field(None, description="e_i <= upper")
+
+    @model_validator(mode="after")
+    def _one_form(self) -> IntervalSpec:
+        if self.bound is None and self.lower is None and self.upper is None:
+            raise ValueError("give bound (symmetric) or lower and/or upper")
+        if self.bound is not None and (self.lower is not None or self.upper is not None):
+            raise ValueError("give either bound or lower/upper, not both")
+        return self
+
+
+class NormSpec(_FrameTerm):
+    """``||e[dofs]||_2 <= bound`` (eq. 3): an exact second-order cone."""
+
+    kind: Literal["norm"]
+    dofs: Dofs = None
+    bound: Bound
+
+
+class PolygonSpec(_FrameTerm):
+    """n half-planes approximating a 2-D norm bound (eq. 4), for QP-only solvers."""
+
+    kind: Literal["polygon"]
+    dofs: Dofs = None
+    bound: Bound
+    sides: int = Field(8, ge=3, le=1024, description="number of half-planes n")
+    fit: Literal["outer", "inner"] = Field(
+        "outer", description="outer: eq. (4) as printed (circumscribes the circle); inner: inside it"
+    )
+
+
+class LinearSpec(_FrameTerm):
+    """General linear constraint ``H e[dofs] >= h`` (eq. 5, 7)."""
+
+    kind: Literal["linear"]
+    dofs: Dofs = None
+    H: list[list[float]] = Field(description="rows of coefficients, one column per DOF")
+    h: list[float] = Field(description="right-hand side, one per row")
+
+    @model_validator(mode="after")
+    def _shapes(self) -> LinearSpec:
+        if len(self.H) != len(self.h):
+            raise ValueError(f"H has {len(self.H)} rows but h has {len(self.h)} entries")
+        widths = {len(row) for row in self.H}
+        if len(widths) > 1:
+            raise ValueError(f"rows of H have different lengths {sorted(widths)}")
+        return self
+
+
+class JointLimitsSpec(_Term):
+    """``q_lo - q <= dq <= q_hi - q`` (eq. 10-12) for the listed joints (default: all)."""
+
+    kind: Literal["joint-limits"]
+    frame: Literal["joints"] = "joints"
+    joints: list[str] | Literal["all"] = "all"
+
+
+ConstraintSpec = Annotated[
+    IntervalSpec | NormSpec | PolygonSpec | LinearSpec | JointLimitsSpec,
+    Field(discriminator="kind"),
+]
+
+
+class ProtocolSpec(Spec):
+    """A default command profile: ``steps`` uniform command steps (Section V-B)."""
+
+    steps: int = Field(100, ge=1, le=10_000_000)
+    command: list[float] = Field(description="the per-step command [x, y, z, rx, ry, rz] (mm, rad)")
+
+    @field_validator("command")
+    @classmethod
+    def _six(cls, v: list[float]) -> list[float]:
+        if len(v) != 6:
+            raise ValueError(f"command needs 6 numbers [x, y, z, rx, ry, rz], got {len(v)}")
+        return v
+
+
+class TaskSpec(Spec):
+    """A task: command frame, objectives, constraints (one row group of Table I)."""
+
+    name: str | None = None
+    description: str | None = None
+    command: str = Field(description="frame in which the operator's displacement dx_d is given")
+    objectives: list[ObjectiveSpec] = Field(default_factory=list)
+    constraints: list[ConstraintSpec] = Field(default_factory=list)
+    protocol: ProtocolSpec | None = Field(None, description="default command profile for simulate/reproduce")
+
+    # -- Python builder (the appendix's rc_add_objective / rc_add_constraint) --------------
+    def add_objective(
+        self,
+        frame: str,
+        weights: Weights,
+        target: Target | None = None,
+        *,
+        scale: float | list[float] | None = None,
+        when: When = "always",
+        name: str | None = None,
+    ) -> TaskSpec:
+        """Add ``||W (dx_frame - target)||`` to the objective; returns self for chaining."""
+        self.objectives.append(
+            ObjectiveSpec(frame=frame, weights=weights, target=target, scale=scale, when=when, name=name)
+        )
+        return self
+
+    def add_constraint(self, kind: str, frame: str = "joints", **fields: object) -> TaskSpec:
+        """Add a hard constraint of ``kind`` (interval, norm, polygon, linear, joint-limits)."""
+        models: dict[str, type[Spec]] = {
+            "interval": IntervalSpec,
+            "norm": NormSpec,
+            "polygon": PolygonSpec,
+            "linear": LinearSpec,
+            "joint-limits": JointLimitsSpec,
+        }
+        if kind not in models:
+            from ccmc.errors import InputError, unknown_name
+
+            raise InputError(unknown_name("constraint kind", kind, models))
+        spec = models[kind].model_validate({"kind": kind, "frame": frame, **fields})
+        self.constraints.append(spec)  # type: ignore[arg-type]
+        return self

@@ -1,0 +1,59 @@
+"""Per-DOF interval bounds on a frame's error (eq. 8, 10; the appendix's RC_INTERVAL_CST)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ccmc.kinematics.transforms import Array
+from ccmc.terms.base import RowsConstraint
+from ccmc.terms.frame import BoundFn, FrameRows
+from ccmc.terms.state import StepState
+
+
+class IntervalConstraint(RowsConstraint):
+    """``lower_i <= (J_f dq - target)_i <= upper_i`` for each selected DOF i.
+
+    Rows: ``J_S dq <= target + upper`` and ``-J_S dq <= -(target + lower)``; a side given as
+    None is not built.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        rows: FrameRows,
+        dof_names: list[str],
+        units: list[str],
+        n: int,
+        lower: BoundFn | None,
+        upper: BoundFn | None,
+    ) -> None:
+        k = len(rows.dofs)
+        self.rows = rows
+        self.lower, self.upper = lower, upper
+        sides = [s for s, fn in (("upper", upper), ("lower", lower)) if fn is not None]
+        super().__init__(name, n, k * len(sides))
+        self.row_names = [f"{name} {d} {s}" for s in sides for d in dof_names]
+        self.units = [u for _ in sides for u in units]
+        self._e = np.zeros(k)
+
+    def update(self, state: StepState) -> None:
+        J = self.rows.jacobian(state)
+        t = self.rows.target(state)
+        G, h = [], []
+        if self.upper is not None:
+            G.append(J)
+            h.append(t + self.upper(state))
+        if self.lower is not None:
+            G.append(-J)
+            h.append(-(t + self.lower(state)))
+        self._target = t
+        self.set_rows(np.concatenate(G), np.concatenate(h))
+
+    def describe_slack(self, index: int, slack: float, dq: Array) -> str:
+        k = len(self.rows.dofs)
+        i = index % k
+        e = float(self.G_value[index] @ dq) * (1 if self.row_names[index].endswith("upper") else -1) - self._target[i]
+        side = self.row_names[index].rsplit(" ", 1)[1]
+        bound = self.h_value[index] - self._target[i] if side == "upper" else -self.h_value[index] - self._target[i]
+        u = self.units[index]
+        return f"needs error {e:.4g} {u}, {side} bound {bound:.4g} {u}"

@@ -1,0 +1,35 @@
+"""n half-planes approximating a 2-D norm bound (eq. 4), for QP-only backends."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ccmc.kinematics.transforms import Array
+from ccmc.terms.base import RowsConstraint
+from ccmc.terms.frame import BoundFn, FrameRows
+from ccmc.terms.state import StepState
+
+
+class PolygonConstraint(RowsConstraint):
+    """``[cos t_k, sin t_k] . (J_S dq - target_S) <= eps'``, ``t_k = 2 pi k / n`` (eq. 4).
+
+    ``fit='outer'`` is eq. (4) as printed (eps' = eps: the polygon circumscribes the circle, so
+    errors up to eps / cos(pi/n) pass); ``fit='inner'`` uses eps' = eps cos(pi/n), a polygon
+    inside the circle, so the norm bound always holds.
+    """
+
+    def __init__(self, name: str, rows: FrameRows, n: int, bound: BoundFn, sides: int, fit: str, unit: str) -> None:
+        theta = 2.0 * np.pi * np.arange(1, sides + 1) / sides
+        self.C = np.stack((np.cos(theta), np.sin(theta)), axis=1)  # (sides, 2)
+        self.factor = 1.0 if fit == "outer" else float(np.cos(np.pi / sides))
+        self.rows = rows
+        self.bound = bound
+        super().__init__(name, n, sides)
+        self.row_names = [f"{name} side {k + 1}" for k in range(sides)]
+        self.units = [unit] * sides
+
+    def update(self, state: StepState) -> None:
+        J = self.rows.jacobian(state)
+        t = self.rows.target(state)
+        eps = self.factor * float(self.bound(state)[0])
+        self.set_rows(self.C @ J, eps + self.C @ t)

@@ -65,8 +65,7 @@ class CompiledTask:
     frames: tuple[str, ...]
     command_frame: str
     joint_limits: list[JointLimits] = field(default_factory=list)
-    _elastic: cp.Problem | None = None
-    _elastic_rows: list[tuple[ConstraintTerm, cp.Expression, list[str]]] = field(default_factory=list)
+    _elastic: ElasticProblem | None = None
 
     def update(self, state: StepState) -> None:
         """Set every Parameter for this step (no cvxpy object is created)."""
@@ -83,25 +82,56 @@ class CompiledTask:
 
         raise InputError(unknown_name("objective", name, [t.name for t in self.objectives]))
 
-    def elastic(self) -> tuple[cp.Problem, list[tuple[ConstraintTerm, cp.Expression, list[str]]]]:
-        """The elastic copy: every hard-constraint row gets a slack; minimize their sum.
+    def elastic(self) -> ElasticProblem:
+        """The elastic copy: every hard-constraint row gets a capped slack; minimize their sum.
 
         It shares the Parameters of the main problem, so it needs no update of its own; it
         is built on the first infeasible step, once.
         """
         if self._elastic is None:
-            cons: list[cp.Constraint] = []
-            total: Any = 0
-            rows = []
-            for con in self.constraints:
-                c, s, names = con.build_elastic(self.dq)
-                cons += c
-                total = total + cp.sum(s)
-                rows.append((con, s, names))
-            regular = sum((t.build(self.dq) for t in self.objectives), start=cp.Constant(0.0))
-            self._elastic = cp.Problem(cp.Minimize(total + 1e-6 * regular), cons)
-            self._elastic_rows = rows
-        return self._elastic, self._elastic_rows
+            self._elastic = ElasticProblem(self)
+        return self._elastic
+
+
+ELASTIC_FREE = 1e6
+"""Cap of a slack that is free to grow (mm or rad): far beyond any step a robot could take."""
+
+
+class ElasticProblem:
+    """The hard constraints with one slack per row, ``0 <= s <= cap`` (cap a Parameter).
+
+    With every cap free, the minimum total slack names a set of rows that conflict; with one
+    row's cap free and the rest zero, it tells how far that row alone would have to move.
+    """
+
+    def __init__(self, compiled: CompiledTask) -> None:
+        cons: list[cp.Constraint] = []
+        total: Any = 0
+        self.rows: list[tuple[ConstraintTerm, cp.Variable, cp.Parameter, list[str]]] = []
+        for con in compiled.constraints:
+            c, slack, names = con.build_elastic(compiled.dq)
+            cap = cp.Parameter(len(names), nonneg=True, name=f"cap_{len(self.rows)}")
+            cap.value = np.full(len(names), ELASTIC_FREE)
+            cons += [*c, slack <= cap]
+            total = total + cp.sum(slack)
+            self.rows.append((con, slack, cap, names))
+        regular = sum((t.build(compiled.dq) for t in compiled.objectives), start=cp.Constant(0.0))
+        self.problem = cp.Problem(cp.Minimize(total + 1e-6 * regular), cons)
+        self.dq = compiled.dq
+
+    def caps(self, only: tuple[int, int] | None = None, hard: list[tuple[int, int]] | None = None) -> None:
+        """Free every slack but those in ``hard`` (``only=None``), or free just row ``only``.
+
+        Rows are ``(term index, row index)`` pairs.
+        """
+        for k, (_, _, cap, names) in enumerate(self.rows):
+            value = np.full(len(names), ELASTIC_FREE if only is None else 0.0)
+            if only is not None and only[0] == k:
+                value[only[1]] = ELASTIC_FREE
+            for hk, hi in hard or ():
+                if hk == k:
+                    value[hi] = 0.0
+            cap.value = value
 
 
 class _Resolver:

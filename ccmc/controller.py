@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import time
+import warnings
 from typing import Any
 
 import numpy as np
 
 from ccmc.backends import DEFAULT_BACKEND, make_backend
+from ccmc.backends.base import CLARABEL_SETTINGS
 from ccmc.compiler import CompiledTask, compile_task
 from ccmc.errors import InputError, SolverError
 from ccmc.kinematics.transforms import Array
@@ -104,13 +106,12 @@ class Controller:
     def state(self, q: Array, command: Array) -> StepState:
         """Kinematics of every frame the task uses, from one FK pass."""
         chain = self.robot.chain
-        prefix = chain.segment_transforms(q)
+        chain.update(q)
         poses: dict[str, Array] = {}
         jacobians: dict[str, Array] = {"joints": self._eye}
         for f in self._frames:
-            pose = chain.frame_pose(prefix, f)
-            poses[f] = pose
-            jacobians[f] = chain.frame_jacobian(prefix, pose, f)
+            jacobians[f] = chain.frame_jacobian(f)
+            poses[f] = chain.frame_pose(f)
         return StepState(
             q=q,
             command=command,
@@ -159,29 +160,57 @@ class Controller:
             step_time=time.perf_counter() - t0,
         )
 
-    def diagnose(self) -> list[str]:
+    def diagnose(self, max_rows: int = 6) -> list[str]:
         """For the current (infeasible) step: the hard-constraint rows that conflict, with amounts.
 
-        Re-solves an elastic copy (a slack per row, minimize their sum); rows that need slack
-        are reported largest first, e.g. ``joint-limits d3 lower: needs -100.4 mm, limit -100 mm``.
+        Re-solves an elastic copy (a slack per row, minimize their sum) to find a conflicting
+        set of rows, then, for each of them, how far that row alone would have to give way:
+        ``joint-limits d3 upper: needs 100.5 mm, limit 100 mm``. Largest conflict first.
         """
         import cvxpy as cp
 
-        problem, rows = self.compiled.elastic()
-        try:
-            problem.solve(solver=cp.CLARABEL)
-        except cp.SolverError:
-            return []
-        dq = self.compiled.dq.value
-        if dq is None:
-            return []
-        found: list[tuple[float, str]] = []
-        for con, slack, names in rows:
-            values = np.atleast_1d(np.asarray(slack.value, dtype=float))
-            for i in np.flatnonzero(values > 1e-7):
-                found.append((float(values[i]), f"{names[i]}: {con.describe_slack(int(i), float(values[i]), dq)}"))
-        found.sort(key=lambda item: -item[0])
-        return [text for _, text in found]
+        elastic = self.compiled.elastic()
+
+        def solve() -> bool:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    elastic.problem.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
+            except (cp.SolverError, ValueError, ArithmeticError):
+                return False
+            return elastic.problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and elastic.dq.value is not None
+
+        # elastic filter: rows that need slack join the conflict set and become hard, until
+        # the elastic problem itself is infeasible; the set then holds a conflict of the rows
+        hard: list[tuple[int, int]] = []
+        conflict: list[tuple[float, int, int]] = []
+        for _ in range(max_rows):
+            elastic.caps(None, hard=hard)
+            if not solve():
+                break
+            found = []
+            for k, (_, slack, _, _) in enumerate(elastic.rows):
+                values = np.atleast_1d(np.asarray(slack.value, dtype=float))
+                found += [(float(values[i]), k, int(i)) for i in np.flatnonzero(values > 1e-7)]
+            if not found:
+                break
+            found.sort(key=lambda item: -item[0])
+            conflict += found
+            hard += [(k, i) for _, k, i in found]
+        out = []
+        for amount, k, i in conflict[:max_rows]:
+            con, slack, _, names = elastic.rows[k]
+            elastic.caps((k, i))
+            if solve():
+                alone = float(np.atleast_1d(slack.value)[i])
+                dq = np.asarray(elastic.dq.value, dtype=float)
+                out.append(f"{names[i]}: {con.describe_slack(i, alone, dq)}")
+            else:
+                out.append(f"{names[i]}: in conflict (relaxing it alone is not enough)")
+        elastic.caps(None)
+        if len(conflict) > max_rows:
+            out.append(f"... and {len(conflict) - max_rows} more rows")
+        return out
 
     def _hold(
         self,

@@ -10,6 +10,17 @@ from ccmc.kinematics.transforms import Array
 
 SolveStatus = Literal["optimal", "infeasible", "error"]
 
+CLARABEL_SETTINGS: dict[str, float] = {
+    "tol_gap_abs": 1e-14,
+    "tol_gap_rel": 1e-14,
+    "tol_feas": 1e-12,
+    "tol_ktratio": 1e-12,
+}
+"""Clarabel tolerances of every Clarabel-based backend. The objectives of Table I are tiny
+(weights ~ pi/180 and 0.1 pi/180 give costs ~1e-6), so Clarabel's default 1e-8 gap leaves
+dq errors ~1e-5 on poorly weighted joints; these give ~1e-9 against an independent active-set
+solve (tests/test_controller.py) in about the same number of iterations (<= 14 on Table I)."""
+
 
 @dataclass(frozen=True)
 class SolveOutcome:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import cvxpy as cp
 import numpy as np
 
-from ccmc.backends.base import Backend, SolveOutcome
+from ccmc.backends.base import CLARABEL_SETTINGS, Backend, SolveOutcome
 from ccmc.compiler import CompiledTask
 
 _OPTIMAL = {cp.OPTIMAL, cp.OPTIMAL_INACCURATE}
@@ -22,12 +23,14 @@ class CvxpyBackend(Backend):
     def __init__(self, compiled: CompiledTask, solver: str = cp.CLARABEL, **options: Any) -> None:
         self.compiled = compiled
         self.solver = solver
-        self.options = options
+        self.options = {**CLARABEL_SETTINGS, **options} if solver == cp.CLARABEL else options
 
     def solve(self) -> SolveOutcome:
         problem = self.compiled.problem
         try:
-            problem.solve(solver=self.solver, **self.options)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "solution may be inaccurate": the status says it
+                problem.solve(solver=self.solver, **self.options)
         except (cp.SolverError, ValueError, ArithmeticError) as exc:
             return SolveOutcome("error", None, f"{type(exc).__name__}: {exc}")
         status = problem.status

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from ccmc.cli import fk  # noqa: F401  (registers commands)
+from ccmc.cli import fk, schema, validate  # noqa: F401  (registers commands)
+from ccmc.cli import import_urdf  # noqa: F401  (registers import-urdf)
 from ccmc.cli.app import app
 
 

@@ -17,7 +17,7 @@ from typing import Any, TypeVar
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from ccmc.errors import SpecError, SpecIssue
+from ccmc.errors import SpecError, SpecIssue, did_you_mean
 
 PathKey = tuple[str | int, ...]
 M = TypeVar("M", bound=BaseModel)
@@ -45,20 +45,32 @@ class Source:
     """For a file that ``extend``s another: the source of the values it did not set."""
 
     def locate(self, path: Sequence[str | int]) -> tuple[str, int, int]:
-        """(file, line, column) of the value at ``path``, or of its nearest ancestor."""
+        """(file, line, column) of the value at ``path``, or of its nearest ancestor.
+
+        A value not in this file is looked up in the files it extends, nearest first.
+        """
         key = tuple(path)
         while True:
-            if key in self.positions:
-                return (self.file, *self.positions[key])
-            if self.parent is not None and key in self.parent.positions:
-                return self.parent.locate(key)
+            src: Source | None = self
+            while src is not None:
+                if key in src.positions:
+                    return (src.file, *src.positions[key])
+                src = src.parent
             if not key:
                 return (self.file, 0, 0)
             key = key[:-1]
 
     def issue(self, path: Sequence[str | int], message: str) -> SpecIssue:
+        """A :class:`SpecIssue` for the value at ``path``, with its file, line and column."""
         file, line, column = self.locate(path)
         return SpecIssue(file, line, column, format_path(path), message)
+
+    def without(self, prefixes: Sequence[PathKey]) -> Source:
+        """A copy that (with its parents) no longer knows positions under ``prefixes``."""
+        cut = [tuple(p) for p in prefixes]
+        kept = {k: v for k, v in self.positions.items() if not any(k[: len(p)] == p for p in cut)}
+        parent = self.parent.without(cut) if self.parent is not None else None
+        return Source(self.file, self.data, kept, parent)
 
 
 def format_path(path: Sequence[str | int]) -> str:
@@ -70,6 +82,11 @@ def format_path(path: Sequence[str | int]) -> str:
         else:
             out += f".{part}" if out else str(part)
     return out
+
+
+def _tag_message(tag: str) -> str:
+    shown = "!!" + tag.removeprefix("tag:yaml.org,2002:") if tag.startswith("tag:yaml.org,2002:") else tag
+    return f"unsupported YAML tag '{shown}'; only plain mappings, lists, numbers, strings and booleans are allowed"
 
 
 class _Builder:
@@ -94,8 +111,8 @@ class _Builder:
         mark = node.start_mark
         self.positions.setdefault(path, (mark.line + 1, mark.column + 1))
         if isinstance(node, yaml.MappingNode):
-            if node.tag not in ("tag:yaml.org,2002:map",):
-                raise self.fail(node, path, f"unsupported YAML tag '{node.tag}'; use plain mappings")
+            if node.tag != "tag:yaml.org,2002:map":
+                raise self.fail(node, path, _tag_message(node.tag))
             out: dict[str, Any] = {}
             for key_node, value_node in node.value:
                 if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
@@ -109,22 +126,22 @@ class _Builder:
             return out
         if isinstance(node, yaml.SequenceNode):
             if node.tag != "tag:yaml.org,2002:seq":
-                raise self.fail(node, path, f"unsupported YAML tag '{node.tag}'; use plain lists")
+                raise self.fail(node, path, _tag_message(node.tag))
             return [self.build(item, (*path, i)) for i, item in enumerate(node.value)]
         assert isinstance(node, yaml.ScalarNode)
         return self._scalar(node, path)
 
     def _scalar(self, node: yaml.ScalarNode, path: PathKey) -> Any:
         if node.tag not in _SAFE_SCALAR_TAGS:
-            raise self.fail(node, path, f"unsupported YAML tag '{node.tag}'; only plain values are allowed")
+            raise self.fail(node, path, _tag_message(node.tag))
         try:
             value = self._scalars.construct_object(node, deep=True)
         except (yaml.YAMLError, ValueError, OverflowError) as exc:
             raise self.fail(node, path, f"cannot read value {node.value!r}: {exc}") from None
         if isinstance(value, float) and not math.isfinite(value):
-            raise self.fail(node, path, f"value {node.value!r} is not a finite number")
+            raise self.fail(node, path, f"{node.value!r} is not a finite number")
         if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 1e300:
-            raise self.fail(node, path, f"value {node.value!r} is too large")
+            raise self.fail(node, path, f"{node.value!r} is too large")
         return value
 
 
@@ -149,6 +166,9 @@ def parse_source(text: str, file: str = "<string>") -> Source:
         mark = exc.problem_mark or exc.context_mark
         line, col = (mark.line + 1, mark.column + 1) if mark else (0, 0)
         problem = exc.problem or exc.context or "invalid YAML"
+        if exc.problem and exc.context and exc.context_mark and exc.context_mark is not mark:
+            cm = exc.context_mark
+            problem += f" ({exc.context} at line {cm.line + 1}, column {cm.column + 1})"
         raise SpecError([SpecIssue(file, line, col, "", f"YAML syntax error: {problem}")]) from None
     except yaml.YAMLError as exc:
         raise SpecError([SpecIssue(file, 0, 0, "", f"YAML error: {exc}")]) from None
@@ -170,15 +190,18 @@ def _error_path(error: Any, data: Any) -> PathKey:
     path: list[str | int] = []
     current = data
     for part in error["loc"]:
-        if isinstance(current, dict) and part in current:
-            path.append(part)
-            current = current[part]
-        elif isinstance(current, list) and isinstance(part, int) and 0 <= part < len(current):
+        in_dict = isinstance(current, dict) and part in current
+        in_list = isinstance(current, list) and isinstance(part, int) and 0 <= part < len(current)
+        if in_dict or in_list:
             path.append(part)
             current = current[part]
     ctx = error.get("ctx") or {}
     if error["type"] == "unknown_key" and "key" in ctx:
         path.append(ctx["key"])
+    if error["type"] in ("union_tag_invalid", "union_tag_not_found") and "discriminator" in ctx:
+        key = str(ctx["discriminator"]).strip("'")
+        if isinstance(current, dict) and key in current:
+            path.append(key)
     return tuple(path)
 
 
@@ -187,7 +210,16 @@ def _message(error: Any) -> str:
     msg = str(error["msg"])
     if kind == "missing":
         return "required key is missing"
-    if kind in {"union_tag_invalid", "literal_error", "enum"}:
+    ctx = error.get("ctx") or {}
+    if kind == "union_tag_invalid":
+        tags = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",")]
+        tag = str(ctx.get("tag", ""))
+        what = str(ctx.get("discriminator", "kind")).strip("'")
+        return f"unknown {what} '{tag}'{did_you_mean(tag, tags)}; choose from {', '.join(tags)}"
+    if kind == "union_tag_not_found":
+        what = str(ctx.get("discriminator", "kind")).strip("'")
+        return f"required key '{what}' is missing"
+    if kind in {"literal_error", "enum"}:
         got = error.get("input")
         return f"{msg} (got {got!r})" if got is not None and "got" not in msg else msg
     if kind.endswith("_type") or kind.endswith("_parsing"):

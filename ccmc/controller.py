@@ -12,7 +12,7 @@ from ccmc.backends import DEFAULT_BACKEND, make_backend
 from ccmc.backends.base import CLARABEL_SETTINGS
 from ccmc.compiler import CompiledTask, compile_task
 from ccmc.errors import InputError, SolverError
-from ccmc.kinematics.transforms import Array
+from ccmc.kinematics.transforms import Array, pose_displacement
 from ccmc.result import Status, StepResult
 from ccmc.robot import Robot
 from ccmc.spec.task import IMPORTANCE, TaskSpec, Weights
@@ -38,6 +38,10 @@ class Controller:
         backend: str = DEFAULT_BACKEND,
         *,
         raise_errors: bool = False,
+        deadline: float | None = None,
+        singular_tol: float | None = 1e-9,
+        nonlinear_check: bool = True,
+        diagnose_infeasible: bool = True,
         **backend_options: Any,
     ) -> None:
         self.robot = robot
@@ -49,6 +53,21 @@ class Controller:
         self._zero = np.zeros(robot.n)
         self._frames = self.compiled.frames
         self._eye = np.eye(robot.n)
+        self.deadline = deadline
+        """Time budget of a step (s): a later step holds position with status 'deadline'."""
+        self.singular_tol = singular_tol
+        self.nonlinear_check = nonlinear_check
+        self.diagnose_infeasible = diagnose_infeasible
+        self._free = np.flatnonzero(~robot.locked)
+        dofs: dict[str, set[int]] = {}
+        for con in self.compiled.constraints:
+            if con.frame != "joints" and getattr(con, "rows", None) is not None:
+                dofs.setdefault(con.frame, set()).update(int(d) for d in con.rows.dofs)
+        # rank is checked where it can be full: constrained rows no more than free joints
+        self._constrained_dofs = {
+            f: np.array(sorted(d)) for f, d in dofs.items() if len(d) <= len(self._free)
+        }
+        self._constraint_frames = tuple(sorted(dofs))
 
     # -- weights (Section IV-A-3: changed between steps without a rebuild) -----------------
     @property
@@ -124,13 +143,19 @@ class Controller:
 
     def _step(self, q: Array, cmd: Array, t0: float) -> StepResult:
         state = self.state(q, cmd)
+        singular = self._singular(state)
+        if singular:
+            return self._hold("singular", singular, t0)
         self.compiled.update(state)
         outside = [j for jl in self.compiled.joint_limits for j in jl.outside(state)]
         ts = time.perf_counter()
         outcome = self.backend.solve()
         solve_time = time.perf_counter() - ts
+        if self.deadline is not None and time.perf_counter() - t0 > self.deadline:
+            late = (time.perf_counter() - t0) * 1e3
+            return self._hold("deadline", f"step took {late:.3f} ms, budget {self.deadline * 1e3:.3f} ms; hold position", t0, solve_time=solve_time)
         if outcome.status == "infeasible":
-            blocking = self.diagnose()
+            blocking = self.diagnose() if self.diagnose_infeasible else []
             msg = "no motion meets every hard constraint"
             if blocking:
                 msg += "; blocking: " + "; ".join(blocking)
@@ -138,8 +163,10 @@ class Controller:
         if outcome.status != "optimal" or outcome.dq is None:
             if self.raise_errors:
                 raise SolverError(outcome.detail)
-            return self._hold("solver-error", outcome.detail, t0, solve_time=solve_time)
+            return self._hold("solver-error", outcome.detail or "the solver returned no solution", t0, solve_time=solve_time)
         dq = outcome.dq
+        if dq.shape != (self.robot.n,) or not np.all(np.isfinite(dq)):
+            return self._hold("solver-error", "the solver returned a non-finite or wrongly shaped dq", t0, solve_time=solve_time)
         for jl in self.compiled.joint_limits:
             dq = jl.clip(dq)
         violations = [v for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]
@@ -156,9 +183,45 @@ class Controller:
             achieved=achieved,
             residuals={o.name: o.residual(dq) for o in self.compiled.objectives},
             active=tuple(r for con in self.compiled.constraints for r in con.active(dq, VERIFY_TOL)),
+            nonlinear=self.nonlinear_residual(state, dq) if self.nonlinear_check else {},
             solve_time=solve_time,
             step_time=time.perf_counter() - t0,
         )
+
+    def _singular(self, state: StepState) -> str:
+        """Why the hard constraints cannot be verified at this configuration ('' if they can).
+
+        Non-finite kinematics, or a frame whose constrained Cartesian rows lose rank on the
+        free joints (the linearized bounds then say nothing reliable about the motion).
+        """
+        for f in self._frames:
+            if not (np.all(np.isfinite(state.jacobians[f])) and np.all(np.isfinite(state.poses[f]))):
+                return f"kinematics of frame '{f}' are not finite at this q"
+        if self.singular_tol is None:
+            return ""
+        for f, dofs in self._constrained_dofs.items():
+            J = state.jacobians[f][np.ix_(dofs, self._free)]
+            sv = np.linalg.svd(J, compute_uv=False)
+            if sv[-1] <= self.singular_tol * max(1.0, float(sv[0])):
+                return (
+                    f"frame '{f}' is singular for its constrained DOF "
+                    f"(smallest singular value {sv[-1]:.3g}); the hard constraints cannot be verified"
+                )
+        return ""
+
+    def nonlinear_residual(self, state: StepState, dq: Array) -> dict[str, float]:
+        """Per hard constraint: how far the motion q + dq actually violates it (FK, not J dq).
+
+        The linearization error of the step, in the constraint's units (mm / rad); 0 where
+        the constraint holds. Large values say the steps are too large for the linear model.
+        """
+        chain = self.robot.chain
+        chain.update(state.q + dq)
+        moved = {f: pose_displacement(state.poses[f], chain.frame_pose(f)) for f in self._constraint_frames}
+        return {
+            con.name: (con.nonlinear_violation(moved[con.frame]) if con.frame in moved else 0.0)
+            for con in self.compiled.constraints
+        }
 
     def diagnose(self, max_rows: int = 6) -> list[str]:
         """For the current (infeasible) step: the hard-constraint rows that conflict, with amounts.

@@ -9,7 +9,9 @@ import numpy as np
 
 from ccmc.kinematics.transforms import Array
 
-Status = Literal["ok", "outside-limits", "infeasible", "invalid-input", "solver-error", "unverified"]
+Status = Literal[
+    "ok", "outside-limits", "infeasible", "invalid-input", "solver-error", "unverified", "deadline", "singular"
+]
 
 STATUSES: dict[str, str] = {
     "ok": "the commanded motion within all hard constraints; dq is executed",
@@ -18,6 +20,9 @@ STATUSES: dict[str, str] = {
     "invalid-input": "q or the command has the wrong shape or is not finite; dq is zero",
     "solver-error": "the solver failed or returned no finite solution; dq is zero",
     "unverified": "the solver's dq failed ccmc's own check of the hard constraints; dq is zero",
+    "deadline": "the step took longer than the controller's time budget; dq is zero (hold position)",
+    "singular": "the kinematics are not finite, or a constrained frame is singular so its hard constraints "
+    "cannot be verified; dq is zero",
 }
 """Every status a step can return, with what it means. Only ``MOVING`` statuses move the robot."""
 
@@ -41,6 +46,9 @@ class StepResult:
     achieved: Array = field(default_factory=lambda: np.zeros(6))
     residuals: dict[str, float] = field(default_factory=dict)
     active: tuple[str, ...] = ()
+    nonlinear: dict[str, float] = field(default_factory=dict)
+    """Per hard constraint, its violation by the actual motion (FK after q + dq): the
+    linearization error of the step (mm / rad; 0 where it holds)."""
     solve_time: float = 0.0
     step_time: float = 0.0
 

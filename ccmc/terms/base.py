@@ -76,6 +76,15 @@ class ConstraintTerm(Term):
         """Human text for row ``index`` needing ``slack`` more room (for infeasibility reports)."""
         return f"needs {slack:.4g} more"
 
+    frame: str = "joints"
+    """Task frame of the constraint; joint-space constraints are linear in dq, hence exact."""
+
+    def nonlinear_violation(self, displacement: Array) -> float:
+        """How far the *actual* displacement of ``frame`` (FK after q + dq, 6-vector in the
+        frame's coordinates at q) violates the constraint; 0 when it holds. Joint-space
+        constraints are exact, so the base version returns 0."""
+        return 0.0
+
 
 class RowsConstraint(ConstraintTerm):
     """A constraint of one-sided linear rows ``G dq <= h`` with named rows.
@@ -100,9 +109,9 @@ class RowsConstraint(ConstraintTerm):
         if G is not None:
             self.G_value = G
             assert isinstance(self._G, cp.Parameter)
-            self._G.value = G
+            self._G.save_value(G)  # save_value: the .value setter's checks cost ~80 us a call
         self.h_value = h
-        self._h.value = h
+        self._h.save_value(h)
 
     def build(self, dq: cp.Variable) -> list[cp.Constraint]:
         return [self._G @ dq <= self._h]
@@ -122,6 +131,16 @@ class RowsConstraint(ConstraintTerm):
     def active(self, dq: Array, tol: float) -> list[str]:
         s = self.slack(dq)
         return [self.row_names[i] for i in np.flatnonzero(np.abs(s) <= tol)]
+
+    row_map: Array | None = None
+    """For a Cartesian constraint: (m, k) rows on the selected DOF's displacement, G = row_map J_S."""
+    dofs: Array | None = None
+
+    def nonlinear_violation(self, displacement: Array) -> float:
+        if self.row_map is None or self.dofs is None:
+            return 0.0
+        over = self.row_map @ displacement[self.dofs] - self.h_value
+        return max(0.0, float(over.max()))
 
 
 def _safe(name: str) -> str:

@@ -35,6 +35,10 @@ class IntervalConstraint(RowsConstraint):
         self.row_names = [f"{name} {d} {s}" for s in sides for d in dof_names]
         self.units = [u for _ in sides for u in units]
         self._e = np.zeros(k)
+        self.frame = rows.frame
+        self.dofs = rows.dofs
+        signs = {"upper": np.eye(k), "lower": -np.eye(k)}
+        self.row_map = np.concatenate([signs[s] for s in sides])
 
     def update(self, state: StepState) -> None:
         J = self.rows.jacobian(state)

@@ -56,7 +56,19 @@ class JointLimits(RowsConstraint):
         """dq clipped into the joint box (exactly, in floating point): q + dq within limits."""
         out = dq.copy()
         idx = self.index
-        out[idx] = np.clip(out[idx], self.lower_margin, self.upper_margin)
+        d = np.clip(out[idx], self.lower_margin, self.upper_margin)
+        # q + (hi - q) can round above hi: step such dq towards zero by one ulp until exact
+        q = self.q[idx]
+        hi = np.maximum(self.limits[: len(idx)], q)
+        lo = np.minimum(self.limits[len(idx) :], q)
+        for _ in range(4):
+            over = q + d > hi
+            under = q + d < lo
+            if not (over.any() or under.any()):
+                break
+            d = np.where(over, np.nextafter(d, -np.inf), d)
+            d = np.where(under, np.nextafter(d, np.inf), d)
+        out[idx] = d
         return out
 
 

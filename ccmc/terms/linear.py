@@ -20,6 +20,9 @@ class LinearConstraint(RowsConstraint):
         super().__init__(name, n, len(self.h))
         self.row_names = [f"{name} row {i + 1}" for i in range(len(self.h))]
         self.units = [""] * len(self.h)
+        self.frame = rows.frame
+        self.dofs = rows.dofs
+        self.row_map = -self.H
 
     def update(self, state: StepState) -> None:
         J = self.rows.jacobian(state)

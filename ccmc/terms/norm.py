@@ -19,6 +19,7 @@ class NormConstraint(ConstraintTerm):
         self.rows = rows
         self.bound = bound
         self.unit = unit
+        self.frame = rows.frame
         k = len(rows.dofs)
         self._J = cp.Parameter((k, n), name=f"{_safe(name)}_J")
         self._t = cp.Parameter(k, name=f"{_safe(name)}_t")
@@ -38,12 +39,19 @@ class NormConstraint(ConstraintTerm):
         self.J_value = self.rows.jacobian(state)
         self.t_value = self.rows.target(state)
         self.eps_value = float(self.bound(state)[0])
-        self._J.value = self.J_value
-        self._t.value = self.t_value
-        self._eps.value = self.eps_value
+        if not self.eps_value >= 0.0:
+            raise ValueError(f"norm constraint '{self.name}': bound must be >= 0, got {self.eps_value}")
+        # save_value: the .value setter's checks cost ~80 us a call; shapes are fixed at build
+        self._J.save_value(self.J_value)
+        self._t.save_value(self.t_value)
+        self._eps.save_value(self.eps_value)
 
     def norm(self, dq: Array) -> float:
         return float(np.linalg.norm(self.J_value @ dq - self.t_value))
+
+    def nonlinear_violation(self, displacement: Array) -> float:
+        actual = float(np.linalg.norm(displacement[self.rows.dofs] - self.t_value))
+        return max(0.0, actual - self.eps_value)
 
     def violations(self, dq: Array, tol: float) -> list[Violation]:
         over = self.norm(dq) - self.eps_value

@@ -27,6 +27,9 @@ class PolygonConstraint(RowsConstraint):
         super().__init__(name, n, sides)
         self.row_names = [f"{name} side {k + 1}" for k in range(sides)]
         self.units = [unit] * sides
+        self.frame = rows.frame
+        self.dofs = rows.dofs
+        self.row_map = self.C
 
     def update(self, state: StepState) -> None:
         J = self.rows.jacobian(state)

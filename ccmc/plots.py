@@ -1,0 +1,175 @@
+"""Plots of simulated runs (Fig. 3 style). matplotlib is imported only when a plot is drawn.
+
+Figures are drawn with matplotlib's object API on an Agg canvas, so plotting never touches
+pyplot's global state or a display. Every function returns the plotted data as
+:class:`PlottedLine` records read back from the drawn lines, so tests can check that a
+figure shows what the CSV says. Units: mm and rad, motion from the start pose in the
+start frame's axes (:meth:`ccmc.simulate.Trajectory.motion`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccmc.errors import CcmcError
+from ccmc.kinematics.transforms import Array
+from ccmc.simulate import Trajectory
+
+COMPONENTS = ("x", "y", "z")
+COLOURS = ("tab:blue", "tab:orange", "tab:green")
+DESIRED, DEFICIENT, REDUNDANT = ":", "--", "-"
+"""Line styles of Fig. 3: desired dotted, task-deficient dashed, task-redundant solid."""
+
+
+class PlotError(CcmcError):
+    """A plot cannot be drawn (for example matplotlib is not installed)."""
+
+
+@dataclass(frozen=True)
+class PlottedLine:
+    """One drawn line: which axes (e.g. ``'rotate-view rotation'``), its label, its data."""
+
+    axes: str
+    label: str
+    x: Array
+    y: Array
+
+
+def require_matplotlib() -> None:
+    """Raise :class:`PlotError` with the install command if matplotlib is missing."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise PlotError("plots need matplotlib: pip install 'ccmc[plot]' (or pip install matplotlib)") from None
+
+
+def _figure(width: float, height: float) -> Any:
+    require_matplotlib()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _collect(fig: Any, names: dict[Any, str]) -> list[PlottedLine]:
+    out = []
+    for ax, name in names.items():
+        for line in ax.get_lines():
+            label = str(line.get_label())
+            if label.startswith("_"):
+                continue
+            x = np.asarray(line.get_xdata(), dtype=float)
+            y = np.asarray(line.get_ydata(), dtype=float)
+            out.append(PlottedLine(name, label, x, y))
+    return out
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    return out
+
+
+def _shade_stops(ax: Any, run: Trajectory) -> None:
+    """Grey band over the steps that did not execute the command."""
+    bad = np.array([not r.ok for r in run.results])
+    if not bad.any():
+        return
+    steps = np.arange(1, run.steps + 1)
+    ax.fill_between(steps, 0, 1, where=bad, transform=ax.get_xaxis_transform(), color="0.85", step="mid",
+                    label="_not ok", zorder=0)
+
+
+def plot_run(run: Trajectory, path: str | Path, frame: str | None = None) -> list[PlottedLine]:
+    """Desired (dotted) and achieved (solid) motion of ``frame`` (default: the command frame).
+
+    Two panels, translation (mm) and rotation (rad), against the step; steps that were not
+    ``ok`` are shaded. Writes a PNG to ``path``; returns the plotted lines.
+    """
+    frame = frame or run.command_frame
+    desired, achieved = run.motion(frame)
+    steps = np.arange(1, run.steps + 1, dtype=float)
+    fig = _figure(9.0, 6.0)
+    ax_t, ax_r = fig.subplots(2, 1, sharex=True)
+    names = {ax_t: "translation", ax_r: "rotation"}
+    for ax, offset, unit in ((ax_t, 0, "mm"), (ax_r, 3, "rad")):
+        for i, (c, colour) in enumerate(zip(COMPONENTS, COLOURS, strict=True)):
+            comp = c if offset == 0 else f"r{c}"
+            ax.plot(steps, desired[:, offset + i], DESIRED, color=colour, label=f"desired {comp}")
+            ax.plot(steps, achieved[:, offset + i], REDUNDANT, color=colour, label=f"achieved {comp}")
+        _shade_stops(ax, run)
+        what = "translation" if offset == 0 else "rotation"
+        ax.set_ylabel(f"{frame} {what} from start ({unit})")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small", ncols=3)
+    ax_r.set_xlabel("step")
+    counts = ", ".join(f"{k} {v}" for k, v in run.status_counts.items())
+    fig.suptitle(f"{run.task.name} on {run.robot.name}: {run.mode}, {run.controller} ({counts})")
+    lines = _collect(fig, names)
+    _save(fig, path)
+    return lines
+
+
+def plot_fig3(
+    pairs: Sequence[tuple[str, Trajectory, Trajectory]],
+    path: str | Path,
+    frame: str = "gaze",
+) -> list[PlottedLine]:
+    """Fig. 3: per task a column of two panels (translation mm, rotation rad) of ``frame``.
+
+    ``pairs`` holds ``(task name, redundant run, deficient run)``. Desired motion is dotted
+    (from the redundant run; both runs share the start pose and command profile), the
+    task-deficient robot dashed, the task-redundant robot solid, as in the paper.
+    """
+    fig = _figure(4.0 * max(len(pairs), 1), 6.5)
+    axes = np.atleast_2d(fig.subplots(2, len(pairs), sharex="col", squeeze=False))
+    names: dict[Any, str] = {}
+    for col, (task, redundant, deficient) in enumerate(pairs):
+        desired, ach_r = redundant.motion(frame)
+        _, ach_d = deficient.motion(frame)
+        steps_r = np.arange(1, redundant.steps + 1, dtype=float)
+        steps_d = np.arange(1, deficient.steps + 1, dtype=float)
+        for row, (offset, unit) in enumerate(((0, "mm"), (3, "rad"))):
+            ax = axes[row, col]
+            what = "translation" if offset == 0 else "rotation"
+            names[ax] = f"{task} {what}"
+            for i, (c, colour) in enumerate(zip(COMPONENTS, COLOURS, strict=True)):
+                comp = c if offset == 0 else f"r{c}"
+                ax.plot(steps_r, desired[:, offset + i], DESIRED, color=colour, lw=2.0, label=f"desired {comp}")
+                ax.plot(steps_d, ach_d[:, offset + i], DEFICIENT, color=colour, label=f"{deficient.robot.name} {comp}")
+                ax.plot(steps_r, ach_r[:, offset + i], REDUNDANT, color=colour, lw=1.0,
+                        label=f"{redundant.robot.name} {comp}")
+            ax.grid(True, alpha=0.3)
+            ax.set_ylabel(f"{frame} {what} ({unit})")
+            if row == 0:
+                cmd = ", ".join(f"{v:g}" for v in redundant.profile[0])
+                ax.set_title(f"{task}\ncommand [{cmd}]/step", fontsize="medium")
+            else:
+                ax.set_xlabel("step")
+    _legend(fig, pairs)
+    lines = _collect(fig, names)
+    _save(fig, path)
+    return lines
+
+
+def _legend(fig: Any, pairs: Sequence[tuple[str, Trajectory, Trajectory]]) -> None:
+    from matplotlib.lines import Line2D
+
+    if not pairs:
+        return
+    _, redundant, deficient = pairs[0]
+    handles = [Line2D([], [], color=c, label=f"{n} / r{n}") for n, c in zip(COMPONENTS, COLOURS, strict=True)]
+    handles += [
+        Line2D([], [], color="k", ls=DESIRED, lw=2.0, label="desired"),
+        Line2D([], [], color="k", ls=DEFICIENT, label=f"task-deficient ({deficient.robot.name})"),
+        Line2D([], [], color="k", ls=REDUNDANT, lw=1.0, label=f"task-redundant ({redundant.robot.name})"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize="small")

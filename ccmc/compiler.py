@@ -15,6 +15,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
+from ccmc import compiler_section6 as section6
 from ccmc.errors import CompileError, SpecError, SpecIssue, did_you_mean
 from ccmc.kinematics.transforms import Array
 from ccmc.robot import Robot
@@ -31,8 +32,11 @@ from ccmc.spec.task import (
     NormSpec,
     ObjectiveSpec,
     PolygonSpec,
+    RcmSpec,
     Relative,
     TaskSpec,
+    UprightObjectiveSpec,
+    UprightSpec,
 )
 from ccmc.task import Task
 from ccmc.terms import (
@@ -81,6 +85,15 @@ class CompiledTask:
         from ccmc.errors import InputError, unknown_name
 
         raise InputError(unknown_name("objective", name, [t.name for t in self.objectives]))
+
+    def constraint(self, name: str) -> ConstraintTerm:
+        """The constraint term ``name`` (e.g. to move an rcm port: ``.set_port([x, y, z])``)."""
+        for con in self.constraints:
+            if con.name == name:
+                return con
+        from ccmc.errors import InputError, unknown_name
+
+        raise InputError(unknown_name("constraint", name, [c.name for c in self.constraints]))
 
     def elastic(self) -> ElasticProblem:
         """The elastic copy: every hard-constraint row gets a capped slack; minimize their sum.
@@ -167,7 +180,7 @@ class _Resolver:
             return ["mm" if p else "rad" for p in self.robot.prismatic]
         return ["mm", "mm", "mm", "rad", "rad", "rad"]
 
-    def dofs(self, dofs: Dofs, frame: str, path: PathKey) -> tuple[Array, list[str]] | None:
+    def dofs(self, dofs: Dofs, frame: str, path: PathKey) -> tuple[np.ndarray, list[str]] | None:
         names = self.dof_names(frame)
         if dofs is None:
             return np.arange(len(names)), list(names)
@@ -234,7 +247,10 @@ class _Resolver:
                 return None
             return "constant", np.asarray(target, dtype=float)
         if frame == "joints" and target != "zero":
-            self.error((*path, "target"), f"target '{target}' needs a Cartesian frame; joint-space targets are zero or a constant")
+            self.error(
+                (*path, "target"),
+                f"target '{target}' needs a Cartesian frame; joint-space targets are zero or a constant",
+            )
             return None
         if target == "carried" and frame == command:
             return "command", None
@@ -251,7 +267,9 @@ class _Resolver:
             if of is None:
                 kinds = {u for u in units}
                 if len(kinds) > 1:
-                    self.error(path, "relative bound over translation and rotation DOF: say of: translation, rotation or all")
+                    self.error(
+                        path, "relative bound over translation and rotation DOF: say of: translation, rotation or all"
+                    )
                     return None
                 of = "translation" if kinds == {"mm"} else "rotation"
             return relative_bound(bound.relative, of, k)
@@ -306,9 +324,10 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
     spec = task.spec
     res = _Resolver(robot, task)
     n = robot.n
-    if spec.command == "joints" or not res.frame(spec.command, ("command",)):
-        if spec.command == "joints":
-            res.error(("command",), "the command frame must be a Cartesian frame, not joints")
+    if spec.command == "joints":
+        res.error(("command",), "the command frame must be a Cartesian frame, not joints")
+    else:
+        res.frame(spec.command, ("command",))
     if not spec.objectives:
         res.error(("objectives",), "a task needs at least one objective, e.g. {frame: joints, weights: L}")
     frames: set[str] = {spec.command}
@@ -319,6 +338,12 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
 
     for i, ospec in enumerate(spec.objectives):
         path: PathKey = ("objectives", i)
+        if isinstance(ospec, UprightObjectiveSpec):  # Section VI (ccmc/compiler_section6.py)
+            make_objective = section6.upright_objective(res, ospec, path)
+            if make_objective is not None and _applies(ospec.when, robot):
+                frames.add(ospec.frame)
+                objectives.append(make_objective(_unique(ospec.name or "upright", names)))
+            continue
         if not res.frame(ospec.frame, (*path, "frame")):
             continue
         size = len(res.dof_names(ospec.frame))
@@ -334,13 +359,22 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
 
     for i, cspec in enumerate(spec.constraints):
         path = ("constraints", i)
+        if isinstance(cspec, UprightSpec | RcmSpec):  # Section VI (ccmc/compiler_section6.py)
+            make_constraint = section6.constraint(res, cspec, path)
+            if make_constraint is not None and _applies(cspec.when, robot):
+                frames.add(cspec.frame)
+                constraints.append(make_constraint(_unique(cspec.name or f"{cspec.kind} {cspec.frame}", names)))
+            continue
         if isinstance(cspec, JointLimitsSpec):
             if cspec.joints == "all":
                 index = np.arange(n)
             else:
                 bad = [j for j in cspec.joints if j not in robot.joint_names]
                 if bad:
-                    res.error((*path, "joints"), f"unknown joint '{bad[0]}'{did_you_mean(bad[0], robot.joint_names)}; joints: {', '.join(robot.joint_names)}")
+                    hint = did_you_mean(bad[0], robot.joint_names)
+                    res.error(
+                        (*path, "joints"), f"unknown joint '{bad[0]}'{hint}; joints: {', '.join(robot.joint_names)}"
+                    )
                     continue
                 index = np.array([robot.joint_names.index(j) for j in cspec.joints], dtype=np.intp)
             if _applies(cspec.when, robot):
@@ -369,8 +403,11 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
                 lo: BoundFn | None = _negated(hi)
                 up: BoundFn | None = hi
             else:
-                lo = res.bound(cspec.lower, cspec.frame, dof_index, (*path, "lower")) if cspec.lower is not None else None
-                up = res.bound(cspec.upper, cspec.frame, dof_index, (*path, "upper")) if cspec.upper is not None else None
+                lo = up = None
+                if cspec.lower is not None:
+                    lo = res.bound(cspec.lower, cspec.frame, dof_index, (*path, "lower"))
+                if cspec.upper is not None:
+                    up = res.bound(cspec.upper, cspec.frame, dof_index, (*path, "upper"))
                 if (cspec.lower is not None and lo is None) or (cspec.upper is not None and up is None):
                     continue
             if _applies(cspec.when, robot):
@@ -381,7 +418,10 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
                 res.error((*path, "dofs"), f"a {cspec.kind} bound covers DOF of one kind (all mm or all rad)")
                 continue
             if isinstance(cspec, PolygonSpec) and len(dof_index) != 2:
-                res.error((*path, "dofs"), f"a polygon (eq. 4) approximates a 2-D norm: give exactly 2 DOF, got {len(dof_index)}")
+                res.error(
+                    (*path, "dofs"),
+                    f"a polygon (eq. 4) approximates a 2-D norm: give exactly 2 DOF, got {len(dof_index)}",
+                )
                 continue
             if bfn is None or not _applies(cspec.when, robot):
                 continue
@@ -404,6 +444,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
             frames.add(cspec.frame)
             constraints.append(term)
 
+    section6.check_passive(res, constraints)
     res.raise_if_any()
     if robot.lock:
         index = np.array([robot.joint_names.index(j) for j in robot.lock], dtype=np.intp)
@@ -423,7 +464,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
             _check_dpp(c, con.name)
         cons += built
     problem = cp.Problem(cp.Minimize(cp.sum(cp.hstack(costs))), cons)
-    if not problem.is_dcp(dpp=True):
+    if not problem.is_dcp(dpp=True):  # type: ignore[call-arg]
         raise CompileError("the compiled problem is not DPP; report this as a ccmc bug")
     cartesian = tuple(f for f in sorted(frames) if f != "joints")
     return CompiledTask(

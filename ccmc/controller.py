@@ -61,8 +61,9 @@ class Controller:
         self._free = np.flatnonzero(~robot.locked)
         dofs: dict[str, set[int]] = {}
         for con in self.compiled.constraints:
-            if con.frame != "joints" and getattr(con, "rows", None) is not None:
-                dofs.setdefault(con.frame, set()).update(int(d) for d in con.rows.dofs)
+            rows = getattr(con, "rows", None)
+            if con.frame != "joints" and rows is not None:
+                dofs.setdefault(con.frame, set()).update(int(d) for d in rows.dofs)
         # rank is checked where it can be full: constrained rows no more than free joints
         self._constrained_dofs = {
             f: np.array(sorted(d)) for f, d in dofs.items() if len(d) <= len(self._free)
@@ -79,9 +80,7 @@ class Controller:
         term = self.compiled.objective(objective)
         k = len(term.weights)
         raw: list[Any]
-        if isinstance(weights, str) and weights not in IMPORTANCE:
-            raw = list(weights)
-        elif isinstance(weights, list | tuple | np.ndarray):
+        if (isinstance(weights, str) and weights not in IMPORTANCE) or isinstance(weights, list | tuple | np.ndarray):
             raw = list(weights)
         else:
             raw = [weights] * k
@@ -153,7 +152,8 @@ class Controller:
         solve_time = time.perf_counter() - ts
         if self.deadline is not None and time.perf_counter() - t0 > self.deadline:
             late = (time.perf_counter() - t0) * 1e3
-            return self._hold("deadline", f"step took {late:.3f} ms, budget {self.deadline * 1e3:.3f} ms; hold position", t0, solve_time=solve_time)
+            text = f"step took {late:.3f} ms, budget {self.deadline * 1e3:.3f} ms; hold position"
+            return self._hold("deadline", text, t0, solve_time=solve_time)
         if outcome.status == "infeasible":
             blocking = self.diagnose() if self.diagnose_infeasible else []
             msg = "no motion meets every hard constraint"
@@ -163,10 +163,12 @@ class Controller:
         if outcome.status != "optimal" or outcome.dq is None:
             if self.raise_errors:
                 raise SolverError(outcome.detail)
-            return self._hold("solver-error", outcome.detail or "the solver returned no solution", t0, solve_time=solve_time)
+            text = outcome.detail or "the solver returned no solution"
+            return self._hold("solver-error", text, t0, solve_time=solve_time)
         dq = outcome.dq
         if dq.shape != (self.robot.n,) or not np.all(np.isfinite(dq)):
-            return self._hold("solver-error", "the solver returned a non-finite or wrongly shaped dq", t0, solve_time=solve_time)
+            text = "the solver returned a non-finite or wrongly shaped dq"
+            return self._hold("solver-error", text, t0, solve_time=solve_time)
         for jl in self.compiled.joint_limits:
             dq = jl.clip(dq)
         violations = [v for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]
@@ -261,11 +263,11 @@ class Controller:
             conflict += found
             hard += [(k, i) for _, k, i in found]
         out = []
-        for amount, k, i in conflict[:max_rows]:
+        for _, k, i in conflict[:max_rows]:
             con, slack, _, names = elastic.rows[k]
             elastic.caps((k, i))
             if solve():
-                alone = float(np.atleast_1d(slack.value)[i])
+                alone = float(np.atleast_1d(np.asarray(slack.value, dtype=float))[i])
                 dq = np.asarray(elastic.dq.value, dtype=float)
                 out.append(f"{names[i]}: {con.describe_slack(i, alone, dq)}")
             else:

@@ -15,7 +15,8 @@ Status = Literal[
 
 STATUSES: dict[str, str] = {
     "ok": "the commanded motion within all hard constraints; dq is executed",
-    "outside-limits": "the start was outside joint limits; dq moves no joint further out and meets every other constraint",
+    "outside-limits": "the start was outside joint limits; dq moves no joint further out and meets every "
+    "other constraint",
     "infeasible": "the hard constraints cannot all be met; dq is zero and `blocking` names the conflicting rows",
     "invalid-input": "q or the command has the wrong shape or is not finite; dq is zero",
     "solver-error": "the solver failed or returned no finite solution; dq is zero",

@@ -61,7 +61,7 @@ class ConstraintTerm(Term):
         """The term's constraints, built once."""
 
     @abstractmethod
-    def build_elastic(self, dq: cp.Variable) -> tuple[list[cp.Constraint], cp.Expression, list[str]]:
+    def build_elastic(self, dq: cp.Variable) -> tuple[list[cp.Constraint], cp.Variable, list[str]]:
         """Constraints with a non-negative slack per row; returns (constraints, slack, row names)."""
 
     @abstractmethod
@@ -102,7 +102,9 @@ class RowsConstraint(ConstraintTerm):
         self.m = m
         self.G_value = np.zeros((m, n)) if constant_G is None else constant_G
         self.h_value = np.zeros(m)
-        self._G: cp.Parameter | Array = cp.Parameter((m, n), name=f"{_safe(name)}_G") if constant_G is None else constant_G
+        self._G: cp.Parameter | Array = (
+            cp.Parameter((m, n), name=f"{_safe(name)}_G") if constant_G is None else constant_G
+        )
         self._h = cp.Parameter(m, name=f"{_safe(name)}_h")
 
     def set_rows(self, G: Array | None, h: Array) -> None:
@@ -116,7 +118,7 @@ class RowsConstraint(ConstraintTerm):
     def build(self, dq: cp.Variable) -> list[cp.Constraint]:
         return [self._G @ dq <= self._h]
 
-    def build_elastic(self, dq: cp.Variable) -> tuple[list[cp.Constraint], cp.Expression, list[str]]:
+    def build_elastic(self, dq: cp.Variable) -> tuple[list[cp.Constraint], cp.Variable, list[str]]:
         s = cp.Variable(self.m, nonneg=True, name=f"{_safe(self.name)}_slack")
         return [self._G @ dq <= self._h + s], s, list(self.row_names)
 

@@ -19,7 +19,7 @@ class FrameRows:
     """
 
     frame: str
-    dofs: Array  # integer indices
+    dofs: np.ndarray  # integer indices
     target_kind: str  # "command" | "carried" | "zero" | "constant"
     constant: Array | None = None  # full-length target for "constant"
     size: int = 6  # DOF of the frame: 6, or n for joint space

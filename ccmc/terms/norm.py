@@ -31,7 +31,7 @@ class NormConstraint(ConstraintTerm):
     def build(self, dq: cp.Variable) -> list[cp.Constraint]:
         return [cp.norm(self._J @ dq - self._t, 2) <= self._eps]
 
-    def build_elastic(self, dq: cp.Variable) -> tuple[list[cp.Constraint], cp.Expression, list[str]]:
+    def build_elastic(self, dq: cp.Variable) -> tuple[list[cp.Constraint], cp.Variable, list[str]]:
         s = cp.Variable(1, nonneg=True, name=f"{_safe(self.name)}_slack")
         return [cp.norm(self._J @ dq - self._t, 2) <= self._eps + s[0]], s, [self.name]
 

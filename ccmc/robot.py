@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -10,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ccmc.errors import InputError, SpecError, SpecIssue, did_you_mean, unknown_name
-from ccmc.kinematics.chain import Chain, FrameMount, JointElement
+from ccmc.kinematics.chain import Chain, FrameKinematics, FrameMount, JointElement
 from ccmc.kinematics.transforms import AXES, Array, elementary
 from ccmc.spec.loader import Source, load_source, validate
 from ccmc.spec.quantity import looks_like_quantity, parse_quantity
@@ -57,6 +59,7 @@ class Robot:
         self.frames: tuple[str, ...] = chain.frame_names
         self.n_free = int(np.sum(~self.locked & ~self.passive))
         self.redundant = bool(self.n_free >= 6) if redundant is None else bool(redundant)
+        self._q_shape = (self.n,)
         for arr in (self.lower, self.upper, self.prismatic, self.passive, self.home):
             arr.setflags(write=False)
 
@@ -65,55 +68,59 @@ class Robot:
 
     # -- input checks -------------------------------------------------------------------
     def check_q(self, q: Any) -> Array:
-        """``q`` as a float array of length n; :class:`InputError` otherwise."""
+        """``q`` as a float array of length n (mm, rad); :class:`InputError` otherwise."""
         try:
             arr = np.asarray(q, dtype=float)
         except (TypeError, ValueError):
             raise InputError(f"q must be {self.n} numbers ({', '.join(self.joint_names)}), got {q!r}") from None
-        if arr.shape != (self.n,):
+        if arr.shape != self._q_shape:
             raise InputError(
                 f"q must have {self.n} entries ({', '.join(self.joint_names)}), got shape {arr.shape}"
             )
-        if not np.all(np.isfinite(arr)):
+        # hot path: a float sum in Python (no numpy warnings) is finite when every entry is;
+        # when it is not (or it overflowed), look closer
+        if not math.isfinite(sum(arr.tolist())) and not np.isfinite(arr).all():
             bad = [self.joint_names[i] for i in np.flatnonzero(~np.isfinite(arr))]
-            raise InputError(f"q must be finite; not finite: {', '.join(bad)}")
+            raise InputError(f"q must be finite numbers; not finite: {', '.join(bad)}")
         return arr
 
     def check_frame(self, frame: str) -> str:
+        """``frame`` if the robot has it; :class:`InputError` listing the frames otherwise."""
         if frame not in self.chain.mounts:
             raise InputError(unknown_name("frame", frame, self.frames))
         return frame
 
     def joint_index(self, name: str) -> int:
+        """Index of joint ``name`` in q; :class:`InputError` listing the joints otherwise."""
         if name not in self.joint_names:
             raise InputError(unknown_name("joint", name, self.joint_names))
         return self.joint_names.index(name)
 
     # -- kinematics ---------------------------------------------------------------------
     def fk(self, q: Any, frame: str) -> Array:
-        """4x4 pose of ``frame`` in base coordinates (mm) at joint vector ``q``."""
+        """4x4 pose of ``frame`` in base coordinates (mm) at joint vector ``q`` (mm, rad)."""
         self.check_frame(frame)
-        prefix = self.chain.segment_transforms(self.check_q(q))
-        return self.chain.frame_pose(prefix, frame)
+        self.chain.update(self.check_q(q))
+        return self.chain.frame_pose(frame)
 
     def jacobian(self, q: Any, frame: str) -> Array:
         """Body Jacobian (6, n) of ``frame``: rows [v (mm); w (rad)] in the frame's own axes."""
-        self.check_frame(frame)
-        prefix = self.chain.segment_transforms(self.check_q(q))
-        pose = self.chain.frame_pose(prefix, frame)
-        return self.chain.frame_jacobian(prefix, pose, frame)
+        return self.fk_jacobian(q, frame).jacobian
 
-    def kinematics(self, q: Any, frames: Sequence[str] | None = None) -> dict[str, tuple[Array, Array]]:
-        """Poses and body Jacobians of several frames from one FK pass: ``{frame: (T, J)}``."""
+    def fk_jacobian(self, q: Any, frame: str) -> FrameKinematics:
+        """Pose (4, 4) and body Jacobian (6, n) of ``frame`` from one FK pass: ``T, J = ...``."""
+        if frame not in self.chain.mounts:
+            self.check_frame(frame)
+        return self.chain.pose_jacobian(self.check_q(q), frame)
+
+    def kinematics(self, q: Any, frames: Sequence[str] | None = None) -> dict[str, FrameKinematics]:
+        """Poses and body Jacobians of several frames (default: all) from one FK pass."""
         names = self.frames if frames is None else [self.check_frame(f) for f in frames]
-        prefix = self.chain.segment_transforms(self.check_q(q))
-        out = {}
-        for f in names:
-            pose = self.chain.frame_pose(prefix, f)
-            out[f] = (pose, self.chain.frame_jacobian(prefix, pose, f))
-        return out
+        self.chain.update(self.check_q(q))
+        return {f: FrameKinematics(self.chain.frame_pose(f), self.chain.frame_jacobian(f)) for f in names}
 
     def within_limits(self, q: Any) -> bool:
+        """True when every joint of ``q`` is inside [lower, upper] (limits included)."""
         arr = self.check_q(q)
         return bool(np.all(arr >= self.lower) and np.all(arr <= self.upper))
 
@@ -130,29 +137,45 @@ def load_robot(path: str | Path) -> Robot:
 
 
 def _load_with_extends(path: Path, seen: tuple[Path, ...]) -> Source:
+    """Load ``path`` and, recursively, the files it extends; ``seen``: the files extending it."""
     source = load_source(path)
     base = source.data.get("extend")
     if base is None:
         return source
-    if not isinstance(base, str):
+    if not isinstance(base, str) or not base.strip():
         raise SpecError([source.issue(("extend",), f"extend must be a file name, got {base!r}")])
-    base_path = (path.parent / base).resolve()
-    if base_path in seen or base_path == path.resolve():
-        raise SpecError([source.issue(("extend",), f"'{base}' extends itself (a cycle of extend)")])
-    if not base_path.exists():
-        raise SpecError([source.issue(("extend",), f"file '{base}' not found (relative to {path.parent})")])
-    parent = _load_with_extends(base_path, (*seen, path.resolve()))
+    # shown as the user would write it (relative to the extending file), compared resolved
+    base_path = Path(os.path.normpath(path.parent / base))
+    try:
+        here = (*seen, path.resolve())
+        resolved = base_path.resolve()
+        found = base_path.is_file()
+    except (OSError, ValueError) as exc:  # too long, NUL or unencodable characters, ...
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise SpecError([source.issue(("extend",), f"cannot use {base!r} as a file name: {reason}")]) from None
+    if resolved in here:
+        names = [p.name for p in here[here.index(resolved) :]]
+        cycle = " -> ".join([*names, base_path.name])
+        raise SpecError([source.issue(("extend",), f"the files extend each other in a cycle: {cycle}")])
+    if not found:
+        raise SpecError([source.issue(("extend",), f"file '{base}' not found (looked for {base_path})")])
+    parent = _load_with_extends(base_path, here)
     return _merge(parent, source)
 
 
 def _merge(parent: Source, child: Source) -> Source:
+    """The child's data over the parent's: mappings in ``_MERGED_KEYS`` merge per entry."""
     data = {k: v for k, v in parent.data.items() if k not in ("extend", "name", "description")}
+    replaced: list[tuple[str | int, ...]] = []
     for key, value in child.data.items():
         if key in _MERGED_KEYS and isinstance(value, dict) and isinstance(data.get(key), dict):
             data[key] = {**data[key], **value}
+            replaced.extend((key, sub) for sub in value)
         else:
             data[key] = value
-    return Source(child.file, data, child.positions, parent=parent)
+            replaced.append((key,))
+    # values the child replaced must not be located in the parent's file
+    return Source(child.file, data, child.positions, parent=parent.without(replaced))
 
 
 class _Issues:
@@ -208,6 +231,7 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
     home = np.zeros(len(joint_names))
     prismatic = [False] * len(joint_names)
     used = [False] * len(joint_names)
+    referenced: set[str] = set()
     elements: list[JointElement] = []
     joint_segment: dict[str, int] = {}
     before = np.eye(4)
@@ -219,7 +243,10 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
             return None
         ((kind, raw),) = entry.items()
         if kind not in AXES:
-            issues.add((*path, kind), f"unknown transform '{kind}'{did_you_mean(kind, AXES)}; transforms: {', '.join(AXES)}")
+            hint = did_you_mean(kind, AXES)
+            issues.add((*path, kind), f"unknown transform '{kind}'{hint}; transforms: {', '.join(AXES)}")
+            if isinstance(raw, str) and raw.strip() in spec.joints:
+                referenced.add(raw.strip())  # its place is wrong, not missing: say it once
             return None
         return kind, raw
 
@@ -236,6 +263,8 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
 
     if not spec.chain:
         issues.add(("chain",), "the chain is empty; list elementary transforms such as {tx: d1}")
+    elif not spec.joints:
+        issues.add(("joints",), "the robot has no joints; declare e.g. {d1: {lower: -100, upper: 100}}")
     for i, entry in enumerate(spec.chain):
         path: tuple[str | int, ...] = ("chain", i)
         parsed = parse_element(entry, path)
@@ -262,19 +291,22 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
         if not _NAME.match(jname):
             issues.add(jpath, f"'{jname}' is not a valid joint name (letters, digits, _ and -)")
         if not used[j]:
-            issues.add(jpath, f"joint '{jname}' is not used in the chain; add e.g. {{rz: {jname}}} or remove it")
+            if jname not in referenced:
+                issues.add(jpath, f"joint '{jname}' is not used in the chain; add e.g. {{rz: {jname}}} or remove it")
+            continue  # its type (mm or rad) is unknown, so its limits cannot be read
         kind = "length" if prismatic[j] else "angle"
         lo = value_of(jspec.lower, kind, (*jpath, "lower"))
         hi = value_of(jspec.upper, kind, (*jpath, "upper"))
         h = value_of(jspec.home, kind, (*jpath, "home"))
-        if lo is not None and hi is not None:
-            if lo > hi:
-                issues.add((*jpath, "lower"), f"lower ({_fmt(lo)}) is above upper ({_fmt(hi)})")
-            lower[j], upper[j] = lo, hi
         if h is not None:
             home[j] = h
-            if lo is not None and hi is not None and not lo <= h <= hi:
-                issues.add((*jpath, "home"), f"home ({_fmt(h)}) is outside [{_fmt(lo)}, {_fmt(hi)}]")
+        if lo is None or hi is None:
+            continue
+        lower[j], upper[j] = lo, hi
+        if lo > hi:
+            issues.add((*jpath, "lower"), f"lower ({_fmt(lo)}) is above upper ({_fmt(hi)})")
+        elif h is not None and not lo <= h <= hi:  # (with lower > upper, say that only)
+            issues.add((*jpath, "home"), f"home ({_fmt(h)}) is outside [{_fmt(lo)}, {_fmt(hi)}]")
 
     mounts: dict[str, FrameMount] = {}
     for fname, fspec in spec.frames.items():
@@ -291,8 +323,11 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
         elif fspec.after in joint_segment:
             mounts[fname] = FrameMount(joint_segment[fspec.after], offset)
         elif fspec.after not in spec.joints:
-            choices = ["base", "end", *joint_names]
-            issues.add((*fpath, "after"), f"'{fspec.after}' is not a position in the chain{did_you_mean(fspec.after, choices)}; use base, end or a joint name")
+            hint = did_you_mean(fspec.after, ["base", "end", *joint_names])
+            issues.add(
+                (*fpath, "after"),
+                f"'{fspec.after}' is not a position in the chain{hint}; use base, end or a joint name",
+            )
     if not spec.frames:
         issues.add(("frames",), "no frames; name at least one, e.g. {tool: {after: end}}")
 

@@ -1,6 +1,6 @@
 """Kinematics: elementary transforms, chains, FK, body Jacobians and eq. (14)-(15)."""
 
-from ccmc.kinematics.chain import Chain, FrameMount, JointElement
+from ccmc.kinematics.chain import Chain, FrameKinematics, FrameMount, JointElement
 from ccmc.kinematics.transforms import (
     elementary,
     frame_map,
@@ -12,6 +12,7 @@ from ccmc.kinematics.transforms import (
 
 __all__ = [
     "Chain",
+    "FrameKinematics",
     "FrameMount",
     "JointElement",
     "elementary",

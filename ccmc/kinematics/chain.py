@@ -1,23 +1,48 @@
 """A serial chain of elementary transforms: forward kinematics and body Jacobians.
 
-The chain is stored as one segment per joint, ``G_i(q_i) = C_i @ E(axis_i, q_i)`` where
-``C_i`` is the product of the constant transforms before the joint. Each ``G_i`` is affine
-in (cos q_i, sin q_i) for revolute and in q_i for prismatic joints, so all of them are
-built in one vectorized expression; the prefix products are one 4x4 matmul per joint.
+The chain is cut into *groups*: a constant transform ``C`` followed by a run of prismatic
+joints (with only pure translations between them) and at most one revolute joint, whose
+axis the run's joints share. The transform of a group is then affine in
+``c = [1, cos q, sin q, q]``, so all of them come from one matrix-vector product
+``B @ c``; the prefix products base -> end of group are one 4x4 product per group.
+For the PLRCM the 8 joints make 5 groups: ``[d1 d2 d3] [theta4] [theta5] [d6 theta7] [theta8]``.
+
+A body Jacobian column of a revolute joint with axis ``a`` through ``p`` (base
+coordinates) is ``[p' x a'; a']`` with ``a' = R_f^T a`` and ``p' = R_f^T (p - p_f)``; of a
+prismatic joint ``[a'; 0]``. All columns come from one gather, one 3x3 product and
+``J = X1 * X2 - X3 * X4`` on gathered entries (the cross products, and ``a * 1 - 0 * 0``
+for the plain entries), so a call costs a fixed number of numpy calls and no Python
+loop over matrix entries.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ccmc.kinematics.transforms import Array, elementary_basis
+
+Index = NDArray[np.intp]
+
+_EYE3 = np.eye(3)
+_EYE4 = np.eye(4)
+
+
+class FrameKinematics(NamedTuple):
+    """Pose and body Jacobian of one frame at one joint vector (a tuple: ``T, J = ...``)."""
+
+    pose: Array
+    """(4, 4) homogeneous transform, base coordinates, mm."""
+    jacobian: Array
+    """(6, n) body Jacobian: rows [v (mm); w (rad)] in the frame's own axes, columns per joint."""
 
 
 @dataclass(frozen=True)
 class FrameMount:
-    """Where a named frame sits: after segment ``segment`` (-1: the base) times ``offset``."""
+    """Where a named frame sits: after joint element ``segment`` (-1: the base) times ``offset``."""
 
     segment: int
     offset: Array
@@ -25,121 +50,208 @@ class FrameMount:
 
 @dataclass(frozen=True)
 class JointElement:
-    """One joint in chain order: the constant transform before it and its axis."""
+    """One joint in chain order: the constant transform before it, its axis, its index in q."""
 
     before: Array
     kind: str
     joint: int
 
 
+@dataclass(frozen=True)
+class _Frame:
+    """Per-frame constants: where its pose is (a view into the buffer) and gather indices."""
+
+    source: Array | None
+    """Prefix transform the frame is mounted on (a buffer view); None for a base frame."""
+    offset: Array | None
+    """Fixed offset, or None when it is the identity."""
+    pose: Array
+    """The frame pose after :meth:`Chain.update`: a buffer view (or a constant for base frames)."""
+    rows: Array
+    """The pose's first three rows [R | p] (contiguous)."""
+    x_index: Index
+    """Flat buffer indices of X: joint axes, joint origins, the frame origin (repeated)."""
+    z_index: Index
+    """Indices into Y of the four factors of every Jacobian entry."""
+
+
+def _groups(elements: list[JointElement], ends: set[int]) -> list[list[int]]:
+    """Cut the chain into groups whose transform is affine in [1, cos q, sin q, q]."""
+    groups: list[list[int]] = []
+    closed = True
+    for i, e in enumerate(elements):
+        join = not closed and i - 1 not in ends and np.array_equal(e.before[:3, :3], _EYE3)
+        if join and e.kind[0] == "r":
+            # the run's prismatic axes must be the rotation axis: then they are a column of
+            # the group's end rotation, which is where the Jacobian reads them
+            join = all(elements[k].kind[1] == e.kind[1] for k in groups[-1])
+        if join:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+        closed = e.kind[0] == "r"
+    return groups
+
+
 class Chain:
     """Forward kinematics and body Jacobians of a serial chain (mm, rad).
 
-    ``elements`` are in chain order; ``joint`` is the index of each element's joint in q.
-    ``mounts`` gives each named frame's place in the chain. The per-call work is a fixed
-    number of numpy calls plus one 4x4 product per joint; no Python loop over matrix entries.
+    ``elements`` are in chain order; ``joint`` is the index of each element's joint in q
+    (every joint appears exactly once). ``mounts`` gives each named frame's place.
+    A Chain keeps persistent buffers: it is not re-entrant (one call at a time per
+    instance), and :meth:`update` overwrites what the previous call computed.
     """
 
     def __init__(self, elements: list[JointElement], mounts: dict[str, FrameMount], n_joints: int) -> None:
-        self.n = n_joints
-        self.n_segments = m = len(elements)
-        self.mounts = mounts
-        self.frame_names = tuple(mounts)
-        joint = np.array([e.joint for e in elements], dtype=np.intp)
-        self._joint: np.ndarray | None = None if np.array_equal(joint, np.arange(n_joints)) else joint
-        self._joint_cols = joint
-        revolute = np.array([e.kind[0] == "r" for e in elements], dtype=float)
-        axis_col = np.array(["xyz".index(e.kind[1]) for e in elements], dtype=np.intp)
-        if m == 0:
+        if not elements:
             raise ValueError("a chain needs at least one joint")
-        self._phase = np.array([0.0, -np.pi / 2])  # cos(x - pi/2) = sin(x)
-        # G_i = C_i E_i(q_i) = B_i @ [1, cos q_i, sin q_i, q_i]: the revolute basis uses the
-        # trig columns, the prismatic basis the last one; the unused columns are zero.
-        B = np.zeros((m, 16, 4))
-        for i, e in enumerate(elements):
-            a0, a1, a2 = (e.before @ basis for basis in elementary_basis(e.kind))
-            B[i, :, 0] = a0.ravel()
-            if revolute[i]:
-                B[i, :, 1], B[i, :, 2] = a1.ravel(), a2.ravel()
+        joints = sorted(e.joint for e in elements)
+        if joints != list(range(n_joints)):
+            raise ValueError(f"every joint 0..{n_joints - 1} must appear exactly once in the chain")
+        n = self.n = n_joints
+        self.mounts = dict(mounts)
+        self.frame_names = tuple(mounts)
+        ends = {m.segment for m in mounts.values() if m.segment >= 0}
+        groups = _groups(elements, ends)
+        g = self.n_groups = len(groups)
+        group_of = {i: k for k, members in enumerate(groups) for i in members}
+
+        # c = [1, cos q (n), sin q (n), q (n)]; group k's flattened transform is B_k @ c
+        c = self._c = np.zeros(1 + 3 * n)
+        c[0] = 1.0
+        self._cos, self._sin, self._lin = c[1 : 1 + n], c[1 + n : 1 + 2 * n], c[1 + 2 * n :]
+        B = np.zeros((g, 16, 1 + 3 * n))
+        for k, members in enumerate(groups):
+            first = elements[members[0]]
+            shift = np.eye(4)
+            for i in members[1:]:
+                shift[:3, 3] += elements[i].before[:3, 3]  # pure translations: they commute
+            M0 = first.before @ shift
+            last = elements[members[-1]]
+            if last.kind[0] == "r":
+                A0, A1, A2 = elementary_basis(last.kind)
+                B[k, :, 0] = (M0 @ A0).ravel()
+                B[k, :, 1 + last.joint] = (M0 @ A1).ravel()
+                B[k, :, 1 + n + last.joint] = (M0 @ A2).ravel()
             else:
-                B[i, :, 3] = a1.ravel()
-        self._B = B
-        # persistent buffers (a Chain is not re-entrant: one call at a time per instance)
-        self._coef = np.ones((m, 4, 1))
-        self._trig = self._coef[:, 1:3, 0]
-        self._lin = self._coef[:, 3, 0]
-        self._prefix = np.empty((m, 4, 4))
-        self._G = np.empty((m, 4, 4))
-        views_p, views_g = list(self._prefix), list(self._G)
-        self._pairs = list(zip(views_p[:-1], views_g[1:], views_p[1:], strict=True))
-        # flat indices into the (m, 4, 4) prefix stack: each segment's joint axis and its
-        # homogeneous origin (base coordinates), each taken in one call
-        seg = np.arange(m)[:, None]
-        self._axis_idx = seg * 16 + np.arange(3)[None, :] * 4 + axis_col[:, None]
-        self._origin_idx = seg * 16 + np.arange(4)[None, :] * 4 + 3
-        self._frame_segment = {name: mount.segment for name, mount in mounts.items()}
-        self._frame_offset = {name: mount.offset for name, mount in mounts.items()}
-        self._frame_identity = {name: bool(np.array_equal(mount.offset, np.eye(4))) for name, mount in mounts.items()}
-        # Per frame, one (12, 6) matrix per segment maps vec(a (x) [d, 1]) to the segment's
-        # spatial Jacobian column [v; w]: v = a x d (revolute) or a (prismatic), w = a or 0,
-        # zero for joints after the frame's mount. a: axis, d: joint origin -> frame origin.
-        self._mix: dict[str, np.ndarray] = {}
+                B[k, :, 0] = M0.ravel()
+            for i in members:
+                e = elements[i]
+                if e.kind[0] == "t":
+                    # d * first.before @ D with D[axis, 3] = 1: the before's axis column, as
+                    # a translation (D @ rotation basis = D, so no products with cos, sin)
+                    B[k, np.arange(3) * 4 + 3, 1 + 2 * n + e.joint] = first.before[:3, "xyz".index(e.kind[1])]
+        # buffer blocks: [G_{g-1} .. G_1, P_0 = G_0, P_1 .. P_{g-1}, pose slot], so that the
+        # group transforms are one contiguous product output and P_0 needs no copy
+        buf = self._buf = np.zeros((2 * g, 4, 4))
+        self._flat = buf.reshape(-1)
+        self._B = B[::-1].reshape(g * 16, -1).copy()
+        self._G_out = buf[:g].reshape(-1)
+        P = buf[g - 1 : 2 * g - 1]
+        self._pairs = [(P[k - 1], buf[g - 1 - k], P[k]) for k in range(1, g)]
+        slot = buf[2 * g - 1]
+
+        def flat_start(k: int) -> int:
+            return (g - 1 + k) * 16  # offset of P_k in the flat buffer
+
+        # X rows (gathered from the buffer): each joint's axis (n) and origin (n), and the
+        # frame origin repeated (n) so that the origins relative to it take one subtraction
+        base_x = np.zeros((3 * n, 3), dtype=np.intp)
+        movable_group = np.empty(n, dtype=np.intp)
+        revolute = np.zeros(n, dtype=bool)
+        for i, e in enumerate(elements):
+            k = group_of[i]
+            col = "xyz".index(e.kind[1])
+            start = flat_start(k)
+            base_x[e.joint] = start + np.arange(3) * 4 + col
+            base_x[n + e.joint] = start + np.arange(3) * 4 + 3
+            movable_group[e.joint] = k
+            revolute[e.joint] = e.kind[0] == "r"
+        self._X = np.empty((3 * n, 3))
+        self._X_axes_origins, self._X_origins, self._X_frame = self._X[: 2 * n], self._X[n : 2 * n], self._X[2 * n :]
+        # Y = X[:2n] @ pose[:3]: rows [R^T a, a . p_f] and [R^T (p - p_f), ...] (the 4th column
+        # is not used; pose[:3] is contiguous, pose[:3, :3] is not and costs a copy), then a 0, a 1
+        self._Y = np.zeros(8 * n + 2)
+        zero, one = 8 * n, 8 * n + 1
+        self._Y[one] = 1.0
+        self._Y_rows = self._Y[: 8 * n].reshape(2 * n, 4)
+        self._Z = np.empty((2, 2, 6, n))
+        self._W = np.empty((2, 6, n))
+        self._Z0, self._Z1, self._W0, self._W1 = self._Z[0], self._Z[1], self._W[0], self._W[1]
+
+        self._frames: dict[str, _Frame] = {}
         for name, mount in mounts.items():
-            K = np.zeros((m, 12, 6))
-            for i in range(m):
-                if i > mount.segment:
-                    continue
-                for r in range(3):
-                    if revolute[i]:
-                        K[i, r * 4 + 3, 3 + r] = 1.0  # w = a
-                        for c in range(3):  # v_k = sum eps_{k r c} a_r d_c
-                            k = 3 - r - c
-                            if r != c:
-                                K[i, r * 4 + c, k] = 1.0 if (r, c, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
-                    else:
-                        K[i, r * 4 + 3, r] = 1.0  # v = a
-            self._mix[name] = K
-        self._e4 = np.array([0.0, 0.0, 0.0, 1.0])
-        self._eye = np.eye(4)
+            identity = bool(np.array_equal(mount.offset, _EYE4))
+            offset = None if identity else np.array(mount.offset, dtype=float)
+            if mount.segment < 0:
+                pose = np.array(mount.offset, dtype=float)
+                pose.setflags(write=False)
+                self._frames[name] = _Frame(None, None, pose, pose[:3], base_x, np.full((2, 2, 6, n), zero))
+                continue
+            k = group_of[mount.segment]
+            pose = P[k] if identity else slot
+            x_index = base_x.copy()
+            x_index[2 * n :] = (flat_start(k) if identity else (2 * g - 1) * 16) + np.arange(3) * 4 + 3
+            # J = Z[0, 0] * Z[1, 0] - Z[0, 1] * Z[1, 1]: Z holds entries of Y gathered by z_index
+            z = np.full((2, 2, 6, n), zero, dtype=np.intp)
+            for j in range(n):
+                if movable_group[j] > k:
+                    continue  # a joint after the frame does not move it
+                a = 4 * j + np.arange(3)
+                if revolute[j]:
+                    p = 4 * (n + j) + np.arange(3)
+                    for r in range(3):
+                        r1, r2 = (r + 1) % 3, (r + 2) % 3
+                        z[:, 0, r, j] = p[r1], a[r2]  # v = p' x a'
+                        z[:, 1, r, j] = p[r2], a[r1]
+                        z[:, 0, 3 + r, j] = a[r], one  # w = a'
+                else:
+                    z[:, 0, :3, j] = a, np.full(3, one)  # v = a', w = 0
+            self._frames[name] = _Frame(P[k], offset, pose, pose[:3], x_index, z)
 
-    def segment_transforms(self, q: Array) -> Array:
-        """(m, 4, 4) prefix transforms: base -> just after each joint segment, at joint vector q.
+    def update(self, q: Array) -> None:
+        """Forward kinematics at joint vector ``q`` (checked, length n) into the buffers."""
+        np.cos(q, out=self._cos)
+        np.sin(q, out=self._sin)
+        self._lin[:] = q
+        self._B.dot(self._c, out=self._G_out)
+        for prev, G, out in self._pairs:
+            prev.dot(G, out=out)
 
-        Returns an internal buffer that the next call overwrites; copy what you keep.
+    def _place(self, f: _Frame) -> Array:
+        """The frame's pose at the last update, computed into the buffer if it has an offset."""
+        if f.offset is not None:
+            assert f.source is not None
+            f.source.dot(f.offset, out=f.pose)
+        return f.pose
+
+    def _jacobian(self, f: _Frame) -> Array:
+        """Body Jacobian of a frame whose pose :meth:`_place` has just put in place."""
+        if f.source is None:
+            return np.zeros((6, self.n))
+        self._flat.take(f.x_index, out=self._X, mode="clip")
+        np.subtract(self._X_origins, self._X_frame, out=self._X_origins)
+        self._X_axes_origins.dot(f.rows, out=self._Y_rows)
+        self._Y.take(f.z_index, out=self._Z, mode="clip")
+        np.multiply(self._Z0, self._Z1, out=self._W)
+        return np.subtract(self._W0, self._W1)
+
+    def frame_pose(self, frame: str) -> Array:
+        """4x4 pose of ``frame`` (base coordinates, mm) at the last :meth:`update` (a new array)."""
+        return self._place(self._frames[frame]).copy()
+
+    def frame_jacobian(self, frame: str) -> Array:
+        """Body Jacobian (6, n) of ``frame`` at the last :meth:`update` (a new array).
+
+        Rows [v (mm); w (rad)] in the frame's own axes; columns in joint order.
         """
-        x = q if self._joint is None else q[self._joint]
-        np.cos(x[:, None] + self._phase, out=self._trig)
-        self._lin[:] = x
-        G = self._G
-        np.matmul(self._B, self._coef, out=G.reshape(-1, 16, 1))
-        P = self._prefix
-        P[0] = G[0]
-        for prev, g, out in self._pairs:
-            prev.dot(g, out=out)
-        return P
+        f = self._frames[frame]
+        self._place(f)
+        return self._jacobian(f)
 
-    def frame_pose(self, prefix: Array, frame: str) -> Array:
-        """4x4 pose of ``frame`` (base coordinates, mm) from the prefix stack (a new array)."""
-        seg = self._frame_segment[frame]
-        base = prefix[seg] if seg >= 0 else self._eye
-        if self._frame_identity[frame]:
-            return base.copy()
-        return base.dot(self._frame_offset[frame])
-
-    def frame_jacobian(self, prefix: Array, pose: Array, frame: str) -> Array:
-        """Body Jacobian (6, n) of ``frame`` with pose ``pose``: rows [v; w] in the frame's axes.
-
-        Column of a revolute joint with axis a through point p (base coordinates):
-        w = a, v = a x (p_f - p); of a prismatic joint: v = a, w = 0; both rotated by R_f^T.
-        """
-        flat = prefix.reshape(-1)
-        a = flat.take(self._axis_idx)  # (m, 3)
-        d1 = (pose[:, 3] + self._e4) - flat.take(self._origin_idx)  # (m, 4): [p_f - p, 1]
-        outer = (a[:, :, None] * d1[:, None, :]).reshape(-1, 1, 12)
-        spatial = np.matmul(outer, self._mix[frame])  # (m, 1, 6)
-        Jt = spatial.reshape(-1, 3).dot(pose[:3, :3]).reshape(-1, 6)  # rows: (R^T v, R^T w)
-        if self._joint is None and self.n_segments == self.n:
-            return Jt.T
-        out = np.zeros((6, self.n))
-        out[:, self._joint_cols] = Jt.T
-        return out
+    def pose_jacobian(self, q: Array, frame: str) -> FrameKinematics:
+        """Pose (4, 4) and body Jacobian (6, n) of ``frame`` at ``q`` from one FK pass."""
+        self.update(q)
+        f = self._frames[frame]
+        pose = self._place(f).copy()
+        return FrameKinematics(pose, self._jacobian(f))

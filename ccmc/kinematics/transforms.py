@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -79,22 +81,26 @@ def inverse(T: Array) -> Array:
 
 
 def rotation_vector(R: Array) -> Array:
-    """Axis-angle vector (rad) of a 3x3 rotation matrix, robust near 0 and pi."""
-    cos = (np.trace(R) - 1.0) / 2.0
-    cos = min(1.0, max(-1.0, cos))
-    angle = float(np.arccos(cos))
+    """Axis-angle vector (rad, angle in [0, pi]) of a 3x3 rotation matrix, accurate near 0 and pi.
+
+    The angle is ``atan2(sin, cos)`` (accurate everywhere, unlike ``arccos`` near 0 and pi).
+    Near pi the skew part ``2 sin(angle) axis`` vanishes, so the axis is read from the
+    symmetric part ``(R + R^T) / 2 = cos I + (1 - cos) axis axis^T`` instead.
+    """
     w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    cos = (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0
+    sin = float(np.linalg.norm(w)) / 2.0
+    angle = math.atan2(sin, cos)
     if angle < 1e-7:
-        return 0.5 * w
-    if np.pi - angle < 1e-4:
-        # near pi: axis from the symmetric part
-        B = (R + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(B)))
-        axis = B[:, k] / np.sqrt(max(B[k, k], 1e-300))
-        if np.dot(axis, w) < 0:
-            axis = -axis
-        return axis * angle
-    return w * (angle / (2.0 * np.sin(angle)))
+        return 0.5 * w  # w / (2 sin) * angle, to O(angle^3)
+    if sin > 1e-3 or cos > 0.0:
+        return w * (angle / (2.0 * sin))
+    S = (R + R.T) / 2.0 - cos * np.eye(3)  # (1 - cos) axis axis^T
+    k = int(np.argmax(np.diag(S)))
+    axis = S[:, k] / math.sqrt(S[k, k] * (1.0 - cos))
+    if float(np.dot(axis, w)) < 0.0:
+        axis = -axis
+    return axis * angle
 
 
 def rotation_from_vector(v: Array) -> Array:

@@ -98,9 +98,13 @@ class _Builder:
         self.nodes = 0
         self._scalars = yaml.SafeLoader("")
 
-    def fail(self, node: yaml.Node, path: PathKey, message: str) -> SpecError:
+    def fail(self, node: yaml.Node, path: PathKey, message: str, at_node: bool = False) -> SpecError:
+        """An error at the entry of ``path`` (its key, like every issue), or at ``node`` itself."""
         mark = node.start_mark
-        return SpecError([SpecIssue(self.file, mark.line + 1, mark.column + 1, format_path(path), message)])
+        line, column = (mark.line + 1, mark.column + 1)
+        if not at_node and path in self.positions:
+            line, column = self.positions[path]
+        return SpecError([SpecIssue(self.file, line, column, format_path(path), message)])
 
     def build(self, node: yaml.Node, path: PathKey) -> Any:
         self.nodes += 1
@@ -116,10 +120,10 @@ class _Builder:
             out: dict[str, Any] = {}
             for key_node, value_node in node.value:
                 if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
-                    raise self.fail(key_node, path, "mapping keys must be plain names")
+                    raise self.fail(key_node, path, "mapping keys must be plain names", at_node=True)
                 key = str(self._scalar(key_node, path))
                 if key in out:
-                    raise self.fail(key_node, (*path, key), f"duplicate key '{key}'")
+                    raise self.fail(key_node, (*path, key), f"duplicate key '{key}'", at_node=True)
                 kmark = key_node.start_mark
                 self.positions[(*path, key)] = (kmark.line + 1, kmark.column + 1)
                 out[key] = self.build(value_node, (*path, key))
@@ -198,6 +202,8 @@ def _error_path(error: Any, data: Any) -> PathKey:
     ctx = error.get("ctx") or {}
     if error["type"] == "unknown_key" and "key" in ctx:
         path.append(ctx["key"])
+    if error["type"] == "missing" and isinstance(current, dict) and error["loc"]:
+        path.append(error["loc"][-1])  # name the missing key (located at its mapping)
     if error["type"] in ("union_tag_invalid", "union_tag_not_found") and "discriminator" in ctx:
         key = str(ctx["discriminator"]).strip("'")
         if isinstance(current, dict) and key in current:
@@ -236,13 +242,35 @@ def validate(model: type[M], source: Source) -> M:
     try:
         return model.model_validate(source.data)
     except ValidationError as exc:
-        issues = []
-        seen: set[tuple[PathKey, str]] = set()
+        messages: dict[PathKey, list[str]] = {}
         for err in exc.errors(include_url=False):
             path = _error_path(err, source.data)
             message = _message(err)
-            if (path, message) in seen:
-                continue
-            seen.add((path, message))
-            issues.append(source.issue(path, message))
-        raise SpecError(issues) from None
+            if message not in messages.setdefault(path, []):
+                messages[path].append(message)
+        # a union reports every member; where a deeper error explains a value, drop the shallow one
+        specific = {
+            path: found
+            for path, found in messages.items()
+            if not any(len(other) > len(path) and other[: len(path)] == path for other in messages)
+        }
+        raise SpecError(source.issue(path, _join_union(found)) for path, found in specific.items()) from None
+
+
+def _join_union(messages: list[str]) -> str:
+    """One message for the members of a union that all rejected a value's type.
+
+    ``float | str`` gives "Input should be a valid number (got [1])" and "... a valid string
+    (got [1])"; say it once: "Input should be a valid number or a valid string (got [1])".
+    """
+    head, tail = "Input should be ", None
+    parts = []
+    for m in messages:
+        if not m.startswith(head) or " (got " not in m:
+            return "; ".join(messages)
+        what, got = m[len(head) :].split(" (got ", 1)
+        if tail not in (None, got):
+            return "; ".join(messages)
+        tail = got
+        parts.append(what)
+    return f"{head}{' or '.join(parts)} (got {tail}" if tail is not None else "; ".join(messages)

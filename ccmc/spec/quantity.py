@@ -15,10 +15,13 @@ _PATTERN = re.compile(
 )
 
 
+_NON_FINITE = re.compile(r"^\s*[+-]?\s*\.?(inf|infinity|nan)\b", re.IGNORECASE)
+
+
 def looks_like_quantity(text: str) -> bool:
-    """True when ``text`` is a number with an optional ``pi`` factor and unit."""
+    """True when ``text`` is meant as a number: digits or ``pi`` with an optional unit, or inf/nan."""
     m = _PATTERN.match(text)
-    return bool(m and (m.group("num") or m.group("pi")))
+    return bool(m and (m.group("num") or m.group("pi"))) or bool(_NON_FINITE.match(text))
 
 
 def parse_quantity(value: float | int | str, kind: str) -> float:
@@ -33,11 +36,16 @@ def parse_quantity(value: float | int | str, kind: str) -> float:
     if isinstance(value, int | float):
         out = float(value)
     else:
+        if _NON_FINITE.match(value):
+            raise ValueError(f"{value!r} is not a finite number")
         m = _PATTERN.match(value)
-        if not m or not (m.group("num") or m.group("pi")) or (m.group("star") and not (m.group("num") and m.group("pi"))):
+        bad_star = m is not None and m.group("star") and not (m.group("num") and m.group("pi"))
+        if not m or not (m.group("num") or m.group("pi")) or bad_star:
             raise ValueError(
                 f"cannot read {value!r} as a number; write e.g. 12.5, '-31 deg', 'pi/2' or '-165.464 mm'"
             )
+        if m.group("pi") and kind == "length":
+            raise ValueError(f"{value!r}: pi makes sense only for angles")
         out = float(m.group("num")) if m.group("num") else 1.0
         if m.group("pi"):
             out *= math.pi
@@ -56,8 +64,6 @@ def parse_quantity(value: float | int | str, kind: str) -> float:
                 what = "a length" if kind == "length" else "an angle"
                 raise ValueError(f"unit '{unit}' is not allowed for {what}; use {allowed}")
             out *= units[unit]
-        elif m.group("pi") and kind == "length":
-            raise ValueError(f"{value!r}: pi makes sense only for angles")
     if not math.isfinite(out):
         raise ValueError(f"{value!r} is not a finite number")
     return out

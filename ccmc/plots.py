@@ -84,8 +84,9 @@ def _shade_stops(ax: Any, run: Trajectory) -> None:
     if not bad.any():
         return
     steps = np.arange(1, run.steps + 1)
-    ax.fill_between(steps, 0, 1, where=bad, transform=ax.get_xaxis_transform(), color="0.85", step="mid",
-                    label="_not ok", zorder=0)
+    ax.fill_between(
+        steps, 0, 1, where=bad, transform=ax.get_xaxis_transform(), color="0.85", step="mid", label="_not ok", zorder=0
+    )
 
 
 def plot_run(run: Trajectory, path: str | Path, frame: str | None = None) -> list[PlottedLine]:
@@ -145,8 +146,14 @@ def plot_fig3(
                 comp = c if offset == 0 else f"r{c}"
                 ax.plot(steps_r, desired[:, offset + i], DESIRED, color=colour, lw=2.0, label=f"desired {comp}")
                 ax.plot(steps_d, ach_d[:, offset + i], DEFICIENT, color=colour, label=f"{deficient.robot.name} {comp}")
-                ax.plot(steps_r, ach_r[:, offset + i], REDUNDANT, color=colour, lw=1.0,
-                        label=f"{redundant.robot.name} {comp}")
+                ax.plot(
+                    steps_r,
+                    ach_r[:, offset + i],
+                    REDUNDANT,
+                    color=colour,
+                    lw=1.0,
+                    label=f"{redundant.robot.name} {comp}",
+                )
             ax.grid(True, alpha=0.3)
             ax.set_ylabel(f"{frame} {what} ({unit})")
             if row == 0:

@@ -219,7 +219,7 @@ class Trajectory:
         T0c = self.robot.fk(self.q0, self.command_frame)
         T0f = self.robot.fk(self.q0, frame)
         offset = inverse(T0c) @ T0f
-        for q in (self.q[-1:] if self.steps else []):
+        for q in self.q[-1:] if self.steps else []:
             later = inverse(self.robot.fk(q, self.command_frame)) @ self.robot.fk(q, frame)
             if not np.allclose(later, offset, atol=1e-9):
                 raise InputError(

@@ -202,9 +202,26 @@ def test_cli_defaults_from_the_task_just_work(tmp_path: Path) -> None:
 
 def test_cli_options_pinv_closed_loop_plot(tmp_path: Path) -> None:
     out, png = tmp_path / "p.csv", tmp_path / "p.png"
-    args = ["simulate", str(TASKS / "zoom-gaze.yaml"), "--robot", str(ROBOTS / "plrcm-distal.yaml"), "--out", str(out),
-            "--steps", "4", "--command", "0,0,2,0,0,0", "--mode", "closed-loop", "--controller", "pinv",
-            "--plot", str(png), "--plot-frame", "gaze"]
+    args = [
+        "simulate",
+        str(TASKS / "zoom-gaze.yaml"),
+        "--robot",
+        str(ROBOTS / "plrcm-distal.yaml"),
+        "--out",
+        str(out),
+        "--steps",
+        "4",
+        "--command",
+        "0,0,2,0,0,0",
+        "--mode",
+        "closed-loop",
+        "--controller",
+        "pinv",
+        "--plot",
+        str(png),
+        "--plot-frame",
+        "gaze",
+    ]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     meta = json.loads((tmp_path / "p.json").read_text())
@@ -214,8 +231,16 @@ def test_cli_options_pinv_closed_loop_plot(tmp_path: Path) -> None:
 
 
 def test_cli_reports_where_a_run_stops(tmp_path: Path, short_d3: Path) -> None:
-    args = ["simulate", str(TASKS / "pivot-gaze.yaml"), "--robot", str(short_d3), "--out", str(tmp_path / "r.csv"),
-            "--steps", "12"]
+    args = [
+        "simulate",
+        str(TASKS / "pivot-gaze.yaml"),
+        "--robot",
+        str(short_d3),
+        "--out",
+        str(tmp_path / "r.csv"),
+        "--steps",
+        "12",
+    ]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     stop = read_run(tmp_path / "r.csv").status.index("infeasible") + 1
@@ -226,8 +251,16 @@ def test_cli_reports_where_a_run_stops(tmp_path: Path, short_d3: Path) -> None:
 
 
 def test_cli_quiet_prints_nothing_and_bad_input_says_how_to_fix(tmp_path: Path) -> None:
-    base = ["simulate", str(TASKS / "rotate-view.yaml"), "--robot", str(ROBOTS / "plrcm.yaml"), "--out",
-            str(tmp_path / "q.csv"), "--steps", "2"]
+    base = [
+        "simulate",
+        str(TASKS / "rotate-view.yaml"),
+        "--robot",
+        str(ROBOTS / "plrcm.yaml"),
+        "--out",
+        str(tmp_path / "q.csv"),
+        "--steps",
+        "2",
+    ]
     quiet = runner.invoke(app, [*base, "--quiet"])
     assert quiet.exit_code == 0 and quiet.output == ""
     bad_mode = runner.invoke(app, [*base, "--mode", "open"])
@@ -240,8 +273,18 @@ def test_cli_quiet_prints_nothing_and_bad_input_says_how_to_fix(tmp_path: Path) 
 
 
 def test_cli_long_run_with_progress_bar(tmp_path: Path) -> None:
-    args = ["simulate", str(TASKS / "rotate-view.yaml"), "--robot", str(ROBOTS / "plrcm.yaml"), "--out",
-            str(tmp_path / "long.csv"), "--steps", "250", "--controller", "pinv"]
+    args = [
+        "simulate",
+        str(TASKS / "rotate-view.yaml"),
+        "--robot",
+        str(ROBOTS / "plrcm.yaml"),
+        "--out",
+        str(tmp_path / "long.csv"),
+        "--steps",
+        "250",
+        "--controller",
+        "pinv",
+    ]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert len(read_run(tmp_path / "long.csv").step) == 250

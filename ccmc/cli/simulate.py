@@ -106,12 +106,24 @@ def simulate(
                     bar.console.print(text, markup=False, highlight=False)
 
                 run = run_simulation(
-                    r, t, steps=steps, command=cmd, mode=mode, controller=controller, backend=backend,
+                    r,
+                    t,
+                    steps=steps,
+                    command=cmd,
+                    mode=mode,
+                    controller=controller,
+                    backend=backend,
                     on_step=chain_callbacks(advance, stop_reporter(say)),
                 )
         else:
             run = run_simulation(
-                r, t, steps=steps, command=cmd, mode=mode, controller=controller, backend=backend,
+                r,
+                t,
+                steps=steps,
+                command=cmd,
+                mode=mode,
+                controller=controller,
+                backend=backend,
                 on_step=stop_reporter(echo),
             )
         csv_path, json_path = run.write(out)

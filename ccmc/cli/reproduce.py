@@ -1,0 +1,44 @@
+"""``ccmc reproduce``: Section V of the paper in one command (fig3.png, run CSVs, report.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ccmc.cli.app import app, cli_errors
+
+
+@app.command()
+def reproduce(
+    out: Annotated[Path, typer.Option("--out", help="directory for fig3.png, report.md and the run CSVs")],
+    root: Annotated[
+        Path | None,
+        typer.Option(help="directory with tasks/ and robots/ (default: the current one, else the checkout)"),
+    ] = None,
+    backend: Annotated[str | None, typer.Option(help="solver backend of the ccmc controller")] = None,
+    steps: Annotated[int | None, typer.Option(help="steps per run instead of the protocols' (a quick look)")] = None,
+    plot: Annotated[bool, typer.Option("--plot/--no-plot", help="draw fig3.png (needs matplotlib)")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
+) -> None:
+    """Run the four view tasks on the 8- and 5-axis PLRCM, the pinv baseline and the tuning experiment."""
+    from ccmc.reproduce import CLOSED_LOOP_TARGET, TASKS, max_errors
+    from ccmc.reproduce import reproduce as run_reproduction
+
+    echo = (lambda _text: None) if quiet else typer.echo
+    with cli_errors():
+        rep = run_reproduction(out, root=root, backend=backend, steps=steps, plot=plot, progress=echo)
+    for (task, robot), run in rep.runs.items():
+        stop = run.stop()
+        if stop is not None:
+            echo(f"{task} on {robot}: {stop.describe()}")
+    errors = [max_errors(run) for run in rep.closed_loop.values()]
+    worst = (max((e[0] for e in errors), default=0.0), max((e[1] for e in errors), default=0.0))
+    within = worst[0] <= CLOSED_LOOP_TARGET[0] and worst[1] <= CLOSED_LOOP_TARGET[1]
+    echo(
+        f"closed loop on the 8-axis robot: max gaze error {worst[0]:.4f} mm, {1000 * worst[1]:.3f} mrad over "
+        f"{len(TASKS)} tasks ({'within' if within else 'OUTSIDE'} the {CLOSED_LOOP_TARGET[0]} mm / "
+        f"{1000 * CLOSED_LOOP_TARGET[1]:g} mrad target)"
+    )
+    echo(f"wrote {len(rep.files)} files to {rep.out}; read {rep.out / 'report.md'}")

@@ -1,0 +1,488 @@
+"""Reproduce Section V of the paper: four view tasks on the 8-axis and the 5-axis PLRCM.
+
+:func:`reproduce` runs each task of :data:`TASKS` on each robot of :data:`ROBOTS` from
+q = 0 with the task file's protocol (100 uniform steps), plus, on the same runs:
+
+* the pseudoinverse baseline of eq. (1) (:mod:`ccmc.baseline`), audited for joint-limit
+  and Table I violations, which it never checks;
+* the closed-loop mode on the 8-axis robot (its target: 0.1 mm and 2 mrad of the desired
+  gaze pose);
+* the rotate-view tuning experiment of Section VI on the 5-axis robot: joint-motion
+  weights 100x lower;
+
+and writes ``fig3.png``, a CSV (+ JSON sidecar) per run and ``report.md`` into a directory.
+This module knows the paper's file names; the engine below it does not.
+"""
+
+from __future__ import annotations
+
+import platform
+import statistics
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ccmc.controller import VERIFY_TOL, Controller
+from ccmc.errors import InputError
+from ccmc.plots import PlottedLine
+from ccmc.robot import Robot, load_robot
+from ccmc.simulate import Trajectory, make_controller, simulate
+from ccmc.task import Task, load_task
+from ccmc.terms import JointLimits
+
+TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")
+REDUNDANT_ROBOT, DEFICIENT_ROBOT = "plrcm", "plrcm-distal"
+ROBOTS = (REDUNDANT_ROBOT, DEFICIENT_ROBOT)
+GAZE = "gaze"
+TUNED_TASK, TUNED_WEIGHT = "rotate-view", 0.001
+"""Section VI's tuning: rotate-view on the 5-axis robot with joint weights L/100 (0.1 -> 0.001)."""
+CLOSED_LOOP_TARGET = (0.1, 0.002)
+"""Closed-loop target on the 8-axis robot: gaze pose within 0.1 mm and 2 mrad of desired."""
+
+PAPER_TABLE_II = {
+    "translate-gaze": (18.4, 17.2, 23.9, 22.3),
+    "zoom-gaze": (12.0, 11.1, 15.7, 14.4),
+    "rotate-view": (19.7, 17.2, 25.1, 22.4),
+    "pivot-gaze": (18.4, 15.1, 24.0, 19.5),
+}
+"""The paper's Table II (Hz): 33 MHz 486 5/8 axes, 66 MHz 486 5/8 axes."""
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Audit:
+    """What a run did beyond its constraints, checked after the fact (linearized, per step).
+
+    ``joint_limit_steps``: steps after which some joint is outside its limits (from q).
+    ``constraint_steps``: moving steps whose dq violates a task hard constraint other than the
+    joint limits (Table I's rows, and the locks of a locked robot) by more than the
+    controller's own tolerance, evaluated at the step's linearization.
+    """
+
+    joint_limit_steps: int
+    constraint_steps: int
+    worst_joint: str
+    worst_constraint: str
+
+
+@dataclass
+class Reproduction:
+    """Every run of :func:`reproduce`, keyed by (task, robot), and the files written."""
+
+    out: Path
+    runs: dict[tuple[str, str], Trajectory]
+    baseline: dict[tuple[str, str], Trajectory]
+    closed_loop: dict[str, Trajectory]
+    tuned: Trajectory
+    audits: dict[tuple[str, str, str], Audit] = field(default_factory=dict)
+    files: list[Path] = field(default_factory=list)
+    steps: int | None = None
+    """The steps override, if any (None: each task's protocol)."""
+    fig3: list[PlottedLine] = field(default_factory=list)
+    """The lines drawn in fig3.png, read back from the figure."""
+
+
+def find_root(root: str | Path | None = None) -> Path:
+    """The directory holding ``tasks/`` and ``robots/``: ``root``, else the cwd, else the checkout."""
+    candidates = [Path(root)] if root is not None else [Path.cwd(), Path(__file__).resolve().parent.parent]
+    for c in candidates:
+        if (c / "tasks").is_dir() and (c / "robots").is_dir():
+            return c
+    where = ", ".join(str(c) for c in candidates)
+    raise InputError(f"no tasks/ and robots/ directories in {where}; run from a ccmc checkout or pass --root DIR")
+
+
+def audit(run: Trajectory) -> Audit:
+    """Count the steps of ``run`` that break joint limits or the task's other hard constraints."""
+    robot = run.robot
+    tol = VERIFY_TOL
+    below = run.q < robot.lower - tol
+    above = run.q > robot.upper + tol
+    outside = below | above
+    worst_joint = ""
+    if outside.any():
+        excess = np.maximum(robot.lower - run.q, run.q - robot.upper)
+        kw, jw = (int(i) for i in np.unravel_index(int(np.argmax(excess)), excess.shape))
+        side, limit = ("lower", robot.lower[jw]) if below[kw, jw] else ("upper", robot.upper[jw])
+        worst_joint = f"{robot.joint_names[jw]} reaches {run.q[kw, jw]:.4g} at step {kw + 1} ({side} limit {limit:g})"
+    checker = Controller(robot, run.task)
+    others = [c for c in checker.compiled.constraints if not isinstance(c, JointLimits)]
+    bad_steps = 0
+    worst_amount, worst_constraint = 0.0, ""
+    for k, res in enumerate(run.results):
+        if not res.moved:
+            continue
+        state = checker.state(run.q_before(k), run.commands[k])
+        for con in others:
+            con.update(state)
+        found = [v for con in others for v in con.violations(res.dq, tol)]
+        if found:
+            bad_steps += 1
+            top = max(found, key=lambda v: v.amount)
+            if top.amount > worst_amount:
+                worst_amount, worst_constraint = top.amount, f"step {k + 1}: {top}"
+    return Audit(int(outside.any(axis=1).sum()), bad_steps, worst_joint, worst_constraint)
+
+
+def reproduce(
+    out: str | Path,
+    *,
+    root: str | Path | None = None,
+    backend: str | None = None,
+    steps: int | None = None,
+    plot: bool = True,
+    progress: Progress | None = None,
+) -> Reproduction:
+    """Run Section V and write ``fig3.png``, the run CSVs and ``report.md`` into ``out``.
+
+    ``steps`` overrides the protocols' 100 steps (for a quick look; the report's claims are
+    about the full runs). ``progress`` receives a line of text before each run.
+    """
+    if plot:
+        from ccmc.plots import require_matplotlib
+
+        require_matplotlib()
+    base = find_root(root)
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda _text: None)
+    robots: dict[str, Robot] = {r: load_robot(base / "robots" / f"{r}.yaml") for r in ROBOTS}
+    tasks: dict[str, Task] = {t: load_task(base / "tasks" / f"{t}.yaml") for t in TASKS}
+
+    runs: dict[tuple[str, str], Trajectory] = {}
+    baseline: dict[tuple[str, str], Trajectory] = {}
+    closed: dict[str, Trajectory] = {}
+    files: list[Path] = []
+    for t in TASKS:
+        for r in ROBOTS:
+            say(f"running {t} on {r}")
+            runs[t, r] = simulate(robots[r], tasks[t], steps=steps, backend=backend)
+            files += runs[t, r].write(out_dir / f"{t}_{r}.csv")
+            baseline[t, r] = simulate(robots[r], tasks[t], steps=steps, controller="pinv")
+            files += baseline[t, r].write(out_dir / "pinv" / f"{t}_{r}.csv")
+        say(f"running {t} on {REDUNDANT_ROBOT}, closed loop")
+        closed[t] = simulate(robots[REDUNDANT_ROBOT], tasks[t], steps=steps, mode="closed-loop", backend=backend)
+        files += closed[t].write(out_dir / "closed-loop" / f"{t}_{REDUNDANT_ROBOT}.csv")
+
+    say(f"running {TUNED_TASK} on {DEFICIENT_ROBOT}, joint weights {TUNED_WEIGHT}")
+    tuned_ctrl = make_controller("ccmc", robots[DEFICIENT_ROBOT], tasks[TUNED_TASK], backend)
+    assert isinstance(tuned_ctrl, Controller)
+    tuned_ctrl.set_weights("joints", TUNED_WEIGHT)
+    tuned = simulate(robots[DEFICIENT_ROBOT], tasks[TUNED_TASK], steps=steps, controller=tuned_ctrl)
+    files += tuned.write(out_dir / "tuning" / f"{TUNED_TASK}_{DEFICIENT_ROBOT}_joints-{TUNED_WEIGHT:g}.csv")
+
+    say("auditing constraints")
+    audits = {}
+    for (t, r), run in runs.items():
+        audits[t, r, "ccmc"] = audit(run)
+        audits[t, r, "pinv"] = audit(baseline[t, r])
+
+    result = Reproduction(out_dir, runs, baseline, closed, tuned, audits, files, steps=steps)
+    if plot:
+        from ccmc.plots import plot_fig3
+
+        say("drawing fig3.png")
+        pairs = [(t, runs[t, REDUNDANT_ROBOT], runs[t, DEFICIENT_ROBOT]) for t in TASKS]
+        result.fig3 = plot_fig3(pairs, out_dir / "fig3.png", frame=GAZE)
+        files.append(out_dir / "fig3.png")
+    report = out_dir / "report.md"
+    report.write_text(render_report(result, plot=plot))
+    files.append(report)
+    return result
+
+
+# -- the report ----------------------------------------------------------------------------------
+
+
+def _mrad(x: float) -> str:
+    return f"{1000 * x:.3f}"
+
+
+def _mm(x: float) -> str:
+    return f"{x:.4f}"
+
+
+def tracked_steps(run: Trajectory) -> int:
+    """Steps before the first step that is not ok (all of them if none)."""
+    stop = run.stop()
+    return run.steps if stop is None else stop.step - 1
+
+
+def max_errors(run: Trajectory, frame: str = GAZE) -> tuple[float, float]:
+    """Largest gaze position (mm) and orientation (rad) error while the run was ok."""
+    return run.tracking_error(frame).max_until(tracked_steps(run))
+
+
+def near_limits(robot: Robot, q: np.ndarray, fraction: float = 0.05) -> list[str]:
+    """Joints within ``fraction`` of their range of a limit (but not at it), with the margin."""
+    out = []
+    for j, name in enumerate(robot.joint_names):
+        span = robot.upper[j] - robot.lower[j]
+        lo, hi = q[j] - robot.lower[j], robot.upper[j] - q[j]
+        unit = "mm" if robot.prismatic[j] else "rad"
+        if 1e-6 < lo <= fraction * span:
+            out.append(f"{name} {lo:.3g} {unit} above its lower limit")
+        elif 1e-6 < hi <= fraction * span:
+            out.append(f"{name} {hi:.3g} {unit} below its upper limit")
+    return out
+
+
+def rotate_view_figures(run: Trajectory) -> dict[str, float]:
+    """Rotate-view on a deficient robot: rotation shortfall, gaze-centre shift, joint motion."""
+    achieved = np.array([r.achieved for r in run.results])
+    cmd = run.profile[:, 5]
+    moved = np.abs(run.q[-1] - run.q0)
+    main = int(np.argmax(moved))
+    others = np.delete(moved, main)
+    des, ach = run.motion(GAZE)
+    return {
+        "shortfall_percent": float(100 * (1 - achieved[:, 5].sum() / cmd.sum())),
+        "shift_per_step_mm": float(np.mean(np.linalg.norm(achieved[:, :3], axis=1))),
+        "centre_shift_mm": float(np.max(np.linalg.norm(ach[:, :3], axis=1))),
+        "final_rotation_rad": float(ach[-1, 5]),
+        "desired_rotation_rad": float(des[-1, 5]),
+        "main_joint": float(main),
+        "main_motion": float(moved[main]),
+        "other_motion": float(others.max()) if len(others) else 0.0,
+    }
+
+
+def control_rates(runs: dict[tuple[str, str], Trajectory]) -> dict[tuple[str, str], tuple[float, float]]:
+    """(median step time s, median solve time s) per run, from the runs' own timings."""
+    return {
+        key: (statistics.median(run.step_times.tolist()), statistics.median(run.solve_times.tolist()))
+        for key, run in runs.items()
+    }
+
+
+def baseline_findings(rep: Reproduction) -> list[str]:
+    """What the baseline table shows, as sentences built from the audits (one bullet each)."""
+    out = ["ccmc's errors are over its ok steps; the baseline never stops, it has no way to say no."]
+    broke = [(t, r, a) for (t, r, kind), a in rep.audits.items() if kind == "pinv" and a.joint_limit_steps]
+    if broke:
+        text = "; ".join(f"{t} on {r}: {a.joint_limit_steps} steps, {a.worst_joint}" for t, r, a in broke)
+        out.append(
+            f"- Joint limits: the baseline leaves the joint ranges in {len(broke)} of {len(rep.runs)} runs "
+            f"({text}): motion the robot cannot make. ccmc's runs: "
+            f"{sum(a.joint_limit_steps for (_, _, k), a in rep.audits.items() if k == 'ccmc')} such steps."
+        )
+    else:
+        out.append("- Joint limits: the baseline stays within the joint ranges in every run.")
+    table = [(t, r, a) for (t, r, kind), a in rep.audits.items() if kind == "pinv" and a.constraint_steps]
+    if table:
+        text = "; ".join(f"{t} on {r}: {a.constraint_steps} steps ({a.worst_constraint})" for t, r, a in table)
+        out.append(f"- Table I / locks: the baseline violates them in {text}.")
+    else:
+        out.append(
+            "- Table I / locks: the baseline meets them at every step's linearization: on the 8-axis robot it "
+            "executes each linearized command exactly (J dq = dx), and on the 5-axis robot Table I has no "
+            "accuracy constraints and the baseline does not use the locked axes."
+        )
+    better = [
+        t
+        for t in TASKS
+        if max_errors(rep.baseline[t, REDUNDANT_ROBOT])[0] < max_errors(rep.runs[t, REDUNDANT_ROBOT])[0]
+    ]
+    if better:
+        out.append(
+            "- Drift: on the 8-axis robot the baseline drifts less than ccmc in incremental mode "
+            f"({', '.join(better)}): "
+            "ccmc's optimum uses the slack Table I allows each step in the low-weight DOF, and the slack adds up. "
+            "Closed-loop mode removes that drift (above)."
+        )
+    worst = max(TASKS, key=lambda t: max_errors(rep.baseline[t, DEFICIENT_ROBOT])[1])
+    b_pos, b_rot = max_errors(rep.baseline[worst, DEFICIENT_ROBOT])
+    c_pos, c_rot = max_errors(rep.runs[worst, DEFICIENT_ROBOT])
+    out.append(
+        f"- Priorities: on the 5-axis robot the baseline's least squares weighs 1 mm like 1 rad, with no say in "
+        f"which DOF give way. In {worst} its orientation error reaches {_mrad(b_rot)} mrad with a position error "
+        f"of {_mm(b_pos)} mm; ccmc, with Table I's weights, {_mrad(c_rot)} mrad and {_mm(c_pos)} mm."
+    )
+    return out
+
+
+def render_report(rep: Reproduction, *, plot: bool = True) -> str:
+    """report.md for a :class:`Reproduction`."""
+    from ccmc import __version__
+
+    red, dfc = REDUNDANT_ROBOT, DEFICIENT_ROBOT
+    first = rep.runs[TASKS[0], red]
+    option = "" if rep.steps is None else f" --steps {rep.steps}"
+    lines = [
+        "# Section V reproduced",
+        "",
+        f"Written by `ccmc reproduce --out {rep.out}{option}` (ccmc {__version__}, backend "
+        f"`{first.backend}`, Python {platform.python_version()}, {platform.machine()}). Every figure below "
+        "was measured in that one run. Runs start at q = 0 and follow each task file's `protocol` "
+        "(100 uniform steps, incremental mode as in the paper). Errors are those of the gaze frame "
+        "against its desired pose (the integrated commands), taken with forward kinematics.",
+        "",
+    ]
+    if rep.steps is not None:
+        lines += [
+            f"**A quick look: {rep.steps} steps per run instead of the protocols'.** The paper's claims are "
+            "about the full runs; run without --steps for them.",
+            "",
+        ]
+    if plot:
+        lines += ["![Fig. 3](fig3.png)", ""]
+    lines += [
+        "## Tracking (constrained controller, incremental mode)",
+        "",
+        "| task | robot | ok | infeasible | other | max position error (mm) | max orientation error (mrad) "
+        "| Table I / lock violations | stopped |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for t in TASKS:
+        for r in ROBOTS:
+            run = rep.runs[t, r]
+            counts = run.status_counts
+            ok, inf = counts.get("ok", 0), counts.get("infeasible", 0)
+            pos, rot = max_errors(run)
+            stop = run.stop()
+            aud = rep.audits.get((t, r, "ccmc"))
+            viol = "" if aud is None else str(aud.constraint_steps + aud.joint_limit_steps)
+            lines.append(
+                f"| {t} | {r} | {ok} | {inf} | {run.steps - ok - inf} | {_mm(pos)} | {_mrad(rot)} | {viol} "
+                f"| {'no' if stop is None else f'step {stop.step}'} |"
+            )
+    lines += [
+        "",
+        "Errors are the largest over the steps before a run stopped. On the 8-axis robot they are the "
+        "drift of incremental mode: each step may use its Table I slack (0.001 of the command, or 0.001 rad) "
+        "in the same direction, and the linearization error adds up. See the closed-loop section for the "
+        "same runs without drift.",
+        "",
+        "### Where and why runs stopped",
+        "",
+    ]
+    stopped = False
+    for t in TASKS:
+        for r in ROBOTS:
+            run = rep.runs[t, r]
+            stop = run.stop()
+            if stop is None:
+                continue
+            stopped = True
+            after = run.dq[stop.step - 1 :]
+            moved_after = float(np.max(np.abs(after))) if len(after) else 0.0
+            later = run.statuses[stop.step - 1 :]
+            lines.append(f"- **{t} on {r}**: ok for steps 1-{stop.step - 1}; {stop.describe()}.")
+            near = near_limits(run.robot, stop.q)
+            if near:
+                lines.append(f"  Close to a limit at that step: {', '.join(near)}.")
+            summary = ", ".join(f"{s} {later.count(s)}" for s in sorted(set(later)))
+            lines.append(
+                f"  Steps {stop.step}-{run.steps}: {summary}; largest joint motion on those steps: {moved_after:g}."
+            )
+    if not stopped:
+        lines.append("- every run was ok at every step.")
+
+    lines += [
+        "",
+        "## Closed-loop mode on the 8-axis robot",
+        "",
+        "The desired gaze pose is integrated from the commands and each step commands the remaining error "
+        f"(`ccmc simulate ... --mode closed-loop`). Target: within {CLOSED_LOOP_TARGET[0]} mm and "
+        f"{_mrad(CLOSED_LOOP_TARGET[1])} mrad of the desired gaze pose while the run is ok.",
+        "",
+        "| task | ok | max position error (mm) | max orientation error (mrad) | within target | stopped |",
+        "|---|---|---|---|---|---|",
+    ]
+    for t in TASKS:
+        run = rep.closed_loop[t]
+        pos, rot = max_errors(run)
+        within = pos <= CLOSED_LOOP_TARGET[0] and rot <= CLOSED_LOOP_TARGET[1]
+        stop = run.stop()
+        lines.append(
+            f"| {t} | {run.ok_steps} | {_mm(pos)} | {_mrad(rot)} | {'yes' if within else 'NO'} "
+            f"| {'no' if stop is None else stop.describe()} |"
+        )
+
+    lines += [
+        "",
+        "## The pseudoinverse baseline (eq. 1)",
+        "",
+        "`dq = J+ dx + (I - J+ J) z` for the command frame, `z` the gradient of a joint-centring criterion "
+        "(`ccmc simulate ... --controller pinv`), on the same runs. It checks no constraint, so every step "
+        "moves; the audit re-evaluates each step against the task's hard constraints at that step's "
+        f"linearization (tolerance {VERIFY_TOL:g}) and the joint limits from q.",
+        "",
+        "| task | robot | controller | max position error (mm) | max orientation error (mrad) "
+        "| steps outside joint limits | steps violating Table I / locks | worst |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for t in TASKS:
+        for r in ROBOTS:
+            for kind, run in (("ccmc", rep.runs[t, r]), ("pinv", rep.baseline[t, r])):
+                aud = rep.audits.get((t, r, kind))
+                pos, rot = max_errors(run)
+                if aud is None:
+                    continue
+                worst = "; ".join(w for w in (aud.worst_joint, aud.worst_constraint) if w) or "-"
+                lines.append(
+                    f"| {t} | {r} | {kind} | {_mm(pos)} | {_mrad(rot)} | {aud.joint_limit_steps} "
+                    f"| {aud.constraint_steps} | {worst} |"
+                )
+    lines += ["", *baseline_findings(rep), ""]
+
+    base_run = rep.runs[TUNED_TASK, dfc]
+    d, tu = rotate_view_figures(base_run), rotate_view_figures(rep.tuned)
+    names = base_run.robot.joint_names
+    lines += [
+        f"## {TUNED_TASK} on {dfc}: how close Table I's weights come, and tuning",
+        "",
+        "The paper says the 5-axis robot tracks rotate-view exactly (camera rotation alone). With Table I's "
+        "weights it does not quite: the joint-motion objective (L) competes with the low gaze-translation "
+        "weight (L x pi/180), so the optimum spreads the motion over several joints.",
+        "",
+        "| joint weights | rotation shortfall per step | gaze-centre shift per step (linearized) "
+        "| gaze-centre shift over the run | gaze rotation after 100 steps (rad) | joint motion |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, f in (("Table I (L = 0.1)", d), (f"{TUNED_WEIGHT:g} (100x lower)", tu)):
+        lines.append(
+            f"| {label} | {f['shortfall_percent']:.3f}% | {f['shift_per_step_mm']:.4f} mm "
+            f"| {f['centre_shift_mm']:.4f} mm | {f['final_rotation_rad']:.5f} of {f['desired_rotation_rad']:.5f} "
+            f"| {names[int(f['main_joint'])]} {f['main_motion']:.5f}, others <= {f['other_motion']:.2g} |"
+        )
+    lines += [
+        "",
+        "Lowering the joint weights 100x (`Controller.set_weights('joints', 0.001)`) makes the exact motion, "
+        f"{names[int(tu['main_joint'])]} alone, the optimum: the change is predictable, as Section VI says.",
+        "",
+        "## Control rate (Table II style)",
+        "",
+        "Median time of one control step (`StepResult.step_time`: FK, Jacobians, parameter update, solve, "
+        "check) over each run's steps above, in this process; rate = 1 / median. The paper's figures are a "
+        "33 MHz and a 66 MHz 486.",
+        "",
+        "| task | 5 axes (Hz) | 8 axes (Hz) | 5 axes median solve (ms) | 8 axes median solve (ms) "
+        "| paper 33 MHz 5 / 8 axes (Hz) | paper 66 MHz 5 / 8 axes (Hz) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    rates = control_rates(rep.runs)
+    for t in TASKS:
+        s5, v5 = rates[t, dfc]
+        s8, v8 = rates[t, red]
+        p = PAPER_TABLE_II.get(t, (float("nan"),) * 4)
+        lines.append(
+            f"| {t} | {1 / s5:.0f} | {1 / s8:.0f} | {1000 * v5:.2f} | {1000 * v8:.2f} "
+            f"| {p[0]} / {p[1]} | {p[2]} / {p[3]} |"
+        )
+    lines += [
+        "",
+        "## Files",
+        "",
+        "- `fig3.png`: gaze-frame motion from the start, per task; desired dotted, task-deficient dashed, "
+        "task-redundant solid."
+        if plot
+        else "- (fig3.png not drawn: --no-plot)",
+        "- `<task>_<robot>.csv` (+ `.json`): the constrained controller's runs; `pinv/`: the baseline; "
+        "`closed-loop/`: the closed-loop runs; `tuning/`: the rotate-view tuning run.",
+        "",
+    ]
+    return "\n".join(lines)

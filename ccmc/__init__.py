@@ -12,6 +12,7 @@ from ccmc.result import MOVING, STATUSES, StepResult
 from ccmc.robot import Robot, load_robot
 from ccmc.spec.task import TaskSpec
 from ccmc.task import Task, load_task, new_task
+from ccmc.teleop import TeleopLoop
 
 __version__ = "0.1.0"
 
@@ -30,6 +31,7 @@ __all__ = [
     "StepResult",
     "Task",
     "TaskSpec",
+    "TeleopLoop",
     "__version__",
     "compile_task",
     "load_robot",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from ccmc.cli import fk, schema, validate  # noqa: F401  (registers commands)
 from ccmc.cli import import_urdf  # noqa: F401  (registers import-urdf)
+from ccmc.cli import teleop  # noqa: F401  (registers teleop)
 from ccmc.cli import simulate  # noqa: F401  (registers simulate)
 from ccmc.cli import reproduce  # noqa: F401  (registers reproduce)
 from ccmc.cli.app import app

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+# one import line per command module (whoever adds a command adds its line), so no sorting
+# isort: off
 from ccmc.cli import fk, schema, validate  # noqa: F401  (registers commands)
 from ccmc.cli import import_urdf  # noqa: F401  (registers import-urdf)
 from ccmc.cli import teleop  # noqa: F401  (registers teleop)
 from ccmc.cli import simulate  # noqa: F401  (registers simulate)
 from ccmc.cli import reproduce  # noqa: F401  (registers reproduce)
+
+# isort: on
 from ccmc.cli.app import app
 
 

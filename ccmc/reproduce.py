@@ -234,9 +234,9 @@ def rotate_view_figures(run: Trajectory) -> dict[str, float]:
     """Rotate-view on a deficient robot: rotation shortfall, gaze-centre shift, joint motion."""
     achieved = np.array([r.achieved for r in run.results])
     cmd = run.profile[:, 5]
-    moved = np.abs(run.q[-1] - run.q0)
-    main = int(np.argmax(moved))
-    others = np.delete(moved, main)
+    moved = np.abs(run.q - run.q0).max(axis=0)
+    main = int(np.argmax(np.where(run.robot.prismatic, 0.0, moved)))
+    rotary = ~run.robot.prismatic & (np.arange(run.robot.n) != main)
     des, ach = run.motion(GAZE)
     return {
         "shortfall_percent": float(100 * (1 - achieved[:, 5].sum() / cmd.sum())),
@@ -246,8 +246,20 @@ def rotate_view_figures(run: Trajectory) -> dict[str, float]:
         "desired_rotation_rad": float(des[-1, 5]),
         "main_joint": float(main),
         "main_motion": float(moved[main]),
-        "other_motion": float(others.max()) if len(others) else 0.0,
+        "other_rotary_rad": float(moved[rotary].max()) if rotary.any() else 0.0,
     }
+
+
+def joint_motion_text(run: Trajectory, top: int = 3) -> str:
+    """The joints that moved most over the run (largest |q - q0|, 1 mm weighed like 1 deg)."""
+    moved = np.abs(run.q - run.q0).max(axis=0)
+    weighed = np.where(run.robot.prismatic, moved * np.pi / 180, moved)
+    order = np.argsort(-weighed)[:top]
+    parts = []
+    for j in order:
+        unit = "mm" if run.robot.prismatic[j] else "rad"
+        parts.append(f"{run.robot.joint_names[j]} {moved[j]:.3g} {unit}")
+    return ", ".join(parts)
 
 
 def control_rates(runs: dict[tuple[str, str], Trajectory]) -> dict[tuple[str, str], tuple[float, float]]:
@@ -260,7 +272,7 @@ def control_rates(runs: dict[tuple[str, str], Trajectory]) -> dict[tuple[str, st
 
 def baseline_findings(rep: Reproduction) -> list[str]:
     """What the baseline table shows, as sentences built from the audits (one bullet each)."""
-    out = ["ccmc's errors are over its ok steps; the baseline never stops, it has no way to say no."]
+    out = ["ccmc's errors are over its ok steps; the baseline never stops, it has no way to say no.", ""]
     broke = [(t, r, a) for (t, r, kind), a in rep.audits.items() if kind == "pinv" and a.joint_limit_steps]
     if broke:
         text = "; ".join(f"{t} on {r}: {a.joint_limit_steps} steps, {a.worst_joint}" for t, r, a in broke)
@@ -440,19 +452,22 @@ def render_report(rep: Reproduction, *, plot: bool = True) -> str:
         "weight (L x pi/180), so the optimum spreads the motion over several joints.",
         "",
         "| joint weights | rotation shortfall per step | gaze-centre shift per step (linearized) "
-        "| gaze-centre shift over the run | gaze rotation after 100 steps (rad) | joint motion |",
+        "| gaze-centre shift over the run | gaze rotation at the end (rad) | joints that moved most |",
         "|---|---|---|---|---|---|",
     ]
-    for label, f in (("Table I (L = 0.1)", d), (f"{TUNED_WEIGHT:g} (100x lower)", tu)):
+    for label, f, run in (("Table I (L = 0.1)", d, base_run), (f"{TUNED_WEIGHT:g} (100x lower)", tu, rep.tuned)):
         lines.append(
             f"| {label} | {f['shortfall_percent']:.3f}% | {f['shift_per_step_mm']:.4f} mm "
             f"| {f['centre_shift_mm']:.4f} mm | {f['final_rotation_rad']:.5f} of {f['desired_rotation_rad']:.5f} "
-            f"| {names[int(f['main_joint'])]} {f['main_motion']:.5f}, others <= {f['other_motion']:.2g} |"
+            f"| {joint_motion_text(run)} |"
         )
     lines += [
         "",
-        "Lowering the joint weights 100x (`Controller.set_weights('joints', 0.001)`) makes the exact motion, "
-        f"{names[int(tu['main_joint'])]} alone, the optimum: the change is predictable, as Section VI says.",
+        "Lowering the joint weights 100x (`Controller.set_weights('joints', 0.001)`) makes the exact motion the "
+        f"optimum, predictably, as Section VI says: {names[int(tu['main_joint'])]} does the rotating "
+        f"({tu['main_motion']:.5f} rad), no other rotary joint moves more than {tu['other_rotary_rad']:.4g} rad "
+        f"over the run, and the gaze centre stays within {tu['centre_shift_mm']:.4f} mm of where it started. "
+        "(The locked base axes may still use their band of 0.0001 mm per step.)",
         "",
         "## Control rate (Table II style)",
         "",

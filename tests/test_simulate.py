@@ -141,7 +141,7 @@ def test_csv_and_sidecar_round_trip(short_run, tmp_path: Path) -> None:
     meta = json.loads(json_path.read_text())
     assert meta["task"] == "translate-gaze" and meta["robot"] == "plrcm"
     assert meta["command"] == [1.0, 0, 0, 0, 0, 0] and meta["mode"] == "incremental"
-    assert meta["controller"] == "ccmc" and meta["backend"] == "cvxpy"
+    assert meta["controller"] == "ccmc" and meta["backend"] == ccmc.backends.DEFAULT_BACKEND
     assert meta["ccmc_version"] == ccmc.__version__
     assert meta["joint_units"] == ["mm", "mm", "mm", "rad", "rad", "mm", "rad", "rad"]
 

@@ -16,10 +16,27 @@ def _cvxpy(compiled: CompiledTask, **options: Any) -> Backend:
     return CvxpyBackend(compiled, **options)
 
 
-BACKENDS: dict[str, Callable[..., Backend]] = {"cvxpy": _cvxpy}
-"""Registered backends by name; ``DEFAULT_BACKEND`` is used when none is given."""
+def _clarabel(compiled: CompiledTask, **options: Any) -> Backend:
+    from ccmc.backends.clarabel_backend import ClarabelBackend
 
-DEFAULT_BACKEND = "cvxpy"
+    return ClarabelBackend(compiled, **options)
+
+
+def _daqp(compiled: CompiledTask, **options: Any) -> Backend:
+    from ccmc.backends.daqp_backend import DaqpBackend
+
+    return DaqpBackend(compiled, **options)
+
+
+BACKENDS: dict[str, Callable[..., Backend]] = {"cvxpy": _cvxpy, "clarabel": _clarabel, "daqp": _daqp}
+"""Registered backends by name; ``DEFAULT_BACKEND`` is used when none is given.
+
+``cvxpy``: the reference, ``Problem.solve()`` with Clarabel every step. ``clarabel``: the same
+canonical data and solver, updated in place (no cvxpy call per step). ``daqp``: a dense
+active-set QP solver for tasks without cone constraints (``pip install 'ccmc[fast]'``).
+"""
+
+DEFAULT_BACKEND = "clarabel"
 
 
 def make_backend(name: str, compiled: CompiledTask, **options: Any) -> Backend:

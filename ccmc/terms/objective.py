@@ -29,6 +29,10 @@ class FrameObjective(ObjectiveTerm):
         self._Wt = cp.Parameter(k, name=f"{_safe(name)}_Wt")
         self._J = np.zeros((k, n))
         self._t = np.zeros(k)
+        self.WJ_value = np.zeros((k, n))
+        """This step's ``W J`` (the value of the term's Parameter), for QP backends."""
+        self.Wt_value = np.zeros(k)
+        """This step's ``W target``."""
 
     def build(self, dq: cp.Variable) -> cp.Expression:
         return cp.sum_squares(self._WJ @ dq - self._Wt)
@@ -37,8 +41,11 @@ class FrameObjective(ObjectiveTerm):
         self._J = self.rows.jacobian(state)
         self._t = self.rows.target(state)
         w = self.weights
-        self._WJ.value = w[:, None] * self._J
-        self._Wt.value = w * self._t
+        self.WJ_value = w[:, None] * self._J
+        self.Wt_value = w * self._t
+        # save_value: the .value setter's checks cost ~80 us a call; shapes are fixed at build
+        self._WJ.save_value(self.WJ_value)
+        self._Wt.save_value(self.Wt_value)
 
     def set_weights(self, weights: Array) -> None:
         """New weights (importance x scale, one per DOF); take effect at the next update."""

@@ -1,0 +1,140 @@
+"""The QP backend: DAQP, a dense dual active-set solver, for tasks without cone constraints.
+
+The compiled task's terms already hold this step's numpy values of their Parameters (the
+same values cvxpy would read): each objective ``||W J dq - W t||^2`` and each row constraint
+``G dq <= h``. Stacked, they are the QP
+
+    min 1/2 dq' H dq + f' dq   s.t.   A dq <= b,    H = M'M, f = -M'r
+
+with ``M = [W_1 J_1; W_2 J_2; ...]`` and ``r = [W_1 t_1; ...]``: a handful of numpy calls,
+then one persistent ``daqp.Model`` updated in place (the previous active set is its warm
+start). Optional dependency: ``pip install 'ccmc[fast]'``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ccmc.backends.base import Backend, SolveOutcome
+from ccmc.compiler import CompiledTask
+from ccmc.errors import CompileError, InputError
+from ccmc.terms import FrameObjective, NormConstraint, RowsConstraint
+
+DAQP_SETTINGS: dict[str, float] = {"primal_tol": 1e-9}
+"""DAQP's default primal tolerance (1e-6) is the controller's own check (VERIFY_TOL): a row
+violated by 1e-7 would be left out of the active set. 1e-9 keeps dq within ~1e-9 of the optimum."""
+
+_INFEASIBLE = -1
+"""DAQP exit flag for a primal-infeasible problem (>= 1: solved; other negatives: failures)."""
+_NO_BOUND = 1e30  # DAQP's infinity
+
+
+def _import_daqp() -> Any:
+    try:
+        import daqp
+    except ImportError:
+        raise InputError(
+            "backend 'daqp' needs the daqp package: pip install 'ccmc[fast]' (or pip install daqp); "
+            "backends without it: clarabel, cvxpy"
+        ) from None
+    return daqp
+
+
+class DaqpBackend(Backend):
+    """DAQP on the dense QP of the terms' current values; a norm (cone) constraint is refused."""
+
+    name = "daqp"
+
+    def __init__(self, compiled: CompiledTask, **options: Any) -> None:
+        self._daqp = _import_daqp()
+        self.compiled = compiled
+        for con in compiled.constraints:
+            if isinstance(con, NormConstraint):
+                raise CompileError(
+                    f"backend 'daqp' solves QPs only, and constraint '{con.name}' (kind: norm) is a second-order "
+                    "cone; in the task file use kind: polygon (eq. 4, e.g. sides: 8, fit: inner) for it, "
+                    "or choose backend 'clarabel' or 'cvxpy'"
+                )
+            if not isinstance(con, RowsConstraint):
+                raise CompileError(
+                    f"backend 'daqp' cannot solve constraint '{con.name}' ({type(con).__name__}); "
+                    "choose backend 'clarabel' or 'cvxpy'"
+                )
+        for obj in compiled.objectives:
+            if not isinstance(obj, FrameObjective):
+                raise CompileError(
+                    f"backend 'daqp' cannot solve objective '{obj.name}' ({type(obj).__name__}); "
+                    "choose backend 'clarabel' or 'cvxpy'"
+                )
+        unknown = set(options) - set(DAQP_SETTINGS) - {"dual_tol", "iter_limit", "eps_prox", "zero_tol", "pivot_tol"}
+        if unknown:
+            raise InputError(
+                f"unknown daqp option(s) {', '.join(sorted(unknown))}; "
+                "options: primal_tol, dual_tol, zero_tol, pivot_tol, iter_limit, eps_prox"
+            )
+        self.settings = {**DAQP_SETTINGS, **options}
+        self.objectives: list[FrameObjective] = [o for o in compiled.objectives if isinstance(o, FrameObjective)]
+        self.rows: list[RowsConstraint] = [c for c in compiled.constraints if isinstance(c, RowsConstraint)]
+        n = compiled.dq.size
+        k = sum(len(o.rows.dofs) for o in self.objectives)
+        m = sum(c.m for c in self.rows)
+        self.M = np.zeros((k, n))
+        self.r = np.zeros(k)
+        self.H = np.zeros((n, n))
+        self.f = np.zeros(n)
+        self.A = np.zeros((m, n))
+        self.b_upper = np.zeros(m)
+        self.b_lower = np.full(m, -_NO_BOUND)
+        self._model: Any = None
+        self._G = [c.G_value for c in self.rows]
+        self.iterations = 0
+        """Active-set iterations of the last solve."""
+
+    def _assemble(self) -> None:
+        objs = self.objectives
+        M = self.M
+        if len(objs) == 1:
+            M[:] = objs[0].WJ_value
+            self.r[:] = objs[0].Wt_value
+        else:
+            np.concatenate([o.WJ_value for o in objs], out=M)
+            np.concatenate([o.Wt_value for o in objs], out=self.r)
+        np.dot(M.T, M, out=self.H)
+        np.dot(self.r, M, out=self.f)
+        np.negative(self.f, out=self.f)
+        if self.rows:
+            np.concatenate([c.G_value for c in self.rows], out=self.A)
+            np.concatenate([c.h_value for c in self.rows], out=self.b_upper)
+
+    def solve(self) -> SolveOutcome:
+        try:
+            self._assemble()
+            model = self._model
+            if model is None:
+                model = self._daqp.Model()
+                flag, _ = model.setup(self.H, self.f, self.A, self.b_upper, self.b_lower)
+                if flag < 0 and flag != _INFEASIBLE:
+                    return SolveOutcome("error", None, f"daqp setup failed (exit flag {flag})")
+                settings = model.settings
+                settings.update(self.settings)
+                model.settings = settings
+                self._model = model
+            else:
+                model.update(H=self.H, f=self.f, A=self.A, bupper=self.b_upper)
+            x, _, flag, info = model.solve()
+        except Exception as exc:  # a fault in the solver never escapes as an exception
+            self._model = None
+            return SolveOutcome("error", None, f"daqp: {type(exc).__name__}: {exc}")
+        self.iterations = int(info["iterations"])
+        if flag >= 1:
+            if not np.isfinite(x).all():
+                return SolveOutcome("error", None, "daqp returned a solution that is not finite")
+            return SolveOutcome("optimal", x, "optimal")
+        if flag == _INFEASIBLE:
+            # the next setup starts from a clean active set
+            self._model = None
+            return SolveOutcome("infeasible", None, "infeasible")
+        self._model = None
+        return SolveOutcome("error", None, f"daqp exit flag {flag}")

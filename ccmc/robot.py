@@ -243,7 +243,7 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
             return None
         ((kind, raw),) = entry.items()
         if kind not in AXES:
-            hint = did_you_mean(kind, AXES)
+            hint = _suggest_axis(kind)
             issues.add((*path, kind), f"unknown transform '{kind}'{hint}; transforms: {', '.join(AXES)}")
             if isinstance(raw, str) and raw.strip() in spec.joints:
                 referenced.add(raw.strip())  # its place is wrong, not missing: say it once
@@ -360,6 +360,17 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
         redundant=spec.redundant,
         source=source.file if source else "",
     )
+
+
+_AXIS_SPELLING = re.compile(r"^(?P<op>rot(ate)?|r|trans(late)?|t)[\s_\-]*(?P<axis>[xyz])$", re.IGNORECASE)
+
+
+def _suggest_axis(kind: str) -> str:
+    """Did-you-mean for a transform: 'rotz', 'Rz', 'trans_x' -> rz, rz, tx; else by spelling."""
+    m = _AXIS_SPELLING.match(kind.strip())
+    if m:
+        return f" (did you mean '{m.group('op')[0].lower()}{m.group('axis').lower()}'?)"
+    return did_you_mean(kind, AXES)
 
 
 def _fmt(x: float) -> str:

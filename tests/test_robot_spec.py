@@ -74,6 +74,11 @@ def test_shipped_robots_load(robots_dir: Path, plrcm: Robot) -> None:
             id="unknown-transform",
         ),
         pytest.param(
+            GOOD.replace("- tx: 10", "- trans_x: 10"),
+            "6:5: chain[1].trans_x: unknown transform 'trans_x' (did you mean 'tx'?); transforms: tx, ty, tz, rx, ry, rz",
+            id="unknown-transform-spelled-out",
+        ),
+        pytest.param(
             GOOD.replace("- rz: a", "- rot: a"),
             "5:5: chain[0].rot: unknown transform 'rot'; transforms: tx, ty, tz, rx, ry, rz",
             id="unknown-transform-on-a-joint",
@@ -188,6 +193,19 @@ def test_shipped_robots_load(robots_dir: Path, plrcm: Robot) -> None:
 def test_bad_robot_file_gives_one_clear_error(tmp_path: Path, text: str, expected: str) -> None:
     path = write(tmp_path, text)
     assert load_error(path) == [f"{path}:{expected}"]
+
+
+def test_the_readme_example_errors(robots_dir: Path, tmp_path: Path) -> None:
+    text = (robots_dir / "plrcm.yaml").read_text()
+    text = text.replace("d3: {lower: -100, upper: 100}", "d3: {lower: 120, upper: 100}")
+    text = text.replace("  - rx: theta4", "  - rotz: theta4").replace("camera: {after: theta8,", "camera: {after: theta9,")
+    path = write(tmp_path, text, "x.yaml")
+    assert load_error(path) == [
+        f"{path}:30:5: chain[3].rotz: unknown transform 'rotz' (did you mean 'rz'?); transforms: tx, ty, tz, rx, ry, rz",
+        f"{path}:19:8: joints.d3.lower: lower (120) is above upper (100)",
+        f"{path}:41:12: frames.camera.after: 'theta9' is not a position in the chain (did you mean 'theta8'?);"
+        " use base, end or a joint name",
+    ]
 
 
 def test_missing_required_key(tmp_path: Path) -> None:

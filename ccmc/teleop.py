@@ -453,6 +453,7 @@ class TeleopLoop:
         reason = "interrupt"
         try:
             self._emit(self._ready())
+            self._start = self._clock()  # cycle 0 is scheduled once the ready record is out
             next_start = self._start
             previous: float | None = None
             while True:

@@ -455,7 +455,9 @@ def test_cli_end_of_input_after_reporting() -> None:
     done = subprocess.run(cmd, cwd=ROOT, input=lines, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     records = [json.loads(line) for line in done.stdout.splitlines()]
-    assert [c["status"] for c in cycles(records) if c["status"] != "dead-man"] == ["ok"] * 3 + ["stopped"]
+    # before the first line and before the end of input is seen, cycles may be dead-man / idle
+    assert [c["status"] for c in cycles(records) if c["status"] in ("ok", "stopped")] == ["ok"] * 3 + ["stopped"]
+    assert {c["status"] for c in cycles(records)} <= {"ok", "stopped", "dead-man", "idle"}
     assert records[-1]["type"] == "end" and records[-1]["reason"] == "eof"
 
 

@@ -125,14 +125,26 @@ class RowsConstraint(ConstraintTerm):
     def slack(self, dq: Array) -> Array:
         return self.h_value - self.G_value @ dq
 
+    def _slack_of(self, dq: Array) -> Array:
+        # violations() then active() on the same dq and rows (the controller's order): one product
+        key = (dq, self.G_value, self.h_value)
+        cached = self.__dict__.get("_slack_cache")
+        if cached is not None and all(a is b for a, b in zip(cached[0], key, strict=True)):
+            return cached[1]  # type: ignore[no-any-return]
+        s = self.h_value - self.G_value @ dq
+        self._slack_cache = (key, s)
+        return s
+
     def violations(self, dq: Array, tol: float) -> list[Violation]:
-        s = self.slack(dq)
+        s = self._slack_of(dq)
+        if s.min() >= -tol:
+            return []
         bad = np.flatnonzero(s < -tol)
         return [Violation(self.row_names[i], float(-s[i]), self.describe_slack(int(i), float(-s[i]), dq)) for i in bad]
 
     def active(self, dq: Array, tol: float) -> list[str]:
-        s = self.slack(dq)
-        return [self.row_names[i] for i in np.flatnonzero(np.abs(s) <= tol)]
+        s = self._slack_of(dq)
+        return [self.row_names[i] for i in np.abs(s).__le__(tol).nonzero()[0]]
 
     row_map: Array | None = None
     """For a Cartesian constraint: (m, k) rows on the selected DOF's displacement, G = row_map J_S."""

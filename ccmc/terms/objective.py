@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import cvxpy as cp
 import numpy as np
 
@@ -52,7 +54,9 @@ class FrameObjective(ObjectiveTerm):
         self.weights = np.asarray(weights, dtype=float).copy()
 
     def residual(self, dq: Array) -> float:
-        return float(np.linalg.norm(self.weights * (self._J @ dq - self._t)))
+        e = self._J @ dq - self._t
+        e *= self.weights
+        return math.sqrt(e.dot(e))  # = np.linalg.norm(e), without its Python layers
 
     def error(self, dq: Array) -> Array:
         """Unweighted error ``J dq - target`` (mm / rad per DOF)."""

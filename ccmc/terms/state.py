@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from ccmc.kinematics.transforms import Array, frame_map, inverse
 
@@ -30,12 +29,14 @@ class StepState:
     @property
     def command_translation(self) -> float:
         """|dx_d[x, y, z]| (mm)."""
-        return float(np.linalg.norm(self.command[:3]))
+        v = self.command[:3]
+        return math.sqrt(v.dot(v))  # = np.linalg.norm(v), without its Python layers
 
     @property
     def command_rotation(self) -> float:
         """|dx_d[rx, ry, rz]| (rad)."""
-        return float(np.linalg.norm(self.command[3:]))
+        v = self.command[3:]
+        return math.sqrt(v.dot(v))
 
     def carried(self, frame: str) -> Array:
         """The command carried into ``frame`` through the transform between the frames (eq. 14-15).

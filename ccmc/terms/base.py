@@ -130,7 +130,7 @@ class RowsConstraint(ConstraintTerm):
         key = (dq, self.G_value, self.h_value)
         cached = self.__dict__.get("_slack_cache")
         if cached is not None and all(a is b for a, b in zip(cached[0], key, strict=True)):
-            return cached[1]  # type: ignore[no-any-return]
+            return cached[1]
         s = self.h_value - self.G_value @ dq
         self._slack_cache = (key, s)
         return s

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
 from ccmc.spec.base import Spec
 
@@ -137,10 +137,153 @@ class JointLimitsSpec(_Term):
     joints: list[str] | Literal["all"] = "all"
 
 
+# -- Section VI and beyond (docs/section6.md) -------------------------------------------------
+
+
+class _UprightTerm(_Term):
+    """The projected angle between a world "up" and a frame's y-axis, in that frame's x-y plane."""
+
+    frame: str = Field(description="the view frame (z: view axis, y: image up), e.g. gaze")
+    up: list[float] = Field([0.0, 0.0, 1.0], description="the world 'up' direction in base coordinates")
+    angle: float | str = Field(
+        0.0,
+        description="target projected angle (rad, or '5 deg'; 0 = upright), or 'command': "
+        "the angle turns only as the command rotates the frame (for rotate-view)",
+    )
+
+    @field_validator("up")
+    @classmethod
+    def _up(cls, v: list[float]) -> list[float]:
+        if len(v) != 3 or not all(math.isfinite(x) for x in v) or math.hypot(*v) < 1e-9:
+            raise ValueError(f"up must be a non-zero direction [x, y, z] in base coordinates, got {v}")
+        return v
+
+
+class UprightObjectiveSpec(_UprightTerm):
+    """Section VI's upright camera: minimize the projected angle's error, ``w |phi - angle|``."""
+
+    kind: Literal["upright"]
+    weights: Weight | list[Weight] = Field("H", description="importance: H, M, L or a number (rad scale 1)")
+
+
+class UprightSpec(_UprightTerm):
+    """A hard bound on the projected angle's error after the step: ``|phi + dphi - angle| <= bound``."""
+
+    kind: Literal["upright"]
+    bound: float | str = Field(description="largest error of the projected angle (rad, or '2 deg')")
+
+
+class RcmSpec(_Term):
+    """A remote centre of motion (or fulcrum): the instrument shaft keeps passing through a port.
+
+    The lateral displacement of the shaft at the port point after the step is bounded by eps:
+    an exact second-order cone (``form: cone``) or ``sides`` half-planes (``form: polygon``,
+    for QP-only backends). On a robot with passive joints this is the fulcrum constraint that
+    determines their motion.
+    """
+
+    kind: Literal["rcm"]
+    frame: str = Field(description="a frame on the instrument whose z-axis is the shaft axis, e.g. tool")
+    port: str | list[float] = Field(
+        description="a robot frame fixed to the base whose origin is the port, or [x, y, z] (mm, base)"
+    )
+    bound: float | str = Field(description="eps: the shaft's distance from the port point (mm)")
+    margin: float | str | None = Field(
+        None,
+        description="the linearized bound is bound - margin, so that the nonlinear distance stays within "
+        "bound (default 5% of bound)",
+    )
+    form: Literal["cone", "polygon"] = Field("cone", description="cone: exact SOC; polygon: half-planes (QP)")
+    sides: int = Field(8, ge=3, le=1024, description="number of half-planes of the polygon form")
+    fit: Literal["outer", "inner"] = Field(
+        "inner", description="polygon inside the circle (inner: the eps bound always holds) or around it"
+    )
+
+    @field_validator("port")
+    @classmethod
+    def _port(cls, v: str | list[float]) -> str | list[float]:
+        if isinstance(v, list) and (len(v) != 3 or not all(math.isfinite(x) for x in v)):
+            raise ValueError(f"port must be a frame name or 3 numbers [x, y, z] (mm, base), got {v}")
+        return v
+
+
 ConstraintSpec = Annotated[
-    IntervalSpec | NormSpec | PolygonSpec | LinearSpec | JointLimitsSpec,
+    IntervalSpec | NormSpec | PolygonSpec | LinearSpec | JointLimitsSpec | UprightSpec | RcmSpec,
     Field(discriminator="kind"),
 ]
+
+
+def _objective_kind(value: object) -> str:
+    # an entry with a kind is a kinded objective (only 'upright' so far): a wrong kind is then
+    # reported by that model as "kind: Input should be 'upright'", at the kind's position
+    has_kind = "kind" in value if isinstance(value, dict) else hasattr(value, "kind")
+    return "upright" if has_kind else "frame-objective"
+
+
+ObjectiveEntry = Annotated[
+    Annotated[ObjectiveSpec, Tag("frame-objective")] | Annotated[UprightObjectiveSpec, Tag("upright")],
+    Discriminator(_objective_kind),
+]
+"""An objective: a frame objective (no ``kind``) or ``kind: upright``."""
+
+
+class UntilSpec(Spec):
+    """When a stage ends on an error: the goal distance, or an objective's residual, below a value."""
+
+    distance: float | str | None = Field(None, description="the command frame within this of the stage goal (mm)")
+    residual: str | None = Field(None, description="an objective's name: its weighted residual ...")
+    below: float | None = Field(None, ge=0, description="... falls below this value")
+
+    @model_validator(mode="after")
+    def _one(self) -> UntilSpec:
+        if (self.distance is None) == (self.residual is None):
+            raise ValueError("give distance (to the stage goal) or residual (an objective) with below")
+        if self.residual is not None and self.below is None:
+            raise ValueError("residual needs below: the value its weighted residual must fall under")
+        return self
+
+
+class GoalSpec(Spec):
+    """A position for the command frame's origin, approached along a straight line."""
+
+    position: list[float] = Field(description="[x, y, z] in base coordinates (mm)")
+    speed: float | str = Field(description="largest translation commanded per step (mm)")
+
+    @field_validator("position")
+    @classmethod
+    def _three(cls, v: list[float]) -> list[float]:
+        if len(v) != 3:
+            raise ValueError(f"position needs 3 numbers [x, y, z] (mm, base), got {len(v)}")
+        return v
+
+
+class StageSpec(Spec):
+    """One stage of a staged task (Section IV-A-3): its weights, bounds, command, and when it ends.
+
+    A stage ends after ``steps`` steps or when ``until`` holds, whichever comes first.
+    Stages that add no ``constraints`` share one compiled problem: switching only sets values.
+    """
+
+    name: str
+    steps: int | None = Field(None, ge=1, le=10_000_000, description="the stage ends after this many steps")
+    until: UntilSpec | None = Field(None, description="the stage ends when this error is small enough")
+    weights: dict[str, Weights] = Field(default_factory=dict, description="objective name -> weights")
+    bounds: dict[str, Bound] = Field(default_factory=dict, description="constraint name -> bound")
+    command: list[float] | None = Field(None, description="per-step command [x, y, z, rx, ry, rz] (mm, rad)")
+    goal: GoalSpec | None = Field(None, description="per-step command towards a goal position")
+    constraints: list[ConstraintSpec] = Field(
+        default_factory=list, description="constraints of this stage only (a second compiled problem)"
+    )
+
+    @model_validator(mode="after")
+    def _profile(self) -> StageSpec:
+        if self.command is not None and self.goal is not None:
+            raise ValueError("give command (fixed per step) or goal (towards a position), not both")
+        if self.command is not None and len(self.command) != 6:
+            raise ValueError(f"command needs 6 numbers [x, y, z, rx, ry, rz], got {len(self.command)}")
+        if self.until is not None and self.until.distance is not None and self.goal is None:
+            raise ValueError("until: distance needs a goal in this stage")
+        return self
 
 
 class ProtocolSpec(Spec):
@@ -163,9 +306,12 @@ class TaskSpec(Spec):
     name: str | None = None
     description: str | None = None
     command: str = Field(description="frame in which the operator's displacement dx_d is given")
-    objectives: list[ObjectiveSpec] = Field(default_factory=list)
+    objectives: list[ObjectiveEntry] = Field(default_factory=list)
     constraints: list[ConstraintSpec] = Field(default_factory=list)
     protocol: ProtocolSpec | None = Field(None, description="default command profile for simulate/reproduce")
+    stages: list[StageSpec] = Field(
+        default_factory=list, description="a staged task: run in order by ccmc.stages.StagedController"
+    )
 
     # -- Python builder (the appendix's rc_add_objective / rc_add_constraint) --------------
     def add_objective(
@@ -192,6 +338,8 @@ class TaskSpec(Spec):
             "polygon": PolygonSpec,
             "linear": LinearSpec,
             "joint-limits": JointLimitsSpec,
+            "upright": UprightSpec,
+            "rcm": RcmSpec,
         }
         if kind not in models:
             from ccmc.errors import InputError, unknown_name
@@ -199,4 +347,10 @@ class TaskSpec(Spec):
             raise InputError(unknown_name("constraint kind", kind, models))
         spec = models[kind].model_validate({"kind": kind, "frame": frame, **fields})
         self.constraints.append(spec)  # type: ignore[arg-type]
+        return self
+
+    def add_upright(self, frame: str = "gaze", weights: Weight = "H", **fields: object) -> TaskSpec:
+        """Add Section VI's upright objective on ``frame`` (fields: up, angle, when, name)."""
+        fields = {"kind": "upright", "frame": frame, "weights": weights, **fields}
+        self.objectives.append(UprightObjectiveSpec.model_validate(fields))
         return self

@@ -8,7 +8,9 @@ from ccmc.terms.linear import LinearConstraint
 from ccmc.terms.norm import NormConstraint
 from ccmc.terms.objective import FrameObjective
 from ccmc.terms.polygon import PolygonConstraint
+from ccmc.terms.rcm import PortRows, RcmCone, RcmPolygon
 from ccmc.terms.state import StepState
+from ccmc.terms.upright import UprightConstraint, UprightRows
 
 __all__ = [
     "ConstraintTerm",
@@ -21,8 +23,13 @@ __all__ = [
     "NormConstraint",
     "ObjectiveTerm",
     "PolygonConstraint",
+    "PortRows",
+    "RcmCone",
+    "RcmPolygon",
     "RowsConstraint",
     "StepState",
     "Term",
+    "UprightConstraint",
+    "UprightRows",
     "Violation",
 ]

@@ -13,7 +13,8 @@ from ccmc.errors import did_you_mean
 class Spec(BaseModel):
     """A pydantic model for file content: ``extra="forbid"`` with helpful messages."""
 
-    model_config = ConfigDict(extra="forbid", populate_by_name=True, frozen=False)
+    # allow_inf_nan=False: the loader rejects .inf / .nan, and 'nan' / 'inf' text must not pass as floats
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, frozen=False, allow_inf_nan=False)
 
     @model_validator(mode="before")
     @classmethod

@@ -140,7 +140,7 @@ class _Builder:
             raise self.fail(node, path, _tag_message(node.tag))
         try:
             value = self._scalars.construct_object(node, deep=True)
-        except (yaml.YAMLError, ValueError, OverflowError) as exc:
+        except (yaml.YAMLError, ValueError, OverflowError, LookupError) as exc:  # '!!float' of '' -> IndexError
             raise self.fail(node, path, f"cannot read value {node.value!r}: {exc}") from None
         if isinstance(value, float) and not math.isfinite(value):
             raise self.fail(node, path, f"{node.value!r} is not a finite number")
@@ -156,7 +156,7 @@ def load_source(path: str | Path) -> Source:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise SpecError([SpecIssue(file, 0, 0, "", "file not found")]) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: not UTF-8, or a NUL byte in the path
         raise SpecError([SpecIssue(file, 0, 0, "", f"cannot read file: {exc}")]) from None
     return parse_source(text, file)
 
@@ -174,10 +174,15 @@ def parse_source(text: str, file: str = "<string>") -> Source:
             cm = exc.context_mark
             problem += f" ({exc.context} at line {cm.line + 1}, column {cm.column + 1})"
         raise SpecError([SpecIssue(file, line, col, "", f"YAML syntax error: {problem}")]) from None
+    except yaml.reader.ReaderError as exc:  # a control character: located by its offset in the text
+        line = text.count("\n", 0, exc.position) + 1
+        col = exc.position - text.rfind("\n", 0, exc.position)
+        problem = f"character #x{exc.character:04x} is not allowed in YAML; remove it"
+        raise SpecError([SpecIssue(file, line, col, "", problem)]) from None
     except yaml.YAMLError as exc:
         raise SpecError([SpecIssue(file, 0, 0, "", f"YAML error: {exc}")]) from None
     except RecursionError:
-        raise SpecError([SpecIssue(file, 0, 0, "", f"nesting is deeper than {MAX_DEPTH} levels")]) from None
+        raise _too_deep(text, file) from None
     if node is None:
         raise SpecError([SpecIssue(file, 1, 1, "", "the file is empty")])
     try:
@@ -187,6 +192,27 @@ def parse_source(text: str, file: str = "<string>") -> Source:
     if not isinstance(data, dict):
         raise builder.fail(node, (), "the top level must be a mapping of keys to values")
     return Source(file, data, builder.positions)
+
+
+def _too_deep(text: str, file: str) -> SpecError:
+    """Nesting too deep for the (recursive) composer: located at the first level past MAX_DEPTH.
+
+    PyYAML's event parser keeps its own stack, so streaming events finds the place without recursion.
+    """
+    message = f"nesting is deeper than {MAX_DEPTH} levels"
+    depth = 0
+    try:
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, yaml.CollectionStartEvent):
+                depth += 1
+                if depth > MAX_DEPTH + 1:  # the top-level mapping is depth 1, at path ()
+                    mark = event.start_mark
+                    return SpecError([SpecIssue(file, mark.line + 1, mark.column + 1, "", message)])
+            elif isinstance(event, yaml.CollectionEndEvent):
+                depth -= 1
+    except yaml.YAMLError:
+        pass
+    return SpecError([SpecIssue(file, 0, 0, "", message)])
 
 
 def _error_path(error: Any, data: Any) -> PathKey:

@@ -1,0 +1,656 @@
+"""Fuzzing the robot and task loaders: hostile or broken YAML gives a located SpecError, nothing else.
+
+Every input goes through the public loaders (``ccmc.load_robot`` / ``ccmc.load_task`` on a
+file) and, when it loads, a little further (FK at home for a robot, compiling for a task), so
+a bug anywhere between the YAML reader and the compiled problem shows up. The only exception
+allowed is :class:`ccmc.SpecError`, and each of its issues names the file and, when the
+input is text with lines, a line and column >= 1. No tag may run code: the inputs that try
+(``!!python/object/apply:os.system`` and friends) would create a sentinel file.
+
+The corpus is seeded and reproducible; a failure prints the input's generator, index and
+text. Sizes (10^4 inputs in all, under a minute on one core):
+
+- truncations and character / byte mutations of every shipped robot and task file,
+- the parsed shipped files with random subtrees replaced by values of the wrong type,
+- hand-written hostile documents (tags, huge numbers, deep nesting, alias bombs),
+- hypothesis-generated YAML-like text.
+"""
+
+from __future__ import annotations
+
+import random
+import shutil
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import ccmc
+from ccmc import SpecError
+from ccmc.compiler import compile_task
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = sorted((ROOT / "robots").glob("*.yaml")) + sorted((ROOT / "tasks").glob("*.yaml"))
+TEXT_MUTATIONS = 7200
+WRONG_TYPES = 2500
+HYPOTHESIS_EXAMPLES = 400
+MUTATIONS_PER_FILE = -(-TEXT_MUTATIONS // len(SHIPPED))
+WRONG_TYPES_PER_FILE = -(-WRONG_TYPES // len(SHIPPED))
+TOTAL = len(SHIPPED) * (MUTATIONS_PER_FILE + WRONG_TYPES_PER_FILE) + HYPOTHESIS_EXAMPLES
+# plus ~200 hostile documents and the regressions
+assert TOTAL >= 10_000, f"the corpus has {TOTAL} inputs; the issue asks for at least 10^4"
+
+_PLRCM = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
+
+# Characters that mean something to YAML, plus some that a reader must reject.
+_YAML_CHARS = [*":-[]{}&*!|>'\"%@`#,?~\n\t .=+eE0123456789", "\x00", "\x07", "\ufeff", "\u2028", "é", "\\"]
+_NASTY_VALUES = [
+    "1e999",
+    "1.0e+999",
+    "-1.0e+999",
+    "10" + "0" * 400,
+    "-" + "9" * 500,
+    ".nan",
+    ".inf",
+    "-.inf",
+    "'nan'",
+    "'inf'",
+    "'-inf'",
+    "'1e999'",
+    "'1e999 mm'",
+    "'pi/0'",
+    "'1/0 deg'",
+    "0x7fffffffffffffffffffffffff",
+    "0b",
+    "1_000",
+    "1:30:00",
+    "2001-12-14",
+    "~",
+    "null",
+    "[]",
+    "{}",
+    "[[[[[[]]]]]]",
+    "yes",
+    "''",
+    "'H'",
+    "HLX",
+    "*nowhere",
+    "&anchor 1",
+    "!!binary aGVsbG8=",
+    "!!set {a, b}",
+    "!!omap [a: 1]",
+    "!!str 1",
+    "!!int x",
+    "!!float 1e999",
+    "!local 1",
+    "!<tag:yaml.org,2002:python/none> ''",
+    "-1",
+    "1e-320",
+    "'-31 deg deg'",
+    "'pi pi'",
+    "{relative: -1}",
+    "{relative: 1e308, of: all}",
+]
+
+
+class Sentinel:
+    """A file path that code run by a YAML tag would create."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def payloads(self) -> list[str]:
+        p = str(self.path)
+        return [
+            f"!!python/object/apply:os.system ['touch {p}']",
+            f"!!python/object/apply:subprocess.call [[touch, {p}]]",
+            f"!!python/object/new:os.system ['touch {p}']",
+            f"!!python/object/apply:pathlib.Path.touch [!!python/object/apply:pathlib.Path ['{p}']]",
+            "!!python/name:os.system",
+            "!!python/module:os",
+            "!!python/object:__main__.Anything {}",
+            f'!!python/object/apply:builtins.exec [\'open("{p}", "w")\']',
+            f'!!python/object/apply:builtins.eval [\'__import__("os").system("touch {p}")\']',
+            "!!python/tuple [1, 2]",
+            "!!python/bytes aGVsbG8=",
+        ]
+
+
+@pytest.fixture()
+def sentinel(tmp_path: Path) -> Iterator[Sentinel]:
+    s = Sentinel(tmp_path / "pwned")
+    yield s
+    assert not s.path.exists(), "a YAML tag executed code (the sentinel file was created)"
+
+
+@pytest.fixture()
+def workdir(tmp_path: Path) -> Path:
+    """A copy of robots/ and tasks/ side by side, so ``extend: plrcm.yaml`` still resolves."""
+    for sub in ("robots", "tasks"):
+        shutil.copytree(ROOT / sub, tmp_path / sub)
+    return tmp_path
+
+
+class Checker:
+    """Loads one input from a file and checks the outcome; counts what it saw."""
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = directory
+        self.count = 0
+        self.loaded = 0
+        self.errors = 0
+
+    def __call__(self, data: str | bytes, kind: str, label: str) -> None:
+        self.count += 1
+        path = self.directory / ("fuzz-robot.yaml" if kind == "robot" else "fuzz-task.yaml")
+        raw = data.encode("utf-8", "surrogatepass") if isinstance(data, str) else data
+        path.write_bytes(raw)
+        try:
+            text: str | None = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            text = None
+        try:
+            if kind == "robot":
+                robot = ccmc.load_robot(path)
+                for frame in robot.frames:
+                    robot.fk(robot.home, frame)
+            else:
+                task = ccmc.load_task(path)
+                compile_task(_PLRCM, task)
+            self.loaded += 1
+        except SpecError as exc:
+            self.errors += 1
+            _check_located(exc, text, label, raw)
+        except Exception as exc:  # the finding this test exists for
+            pytest.fail(f"{label}: {type(exc).__name__}: {exc}\ninput ({kind}): {_show(raw)}")
+
+
+def _check_located(exc: SpecError, text: str | None, label: str, raw: bytes) -> None:
+    assert exc.issues, f"{label}: SpecError without issues\ninput: {_show(raw)}"
+    message = str(exc)
+    assert message, f"{label}: SpecError with an empty message"
+    for issue in exc.issues:
+        where = f"{label}: issue {issue!s} of\ninput: {_show(raw)}"
+        assert issue.file, where
+        assert issue.message, where
+        if text is not None and text.strip():
+            # the input has lines: the error must point at one of them
+            assert issue.line >= 1 and issue.column >= 1, where
+
+
+def _show(raw: bytes) -> str:
+    return repr(raw[:600]) + (f" ... ({len(raw)} bytes)" if len(raw) > 600 else "")
+
+
+# -- mutations of text --------------------------------------------------------------------
+
+
+def _truncate(text: str, rng: random.Random, sentinel: Sentinel) -> str:
+    return text[: rng.randrange(len(text) + 1)]
+
+
+def _delete_span(text: str, rng: random.Random, sentinel: Sentinel) -> str:
+    i = rng.randrange(len(text) + 1)
+    return text[:i] + text[i + rng.randint(1, 40) :]
+
+
+def _insert_chars(text: str, rng: random.Random, sentinel: Sentinel) -> str:
+    for _ in range(rng.randint(1, 4)):
+        i = rng.randrange(len(text) + 1)
+        text = text[:i] + "".join(rng.choices(_YAML_CHARS, k=rng.randint(1, 3))) + text[i:]
+    return text
+
+
+def _replace_chars(text: str, rng: random.Random, sentinel: Sentinel) -> str:
+    chars = list(text)
+    for _ in range(rng.randint(1, 6)):
+        if chars:
+            chars[rng.randrange(len(chars))] = rng.choice(_YAML_CHARS)
+    return "".join(chars)
+
+
+def _replace_value(text: str, rng: random.Random, sentinel: Sentinel) -> str:
+    """Put a nasty value (or a code-running tag) where a value was, after a ': ' or '- '."""
+    lines = text.splitlines()
+    spots = [(i, ln.index(": ") + 2) for i, ln in enumerate(lines) if ": " in ln]
+    spots += [(i, ln.index("- ") + 2) for i, ln in enumerate(lines) if ln.lstrip().startswith("- ")]
+    if not spots:
+        return text
+    i, col = rng.choice(spots)
+    value = rng.choice(_NASTY_VALUES + sentinel.payloads())
+    end = lines[i].find(" #", col)
+    rest = lines[i][end:] if end >= 0 and rng.random() < 0.5 else ""
+    lines[i] = lines[i][:col] + value + rest
+    return "\n".join(lines) + "\n"
+
+
+def _shuffle_lines(text: str, rng: random.Random, sentinel: Sentinel) -> str:
+    lines = text.splitlines()
+    if len(lines) < 2:
+        return text
+    i, j = rng.randrange(len(lines)), rng.randrange(len(lines))
+    op = rng.randrange(3)
+    if op == 0:
+        lines[i], lines[j] = lines[j], lines[i]
+    elif op == 1:
+        lines.insert(j, lines[i])
+    else:
+        lines[i] = " " * rng.randint(0, 8) + lines[i].lstrip()
+    return "\n".join(lines) + "\n"
+
+
+def _alias_bomb(text: str, rng: random.Random, sentinel: Sentinel) -> str:
+    """Prepend an exponentially expanding alias chain and use it somewhere in the file."""
+    fan, depth = rng.randint(2, 5), rng.randint(2, 5)  # small: the large ones are in _hostile
+    bomb = ["x0: &a0 [1, 2]"] + [f"x{k}: &a{k} [{', '.join([f'*a{k - 1}'] * fan)}]" for k in range(1, depth)]
+    lines = text.splitlines()
+    spots = [i for i, ln in enumerate(lines) if ln and ln[0].isalpha() and ln.rstrip().endswith(":")]
+    if spots:  # a top-level key whose value is a block: give it the bomb instead
+        i = rng.choice(spots)
+        lines[i] = f"{lines[i].rstrip()} *a{depth - 1}"
+        lines.insert(i + 1, "_:")
+    return "\n".join(bomb + lines) + "\n"
+
+
+_TEXT_MUTATIONS: list[Callable[[str, random.Random, Sentinel], str]] = [
+    _truncate,
+    _delete_span,
+    _insert_chars,
+    _replace_chars,
+    _replace_value,
+    _shuffle_lines,
+    _alias_bomb,
+]
+
+
+def _mutate_bytes(raw: bytes, rng: random.Random) -> bytes:
+    out = bytearray(raw)
+    for _ in range(rng.randint(1, 4)):
+        i = rng.randrange(len(out))
+        out[i] = rng.randrange(256) if rng.random() < 0.5 else out[i] ^ (1 << rng.randrange(8))
+    return bytes(out)
+
+
+def _strip_comments(text: str) -> str:
+    """``text`` without comment lines and trailing comments (outside quotes)."""
+    out = []
+    for line in text.splitlines():
+        cut = len(line)
+        for k, ch in enumerate(line):
+            if (
+                ch == "#"
+                and (k == 0 or line[k - 1] in " \t")
+                and line[:k].count('"') % 2 == 0
+                and line[:k].count("'") % 2 == 0
+            ):
+                cut = k
+                break
+        kept = line[:cut].rstrip()
+        if kept:
+            out.append(kept)
+    return "\n".join(out) + "\n"
+
+
+def _kind(path: Path) -> str:
+    return "robot" if path.parent.name == "robots" else "task"
+
+
+@pytest.mark.parametrize("shipped", SHIPPED, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_mutated_shipped_files(shipped: Path, workdir: Path, sentinel: Sentinel) -> None:
+    """Truncations and character/byte mutations of a shipped file: loaded, or a located SpecError."""
+    full = shipped.read_text(encoding="utf-8")
+    # most mutations start from the file without comments: the same data, half the text to scan
+    bare = _strip_comments(full)
+    assert yaml.safe_load(bare) == yaml.safe_load(full)
+    check = Checker(workdir / shipped.parent.name)
+    rng = random.Random(f"mutate {shipped.name}")
+    for i in range(MUTATIONS_PER_FILE):
+        text = full if i % 4 == 0 else bare
+        if i % 8 == 7:
+            check(_mutate_bytes(text.encode("utf-8"), rng), _kind(shipped), f"{shipped.name} bytes #{i}")
+            continue
+        mutate = _TEXT_MUTATIONS[i % len(_TEXT_MUTATIONS)]
+        check(mutate(text, rng, sentinel), _kind(shipped), f"{shipped.name} {mutate.__name__} #{i}")
+    assert check.count == MUTATIONS_PER_FILE
+    # the mutations must not all fail the same trivial way: some still load, most are errors
+    assert check.errors > MUTATIONS_PER_FILE // 2, f"only {check.errors} of {check.count} mutations were errors"
+
+
+# -- wrong types in the parsed data --------------------------------------------------------
+
+
+def _wrong_value(rng: random.Random, sentinel: Sentinel) -> Any:
+    choices: list[Any] = [
+        None,
+        True,
+        0,
+        -1,
+        10**400,
+        1e308,
+        -1e308,
+        float("inf"),
+        float("nan"),
+        "",
+        "x",
+        "1e999",
+        "nan",
+        "-inf",
+        "H" * 1000,
+        [],
+        {},
+        [1, [2, [3]]],
+        {"a": {"b": {"c": 1}}},
+        {"kind": "interval"},
+        {"tx": "d1", "ty": "d2"},
+        [[1.0] * 6] * 3,
+        list(range(100)),
+        "joints",
+        "base",
+        "end",
+        "all",
+    ]
+    return rng.choice(choices)
+
+
+def _paths(data: Any, prefix: tuple[Any, ...] = ()) -> Iterator[tuple[Any, ...]]:
+    yield prefix
+    if isinstance(data, dict):
+        for k, v in data.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            yield from _paths(v, (*prefix, i))
+
+
+def _replaced(data: Any, path: tuple[Any, ...], value: Any) -> Any:
+    if not path:
+        return value
+    head, rest = path[0], path[1:]
+    if isinstance(data, dict):
+        return {k: (_replaced(v, rest, value) if k == head else v) for k, v in data.items()}
+    return [(_replaced(v, rest, value) if i == head else v) for i, v in enumerate(data)]
+
+
+def _dump(data: Any) -> str:
+    # YAML 1.1 writes inf / nan as .inf / .nan and huge ints as digits: the loader must reject them
+    return yaml.safe_dump(data, sort_keys=False, width=10_000)
+
+
+@pytest.mark.parametrize("shipped", SHIPPED, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_wrong_types(shipped: Path, workdir: Path, sentinel: Sentinel) -> None:
+    """The parsed shipped file with random subtrees (or keys) replaced by the wrong kind of value."""
+    data = yaml.safe_load(shipped.read_text(encoding="utf-8"))
+    check = Checker(workdir / shipped.parent.name)
+    rng = random.Random(f"types {shipped.name}")
+    for i in range(WRONG_TYPES_PER_FILE):
+        mutated = data
+        for _ in range(rng.randint(1, 3)):
+            paths = [p for p in _paths(mutated) if p]
+            mutated = _replaced(mutated, rng.choice(paths), _wrong_value(rng, sentinel))
+        if i % 10 == 9:  # an unknown or misspelled key somewhere in a mapping
+            mutated = dict(mutated)
+            mutated[rng.choice(["joint", "frame", "constraint", "objective", "Chain", "kind", "__class__"])] = 1
+        check(_dump(mutated), _kind(shipped), f"{shipped.name} wrong types #{i}")
+    assert check.count == WRONG_TYPES_PER_FILE
+    assert check.errors > 0
+
+
+# -- hostile documents ---------------------------------------------------------------------
+
+
+def _laughs(fan: int, depth: int) -> str:
+    lines = ["lol0: &l0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+    lines += [f"lol{k}: &l{k} [{', '.join([f'*l{k - 1}'] * fan)}]" for k in range(1, depth)]
+    return "\n".join(lines) + "\n"
+
+
+def _heavy() -> Iterator[tuple[str, str]]:
+    """(label, text) of documents that are expensive to reject: deep, huge, expanding."""
+    for depth in (65, 100, 300):
+        yield f"closed flow list depth {depth}", "a: " + "[" * depth + "]" * depth + "\n"
+        yield f"flow map depth {depth}", "a: " + "{b: " * depth + "1" + "}" * depth + "\n"
+    for depth in (65, 1000, 10_000):
+        yield f"flow list depth {depth}", "[" * depth
+    for depth in (65, 300, 2000):
+        yield f"block map depth {depth}", "".join("  " * k + "a:\n" for k in range(depth)) + "  " * depth + "1\n"
+        yield f"block list depth {depth}", "".join("  " * k + "-\n" for k in range(depth)) + "  " * depth + "1\n"
+    yield "billion laughs", _laughs(9, 9)
+    yield "billion laughs wide", _laughs(100, 4)
+    yield "huge string", "name: " + "x" * 200_000 + "\n"
+    yield "many keys", "constants:\n" + "".join(f"  c{k}: {k}\n" for k in range(3000))
+    yield "long list", "chain: [" + ", ".join(["{tx: 1}"] * 2000) + "]\n"
+
+
+def _hostile(sentinel: Sentinel) -> Iterator[tuple[str, str]]:
+    """(label, text) of small documents written to break YAML loaders."""
+    for payload in sentinel.payloads():
+        yield f"tag at top {payload}", payload + "\n"
+        yield f"tag as value {payload}", f"name: {payload}\n"
+        yield f"tag in list {payload}", f"chain:\n  - tx: {payload}\n"
+        yield f"tag as key {payload}", f"? {payload}\n: 1\n"
+    yield "self alias", "a: &a [*a]\n"
+    yield "self alias map", "a: &a {b: *a}\n"
+    yield "alias before anchor", "a: *b\nb: &b 1\n"
+    yield "merge key", "a: &x {b: 1}\nc: {<<: *x}\n"
+    yield "huge float", "joints: {d1: {lower: 1e999, upper: 1.0e+999}}\n"
+    yield "huge int", f"joints: {{d1: {{lower: {10**400}, upper: 1}}}}\n"
+    yield "nul", "name: \x00\n"
+    yield "bell", "name: \x07\n"
+    yield "lone surrogate escape", 'name: "\\ud800"\n'
+    yield "bom", "\ufeffname: x\n"
+    yield "yaml 1.3", "%YAML 1.3\n---\nname: x\n"
+    yield "tag directive", "%TAG !e! tag:example.com,2000:\n---\nname: !e!thing x\n"
+    yield "two documents", "name: a\n---\nname: b\n"
+    yield "empty", ""
+    yield "only comment", "# nothing\n"
+    yield "only ---", "---\n"
+    yield "list at top", "- a\n- b\n"
+    yield "scalar at top", "42\n"
+    yield "complex key", "? [a, b]\n: 1\n"
+    yield "flow complex key", "{[a]: 1}\n"
+    yield "null key", "~: 1\n"
+    yield "bool key", "true: 1\n"
+    yield "duplicate key", "name: a\nname: b\n"
+    yield "empty float", "name: !!float ''\n"
+    yield "empty int", "name: !!int\n"
+    yield "empty bool", "name: !!bool ''\n"
+    yield "not a bool", "redundant: !!bool maybe\n"
+    yield "tab indent", "joints:\n\td1: {lower: 0, upper: 1}\n"
+    yield "extend nul", 'extend: "a\\0b"\n'
+    yield "extend long", 'extend: "' + "a" * 5000 + '"\n'
+    yield "extend deep", 'extend: "' + "a/" * 3000 + 'b"\n'
+    yield "extend surrogate", 'extend: "\\ud800.yaml"\n'
+    yield "extend directory", "extend: .\n"
+    yield "extend self", "extend: fuzz-robot.yaml\n"
+    yield "extend device", "extend: /dev/null\n"
+    yield "extend list", "extend: [plrcm.yaml]\n"
+    yield (
+        "nan in list[float]",
+        "command: gaze\nobjectives: [{frame: gaze, weights: 1}]\nprotocol: {command: ['nan', 0, 0, 0, 0, 0]}\n",
+    )
+    yield (
+        "inf in H",
+        (
+            "command: gaze\nobjectives: [{frame: gaze, weights: 1}]\n"
+            "constraints: [{kind: linear, frame: gaze, dofs: [x], H: [['-inf']], h: [0]}]\n"
+        ),
+    )
+    yield "inf weight", "command: gaze\nobjectives: [{frame: gaze, weights: 'inf'}]\n"
+    yield "nan scale", "command: gaze\nobjectives: [{frame: gaze, weights: 1, scale: 'nan'}]\n"
+    yield (
+        "inf relative",
+        (
+            "command: gaze\nobjectives: [{frame: gaze, weights: 1}]\n"
+            "constraints: [{kind: norm, frame: gaze, dofs: [x, y], bound: {relative: 'inf'}}]\n"
+        ),
+    )
+
+
+@pytest.mark.parametrize("kind", ["robot", "task"])
+def test_hostile_documents(kind: str, workdir: Path, sentinel: Sentinel) -> None:
+    """Code-running tags, huge numbers, deep nesting, alias bombs: each a located SpecError."""
+    check = Checker(workdir / "robots")
+    # the expensive ones fail in the YAML reader, whatever the kind: run them once
+    cases = list(_hostile(sentinel)) + (list(_heavy()) if kind == "robot" else [])
+    for label, text in cases:
+        check(text, kind, label)
+    assert check.count == len(cases)
+    assert check.errors == len(cases), f"{check.loaded} hostile documents loaded"
+
+
+# -- regressions found by this file --------------------------------------------------------
+
+
+def _load_error(tmp_path: Path, text: str, kind: str = "robot") -> SpecError:
+    path = tmp_path / f"{kind}.yaml"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    with pytest.raises(SpecError) as info:
+        (ccmc.load_robot if kind == "robot" else ccmc.load_task)(path)
+    return info.value
+
+
+@pytest.mark.parametrize(
+    "text",
+    ['extend: "a\\0b"\n', 'extend: "' + "a" * 5000 + '"\n', 'extend: "\\ud800.yaml"\n'],
+    ids=["nul", "too-long", "surrogate"],
+)
+def test_extend_with_an_unusable_file_name(tmp_path: Path, text: str) -> None:
+    """Regression: these raised ValueError / OSError / UnicodeEncodeError from pathlib."""
+    (issue,) = _load_error(tmp_path, text).issues
+    assert (issue.line, issue.column, issue.field) == (1, 1, "extend")
+    assert "file name" in issue.message
+
+
+@pytest.mark.parametrize(
+    ("field", "text"),
+    [
+        ("protocol.command[0]", "protocol: {command: ['nan', 0, 0, 0, 0, 0]}"),
+        ("constraints[0].H[0][0]", "constraints: [{kind: linear, frame: gaze, dofs: [x], H: [['-inf']], h: [0]}]"),
+        (
+            "constraints[0].bound.relative",
+            "constraints: [{kind: norm, frame: gaze, dofs: [x, y], bound: {relative: 'inf'}}]",
+        ),
+    ],
+)
+def test_non_finite_numbers_written_as_strings(tmp_path: Path, field: str, text: str) -> None:
+    """Regression: pydantic read 'nan' / 'inf' strings as floats, so NaN reached the problem data."""
+    error = _load_error(tmp_path, f"command: gaze\nobjectives: [{{frame: gaze, weights: 1}}]\n{text}\n", "task")
+    assert field in [i.field for i in error.issues]
+    assert all(i.line >= 1 for i in error.issues)
+
+
+def test_deep_nesting_is_located(tmp_path: Path) -> None:
+    """Regression: nesting too deep for the YAML composer gave line 0; now the first level too deep."""
+    (issue,) = _load_error(tmp_path, "name: x\nchain: " + "[" * 1000 + "\n").issues
+    assert (issue.line, issue.column) == (2, 8 + 64)
+    assert "deeper than" in issue.message
+
+
+@pytest.mark.parametrize("value", ["!!float ''", "!!int", "!!bool ''", "!!bool maybe"])
+def test_empty_or_unknown_typed_scalars(tmp_path: Path, value: str) -> None:
+    """Regression: PyYAML's constructors raised IndexError / KeyError for these."""
+    (issue,) = _load_error(tmp_path, f"name: x\nredundant: {value}\n").issues
+    assert (issue.line, issue.field) == (2, "redundant")
+    assert "cannot read value" in issue.message
+
+
+def test_unacceptable_character_is_located(tmp_path: Path) -> None:
+    """Regression: a NUL or control character in the text gave line 0."""
+    (issue,) = _load_error(tmp_path, "name: x\ndescription: a\x07b\n").issues
+    assert (issue.line, issue.column) == (2, 15)
+
+
+# -- hypothesis: YAML-like text ------------------------------------------------------------
+
+_fragments = st.sampled_from(
+    [
+        "name",
+        "joints",
+        "chain",
+        "frames",
+        "lock",
+        "constants",
+        "extend",
+        "command",
+        "objectives",
+        "constraints",
+        "protocol",
+        "kind",
+        "interval",
+        "norm",
+        "polygon",
+        "linear",
+        "joint-limits",
+        "frame",
+        "weights",
+        "bound",
+        "dofs",
+        "target",
+        "tx",
+        "rz",
+        "d1",
+        "lower",
+        "upper",
+        "after",
+        "end",
+        "base",
+        "gaze",
+        ": ",
+        "- ",
+        "\n",
+        "\n  ",
+        "\n    ",
+        "[",
+        "]",
+        "{",
+        "}",
+        ", ",
+        "&a ",
+        "*a",
+        "!!python/object/apply:os.system ['true']",
+        "!!float ",
+        "1e999",
+        "-31 deg",
+        "pi/2",
+        "1",
+        "0.5",
+        "'",
+        '"',
+        "#",
+        "|",
+        ">",
+        "?",
+        "~",
+        "H",
+        "L",
+    ]
+)
+
+
+@settings(max_examples=HYPOTHESIS_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(parts=st.lists(_fragments, max_size=40), kind=st.sampled_from(["robot", "task"]))
+def test_yaml_like_text(parts: list[str], kind: str, workdir: Path, sentinel: Sentinel) -> None:
+    Checker(workdir / "robots")("".join(parts), kind, "hypothesis")
+
+
+def test_loaded_mutants_are_finite(workdir: Path) -> None:
+    """A mutated robot that loads has finite limits and home (no inf/nan slipped through)."""
+    rng = random.Random("finite")
+    text = (ROOT / "robots" / "plrcm.yaml").read_text(encoding="utf-8")
+    loaded = 0
+    for _ in range(100):
+        path = workdir / "robots" / "finite.yaml"
+        path.write_text(_replace_value(text, rng, Sentinel(workdir / "never")), encoding="utf-8")
+        try:
+            robot = ccmc.load_robot(path)
+        except SpecError:
+            continue
+        loaded += 1
+        assert np.all(np.isfinite(robot.lower)) and np.all(np.isfinite(robot.upper))
+        assert np.all(np.isfinite(robot.home))
+    assert loaded > 0

@@ -46,10 +46,13 @@ def main() -> None:
     median = statistics.median(per_call_us)
     p90 = per_call_us[min(len(per_call_us) - 1, int(0.9 * len(per_call_us)))]
     print(
-        f"{robot.name} {frame}: fk_jacobian median {median:.1f} us, p90 {p90:.1f} us "
+        f"{robot.name} {frame}: fk_jacobian median {median:.1f} us, p90 {p90:.1f} us, best {per_call_us[0]:.1f} us "
         f"({args.repeat} x {args.number} calls at random q; numpy {np.__version__}, "
         f"Python {platform.python_version()}, {os.cpu_count()} cores)"
     )
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    if load > 0.5 * (os.cpu_count() or 1):
+        print(f"note: load average {load:.1f} on {os.cpu_count()} cores: other work inflates these times")
 
 
 if __name__ == "__main__":

@@ -296,3 +296,65 @@ def test_zero_degree_scope_differs_only_in_the_camera_calibration(robots_dir: Pa
     q = np.zeros(8)
     q[:7] = random_configs(plrcm, 1)[0][:7]
     np.testing.assert_allclose(plrcm.fk(q, "camera") @ c_T_c0, zero.fk(q, "camera"), atol=1e-12)
+
+
+def random_robot_yaml(rng: np.random.Generator) -> tuple[str, list[tuple[str, str | float]]]:
+    """A random chain (YAML) and its elements, to build the same FK by hand."""
+    elements: list[tuple[str, str | float]] = []
+    joints: list[str] = []
+    # mostly translations, so that runs of prismatic joints (which the chain merges) are common
+    weights = [0.22, 0.22, 0.22, 0.11, 0.11, 0.12]
+    for _ in range(int(rng.integers(1, 12))):
+        kind = str(rng.choice(["tx", "ty", "tz", "rx", "ry", "rz"], p=weights))
+        if rng.random() < 0.6:
+            name = f"j{len(joints)}"
+            joints.append(name)
+            elements.append((kind, name))
+        else:
+            value = rng.uniform(-2, 2) if kind[0] == "r" else rng.uniform(-50, 50)
+            elements.append((kind, round(float(value), 6)))
+    if not joints:
+        joints.append("j0")
+        elements.append(("rz", "j0"))
+    order = list(rng.permutation(joints))  # declared in another order than the chain's
+    lines = ["joints:"]
+    for name in order:
+        lines.append(f"  {name}: {{lower: -1.5, upper: 1.5}}")
+    lines.append("chain:")
+    lines += [f"  - {{{kind}: {value}}}" for kind, value in elements]
+    lines.append("frames:")
+    for k, name in enumerate(joints):
+        if rng.random() < 0.3:  # frames cut the chain's groups: only on some joints
+            lines.append(f"  f{k}: {{after: {name}}}")
+    lines.append("  tip: {after: end, offset: [{tz: 5}, {rx: 0.7}]}")
+    return "\n".join(lines) + "\n", elements
+
+
+def test_random_chains_match_a_hand_built_product_and_finite_differences(tmp_path: Path) -> None:
+    elementary_by_hand = {"tx": Tx, "ty": Ty, "tz": Tz, "rx": Rx, "ry": Ry, "rz": Rz}
+    rng = np.random.default_rng(99)
+    merged = 0
+    for case in range(40):
+        text, elements = random_robot_yaml(rng)
+        path = tmp_path / f"random{case}.yaml"
+        path.write_text(text)
+        robot = load_robot(path)
+        merged += robot.n - robot.chain.n_groups
+        for q in random_configs(robot, 3, seed=case):
+            values = dict(zip(robot.joint_names, q, strict=True))
+            T = np.eye(4)
+            expected = {}
+            for kind, value in elements:
+                T = T @ elementary_by_hand[kind](values[value] if isinstance(value, str) else value)
+                if isinstance(value, str):
+                    expected["f" + value[1:]] = T  # frame fk sits after joint jk
+            expected["tip"] = T @ Tz(5) @ Rx(0.7)
+            for frame in robot.frames:
+                np.testing.assert_allclose(robot.fk(q, frame), expected[frame], rtol=0, atol=1e-9, err_msg=text)
+                assert_jacobian_matches_fd(robot, q, frame)
+    assert merged >= 10  # the cases exercise joints that share one group transform
+
+
+def test_plrcm_chain_is_five_groups(plrcm: Robot) -> None:
+    # [d1 d2 d3] [theta4] [theta5] [d6 theta7] [theta8]: 5 transforms, 4 products per FK
+    assert plrcm.chain.n_groups == 5

@@ -205,8 +205,8 @@ def _too_deep(text: str, file: str) -> SpecError:
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
             if isinstance(event, yaml.CollectionStartEvent):
                 depth += 1
-                if depth > MAX_DEPTH + 1:  # the top-level mapping is depth 1, at path ()
-                    mark = event.start_mark
+                mark = event.start_mark
+                if depth > MAX_DEPTH + 1 and mark is not None:  # the top-level mapping is depth 1, at path ()
                     return SpecError([SpecIssue(file, mark.line + 1, mark.column + 1, "", message)])
             elif isinstance(event, yaml.CollectionEndEvent):
                 depth -= 1

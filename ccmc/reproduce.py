@@ -364,8 +364,8 @@ def render_report(rep: Reproduction, *, plot: bool = True) -> str:
     lines += [
         "",
         "Errors are the largest over the steps before a run stopped. On the 8-axis robot they are the "
-        "drift of incremental mode: each step may use its Table I slack (0.001 of the command, or 0.001 rad) "
-        "in the same direction, and the linearization error adds up. See the closed-loop section for the "
+        "drift of incremental mode: each step may use its Table I slack (in translate-gaze, 0.001 rad of "
+        "rotation) in the same direction, and the linearization error adds up. See the closed-loop section for the "
         "same runs without drift.",
         "",
         "### Where and why runs stopped",
@@ -399,7 +399,7 @@ def render_report(rep: Reproduction, *, plot: bool = True) -> str:
         "",
         "The desired gaze pose is integrated from the commands and each step commands the remaining error "
         f"(`ccmc simulate ... --mode closed-loop`). Target: within {CLOSED_LOOP_TARGET[0]} mm and "
-        f"{_mrad(CLOSED_LOOP_TARGET[1])} mrad of the desired gaze pose while the run is ok.",
+        f"{1000 * CLOSED_LOOP_TARGET[1]:g} mrad of the desired gaze pose while the run is ok.",
         "",
         "| task | ok | max position error (mm) | max orientation error (mrad) | within target | stopped |",
         "|---|---|---|---|---|---|",

@@ -386,13 +386,17 @@ def simulate(
     backend: str | None = None,
     q0: Array | None = None,
     on_step: StepCallback | None = None,
+    diagnose_every: bool = False,
 ) -> Trajectory:
     """Run ``task`` on ``robot`` from ``q0`` (default: the robot's home) and record it.
 
     ``steps`` and ``command`` default to the task's protocol; ``command`` may also be a
     (steps, 6) profile. ``controller`` is a kind from :data:`CONTROLLERS` or any object
     with ``step(q, command)``. ``on_step(step, q_before, command, result)`` is called after
-    each step (for progress bars and logs).
+    each step (for progress bars and logs). The constrained controller diagnoses the first
+    infeasible step of a stretch (``result.blocking``); the steps after it, until one is not
+    infeasible, skip that elastic re-solve unless ``diagnose_every`` (it repeats the same
+    answer when q and the command do not change, and costs more than the step).
     """
     if mode not in MODES:
         raise InputError(f"mode '{mode}' does not exist; modes: {', '.join(MODES)}")
@@ -411,21 +415,30 @@ def simulate(
     T_current = robot.fk(q, frame)
     T_desired = T_current
     closed = mode == "closed-loop"
-    for k in range(n_steps):
-        T_desired = displaced(T_desired, profile[k])
-        cmd = pose_displacement(T_current, T_desired) if closed else profile[k]
-        q_before = q
-        res = ctrl.step(q_before, cmd)
-        if res.status in MOVING:
-            q = q_before + res.dq
-            T_current = robot.fk(q, frame)
-        qs[k] = q
-        sent[k] = cmd
-        desired[k] = T_desired
-        achieved[k] = T_current
-        results.append(res)
-        if on_step is not None:
-            on_step(k + 1, q_before, cmd, res)
+    toggle = isinstance(ctrl, Controller) and ctrl.diagnose_infeasible and not diagnose_every
+    try:
+        for k in range(n_steps):
+            T_desired = displaced(T_desired, profile[k])
+            cmd = pose_displacement(T_current, T_desired) if closed else profile[k]
+            q_before = q
+            res = ctrl.step(q_before, cmd)
+            if toggle:
+                assert isinstance(ctrl, Controller)
+                ctrl.diagnose_infeasible = res.status != "infeasible"
+            if res.status in MOVING:
+                q = q_before + res.dq
+                T_current = robot.fk(q, frame)
+            qs[k] = q
+            sent[k] = cmd
+            desired[k] = T_desired
+            achieved[k] = T_current
+            results.append(res)
+            if on_step is not None:
+                on_step(k + 1, q_before, cmd, res)
+    finally:
+        if toggle:
+            assert isinstance(ctrl, Controller)
+            ctrl.diagnose_infeasible = True
     return Trajectory(
         robot=robot,
         task=task,

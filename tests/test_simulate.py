@@ -184,6 +184,21 @@ def test_stop_names_the_step_and_the_joints_at_limits(short_d3: Path) -> None:
     assert stop.blocking and stop.message
     assert stop.describe().startswith(f"step {stop.step}: infeasible; joints at limits: d3 (lower -3)")
     assert np.all(run.dq[stop.step - 1 :] == 0)
+    # the first infeasible step of the stretch is diagnosed; the identical ones after it are not
+    later = run.results[stop.step :]
+    assert later and all(r.status == "infeasible" and r.blocking == () for r in later)
+
+
+def test_diagnose_every_infeasible_step_on_request(short_d3: Path) -> None:
+    robot = load_robot(short_d3)
+    task = load_task(TASKS / "pivot-gaze.yaml")
+    controller = ccmc.Controller(robot, task)
+    run = simulate(robot, task, steps=7, controller=controller, diagnose_every=True)
+    infeasible = [r for r in run.results if r.status == "infeasible"]
+    assert len(infeasible) >= 2 and all(r.blocking for r in infeasible)
+    assert infeasible[0].blocking == infeasible[-1].blocking  # same q, same command
+    simulate(robot, task, steps=7, controller=controller)
+    assert controller.diagnose_infeasible  # the loop leaves the controller as it found it
 
 
 # -- the CLI ------------------------------------------------------------------------------------

@@ -303,3 +303,24 @@ def test_cli_long_run_with_progress_bar(tmp_path: Path) -> None:
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert len(read_run(tmp_path / "long.csv").step) == 250
+
+
+def test_run_plot_shows_what_the_csv_says(short_run, tmp_path: Path, plrcm: Robot) -> None:
+    from ccmc.plots import plot_run
+
+    run, _ = short_run
+    run.write(tmp_path / "run.csv")
+    lines = plot_run(run, tmp_path / "run.png")
+    assert (tmp_path / "run.png").stat().st_size > 10_000
+    rec = read_run(tmp_path / "run.csv")
+    T0 = plrcm.fk(np.array(rec.meta["q0"]), "gaze")
+    desired = np.array([pose_displacement(T0, pose_matrix(v)) for v in rec.commanded])
+    achieved = np.array([pose_displacement(T0, pose_matrix(v)) for v in rec.achieved])
+    drawn = {(line.axes, line.label): line for line in lines}
+    assert len(drawn) == 12
+    for i, comp in enumerate(("x", "y", "z", "rx", "ry", "rz")):
+        panel = "translation" if i < 3 else "rotation"
+        for label, data in (("desired", desired), ("achieved", achieved)):
+            line = drawn[panel, f"{label} {comp}"]
+            assert np.array_equal(line.x, rec.step)
+            assert np.allclose(line.y, data[:, i], atol=1e-9)

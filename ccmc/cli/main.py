@@ -9,6 +9,7 @@ from ccmc.cli import import_urdf  # noqa: F401  (registers import-urdf)
 from ccmc.cli import teleop  # noqa: F401  (registers teleop)
 from ccmc.cli import simulate  # noqa: F401  (registers simulate)
 from ccmc.cli import reproduce  # noqa: F401  (registers reproduce)
+from ccmc.cli import bench  # noqa: F401  (registers bench)
 from ccmc.cli import replay  # noqa: F401  (registers replay)
 
 # isort: on

@@ -1,0 +1,42 @@
+"""``ccmc bench``: Table II of the paper (control rate per task and robot) on this machine."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+import typer
+
+from ccmc.cli.app import app, cli_errors
+
+_STEPS = "timed steps per cell (default 1000), after 20 warm-up steps"
+_TASK = "task name in tasks/ or a task file (repeatable; default: the four of Table II)"
+_ROBOT = "robot name in robots/ or a robot file (repeatable; default: plrcm-distal, plrcm)"
+_LEAN = "controller without the optional per-step checks (singular rows, FK of q + dq)"
+
+
+@app.command()
+def bench(
+    steps: Annotated[int | None, typer.Option(help=_STEPS)] = None,
+    backend: Annotated[str, typer.Option(help="backend name, or 'all' (reference first)")] = "all",
+    task: Annotated[list[str] | None, typer.Option(help=_TASK)] = None,
+    robot: Annotated[list[str] | None, typer.Option(help=_ROBOT)] = None,
+    lean: Annotated[bool, typer.Option(help=_LEAN)] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="machine-readable output (seconds, Hz)")] = False,
+) -> None:
+    """Time the Section V protocol: rate (Hz), median and p99 full-step time, compile time."""
+    from ccmc.bench import LEAN, TABLE_II_ROBOTS, TABLE_II_TASKS, format_table, machine, table_ii, to_json
+    from ccmc.errors import InputError
+
+    with cli_errors():
+        if steps is not None and steps < 1:
+            raise InputError(f"--steps must be at least 1, got {steps}")
+        options = LEAN if lean else None
+        cells = table_ii(backend, steps, task or TABLE_II_TASKS, robot or TABLE_II_ROBOTS, options=options)
+        if as_json:
+            typer.echo(json.dumps(to_json(cells, options), indent=2))
+            return
+        info = machine()
+        typer.echo(f"machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, numpy {info['numpy']}")
+        typer.echo("speedup: reference (cvxpy) median / this backend's median, same run" + ("; --lean" if lean else ""))
+        typer.echo(format_table(cells))

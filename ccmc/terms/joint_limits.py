@@ -28,21 +28,38 @@ class JointLimits(RowsConstraint):
         self.lower_margin = np.zeros(k)
         self.upper_margin = np.zeros(k)
         self.limits = np.zeros(2 * k)
+        self._all = bool(np.array_equal(self.index, np.arange(n)))  # every joint, in order: no gathers
+        self._limits_of: tuple[Array, Array] | None = None
+        self._hi_q = self._lo_q = np.zeros(k)
+
+    def _select(self, state: StepState) -> tuple[Array, Array, Array]:
+        if self._all:
+            return state.q, state.lower, state.upper
+        idx = self.index
+        return state.q[idx], state.lower[idx], state.upper[idx]
 
     def update(self, state: StepState) -> None:
-        q = state.q[self.index]
-        lo = state.lower[self.index]
-        hi = state.upper[self.index]
+        q, lo, hi = self._select(state)
         self.q = state.q
-        self.upper_margin = np.maximum(hi - q, 0.0)
-        self.lower_margin = np.minimum(lo - q, 0.0)
-        self.limits = np.concatenate((hi, lo))
-        self.set_rows(None, np.concatenate((self.upper_margin, -self.lower_margin)))
+        upper_margin = hi - q
+        np.maximum(upper_margin, 0.0, out=upper_margin)
+        lower_margin = lo - q
+        np.minimum(lower_margin, 0.0, out=lower_margin)
+        self.upper_margin, self.lower_margin = upper_margin, lower_margin
+        if self._limits_of is None or self._limits_of[0] is not hi or self._limits_of[1] is not lo:
+            self.limits = np.concatenate((hi, lo))
+            self._limits_of = (hi, lo) if self._all else None
+        # the box clip() keeps q + dq in (a start outside the limits may stay where it is)
+        self._hi_q = np.maximum(hi, q)
+        self._lo_q = np.minimum(lo, q)
+        self.set_rows(None, np.concatenate((upper_margin, -lower_margin)))
 
     def outside(self, state: StepState) -> list[str]:
         """Joints of this term that are outside their limits at ``state.q``."""
-        q = state.q[self.index]
-        out = (q < state.lower[self.index]) | (q > state.upper[self.index])
+        q, lo, hi = self._select(state)
+        out = np.logical_or(q < lo, q > hi)
+        if not out.any():
+            return []
         return [self.row_names[i].split(" ")[-2] for i in np.flatnonzero(out)]
 
     def describe_slack(self, index: int, slack: float, dq: Array) -> str:
@@ -54,20 +71,23 @@ class JointLimits(RowsConstraint):
 
     def clip(self, dq: Array) -> Array:
         """dq clipped into the joint box (exactly, in floating point): q + dq within limits."""
-        out = dq.copy()
         idx = self.index
-        d = np.clip(out[idx], self.lower_margin, self.upper_margin)
+        # = np.clip (lower_margin <= 0 <= upper_margin), without its Python layers
+        d = np.minimum(np.maximum(dq if self._all else dq[idx], self.lower_margin), self.upper_margin)
         # q + (hi - q) can round above hi: step such dq towards zero by one ulp until exact
-        q = self.q[idx]
-        hi = np.maximum(self.limits[: len(idx)], q)
-        lo = np.minimum(self.limits[len(idx) :], q)
+        q = self.q if self._all else self.q[idx]
+        hi, lo = self._hi_q, self._lo_q
         for _ in range(4):
-            over = q + d > hi
-            under = q + d < lo
+            qd = q + d
+            over = qd > hi
+            under = qd < lo
             if not (over.any() or under.any()):
                 break
             d = np.where(over, np.nextafter(d, -np.inf), d)
             d = np.where(under, np.nextafter(d, np.inf), d)
+        if self._all:
+            return d  # a new array: dq itself is never changed
+        out = dq.copy()
         out[idx] = d
         return out
 

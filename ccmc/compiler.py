@@ -55,6 +55,14 @@ from ccmc.terms.frame import BoundFn, constant_bound, relative_bound
 
 PathKey = tuple[str | int, ...]
 
+OBJECTIVE_SCALE = 1e6
+"""The compiled objective is the weighted least-squares cost times this constant: the same
+minimizer, but costs of Table I's size (weights ~ pi/180 and 0.1 pi/180: ~1e-6 per step, and
+far less with tuned-down weights) are then well above the solvers' regularization (Clarabel's
+static 1e-8) and absolute tolerances, so interior-point answers agree with an exact
+active-set solve to ~1e-8 at default tolerances instead of drifting by up to millimetres in
+nearly free joint directions."""
+
 
 @dataclass
 class CompiledTask:
@@ -463,7 +471,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
         for c in built:
             _check_dpp(c, con.name)
         cons += built
-    problem = cp.Problem(cp.Minimize(cp.sum(cp.hstack(costs))), cons)
+    problem = cp.Problem(cp.Minimize(OBJECTIVE_SCALE * cp.sum(cp.hstack(costs))), cons)
     if not problem.is_dcp(dpp=True):  # type: ignore[call-arg]
         raise CompileError("the compiled problem is not DPP; report this as a ccmc bug")
     cartesian = tuple(f for f in sorted(frames) if f != "joints")

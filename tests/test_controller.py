@@ -258,3 +258,24 @@ def test_result_fields() -> None:
     assert all(isinstance(a, str) for a in res.active)
     bad = c.step(np.zeros(7), [1, 0, 0, 0, 0, 0])
     assert bad.status == "invalid-input" and "8 entries" in bad.message and not np.any(bad.dq)
+
+
+def test_tuned_down_weights_solve_and_agree_with_an_active_set_solver(tmp_path: Path) -> None:
+    """Joint weights 100x lower make the cost nearly flat in prismatic directions; the
+    interior-point backends must still solve every step, to the exact answer (OBJECTIVE_SCALE)."""
+    text = (ROOT / "tasks" / "rotate-view.yaml").read_text()
+    text = text.replace("    bound: 0.01\n    when: redundant\n", "    bound: 0.005 mm\n", 1)
+    task_file = tmp_path / "steady-view.yaml"
+    task_file.write_text(text)
+    robot = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
+    task = ccmc.load_task(task_file)
+    interior = ccmc.Controller(robot, task, backend="cvxpy")
+    exact = ccmc.Controller(robot, task, backend="daqp")
+    for c in (interior, exact):
+        c.set_weights("joints", 0.001)
+    q = np.zeros(robot.n)
+    for _ in range(100):
+        a, b = interior.step(q, [0, 0, 0, 0, 0, 0.01]), exact.step(q, [0, 0, 0, 0, 0, 0.01])
+        assert a.status == b.status == "ok", (a.message, b.message)
+        assert np.max(np.abs(a.dq - b.dq)) <= 1e-6 * max(1.0, float(np.linalg.norm(b.dq)))
+        q = q + b.dq

@@ -11,18 +11,16 @@ from ccmc.kinematics.transforms import Array
 SolveStatus = Literal["optimal", "infeasible", "error"]
 
 CLARABEL_SETTINGS: dict[str, float] = {
-    "tol_gap_abs": 1e-16,
-    "tol_gap_rel": 1e-16,
-    "tol_feas": 1e-12,
-    "tol_ktratio": 1e-12,
+    "tol_gap_abs": 1e-10,
+    "tol_gap_rel": 1e-10,
+    "tol_feas": 1e-10,
+    "tol_ktratio": 1e-8,
 }
-"""Clarabel tolerances of every Clarabel-based backend. The objectives of Table I are tiny
-(weights ~ pi/180 and 0.1 pi/180 give costs ~1e-6), so Clarabel's default 1e-8 gap leaves
-dq errors ~1e-5 on poorly weighted joints; these give ~1e-9 against an independent active-set
-solve (tests/test_controller.py) in about the same number of iterations (<= 14 on Table I); the gap
-tolerances are 1e-16 because at 1e-14 flat directions (weight-L prismatic joints, eigenvalue
-~3e-6 of the Hessian) were still off by up to 1.5e-6 mm on zoom-gaze (tests/test_backends.py
-compares the backends on every step of the 8 Section V runs); it costs about one iteration."""
+"""Clarabel tolerances of every Clarabel-based backend: 100x tighter than Clarabel's defaults.
+With the compiler's OBJECTIVE_SCALE they give dq within ~1e-8 of an exact active-set solve on
+every step of the Section V runs (tests/test_controller.py, tests/test_backends.py); tighter
+gaps (1e-14 and below) only made Clarabel stop with InsufficientProgress on tuned-down
+weights."""
 
 
 @dataclass(frozen=True)

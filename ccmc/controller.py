@@ -63,10 +63,12 @@ class Controller:
         for con in self.compiled.constraints:
             rows = getattr(con, "rows", None)
             if con.frame != "joints" and rows is not None:
-                dofs.setdefault(con.frame, set()).update(int(d) for d in rows.dofs)
+                # rows that are not DOF of the frame (rcm, upright) are checked by FK, not by rank
+                frame_dofs = rows.dofs if getattr(rows, "frame_dofs", True) else rows.dofs[:0]
+                dofs.setdefault(con.frame, set()).update(int(d) for d in frame_dofs)
         # rank is checked where it can be full: constrained rows no more than free joints
         self._constrained_dofs = {
-            f: np.array(sorted(d)) for f, d in dofs.items() if len(d) <= len(self._free)
+            f: np.array(sorted(d)) for f, d in dofs.items() if 0 < len(d) <= len(self._free)
         }
         self._constraint_frames = tuple(sorted(dofs))
 

@@ -50,6 +50,11 @@ def port_distance(T_base_frame: Array, port_base: Array) -> float:
 class PortRows(FrameRows):
     """The two rows ``A dq`` with target ``c_xy``: their error is minus the offset after the step."""
 
+    frame_dofs = False
+    """The rows are not DOF of the frame (``dofs`` only sizes them): the controller's rank check
+    of constrained frame DOF skips them. A may lose rank harmlessly, e.g. A = 0 on plrcm-distal,
+    whose mechanism keeps the shaft through its RCM whatever the distal joints do."""
+
     def __init__(self, frame: str, port_base: Array, n: int) -> None:
         super().__init__(frame, np.array([0, 1], dtype=np.intp), "zero", None, 2)
         self.port = np.zeros(3)

@@ -58,6 +58,9 @@ class UprightRows(FrameRows):
     When the view axis is along up the row and its target are zero (no horizon to keep).
     """
 
+    frame_dofs = False
+    """The row is not a DOF of the frame: the controller's rank check of frame DOF skips it."""
+
     def __init__(self, frame: str, up_base: Array, angle: float, n: int, follow_command: bool = False) -> None:
         super().__init__(frame, np.array([0], dtype=np.intp), "zero", None, 1)
         up = np.asarray(up_base, dtype=float)

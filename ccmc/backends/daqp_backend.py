@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import cvxpy as cp
 import numpy as np
 
 from ccmc.backends.base import Backend, SolveOutcome
@@ -29,6 +30,20 @@ violated by 1e-7 would be left out of the active set. 1e-9 keeps dq within ~1e-9
 _INFEASIBLE = -1
 """DAQP exit flag for a primal-infeasible problem (>= 1: solved; other negatives: failures)."""
 _NO_BOUND = 1e30  # DAQP's infinity
+
+
+def _box_rows(con: RowsConstraint) -> list[tuple[int, float]] | None:
+    """(joint, sign) per row if every row of the constant G is +-1 on one joint, else None."""
+    G = con.G_value
+    if isinstance(con._G, cp.Parameter) or G.size == 0:  # G changes per step: a general row
+        return None
+    out = []
+    for row in G:
+        nz = np.flatnonzero(row)
+        if len(nz) != 1 or abs(row[nz[0]]) != 1.0:
+            return None
+        out.append((int(nz[0]), float(row[nz[0]])))
+    return out
 
 
 def _import_daqp() -> Any:
@@ -76,7 +91,10 @@ class DaqpBackend(Backend):
             )
         self.settings = {**DAQP_SETTINGS, **options}
         self.objectives: list[FrameObjective] = [o for o in compiled.objectives if isinstance(o, FrameObjective)]
-        self.rows: list[RowsConstraint] = [c for c in compiled.constraints if isinstance(c, RowsConstraint)]
+        rows = [c for c in compiled.constraints if isinstance(c, RowsConstraint)]
+        # box terms (constant rows +-e_j: joint limits, locks) become DAQP's simple bounds on dq
+        self.boxes = [c for c in rows if _box_rows(c) is not None]
+        self.rows = [c for c in rows if _box_rows(c) is None]
         n = compiled.dq.size
         k = sum(len(o.rows.dofs) for o in self.objectives)
         m = sum(c.m for c in self.rows)
@@ -85,12 +103,37 @@ class DaqpBackend(Backend):
         self.H = np.zeros((n, n))
         self.f = np.zeros(n)
         self.A = np.zeros((m, n))
-        self.b_upper = np.zeros(m)
-        self.b_lower = np.full(m, -_NO_BOUND)
+        self.b_upper = np.zeros(n + m)  # [simple bounds on dq (n); general rows (m)]
+        self.b_lower = np.full(n + m, -_NO_BOUND)
+        self.b_upper[:n] = _NO_BOUND
+        self._rows_upper = self.b_upper[n:]
+        self._n = n
+        self._setup_box(n)
         self._model: Any = None
-        self._G = [c.G_value for c in self.rows]
         self.iterations = 0
         """Active-set iterations of the last solve."""
+
+    def _setup_box(self, n: int) -> None:
+        """Index arrays: bound j = min over the rows that bound dq_j of their h (inf if none)."""
+        ups: list[list[int]] = [[] for _ in range(n)]
+        los: list[list[int]] = [[] for _ in range(n)]
+        offset = 0
+        for c in self.boxes:
+            for r, (j, sign) in enumerate(_box_rows(c) or []):
+                (ups if sign > 0 else los)[j].append(offset + r)
+            offset += c.m
+        self._h_box = np.zeros(offset + 1)
+        self._h_box[-1] = _NO_BOUND  # the sentinel for a side no row bounds
+        width = max(1, *(len(x) for x in ups + los))
+        pad = offset
+
+        def table(lists: list[list[int]]) -> np.ndarray:
+            return np.array([x + [pad] * (width - len(x)) for x in lists], dtype=np.intp)
+
+        self._up_index, self._lo_index = table(ups), table(los)
+        self._single = width == 1
+        if self._single:
+            self._up_index, self._lo_index = self._up_index[:, 0].copy(), self._lo_index[:, 0].copy()
 
     def _assemble(self) -> None:
         objs = self.objectives
@@ -106,7 +149,17 @@ class DaqpBackend(Backend):
         np.negative(self.f, out=self.f)
         if self.rows:
             np.concatenate([c.G_value for c in self.rows], out=self.A)
-            np.concatenate([c.h_value for c in self.rows], out=self.b_upper)
+            np.concatenate([c.h_value for c in self.rows], out=self._rows_upper)
+        if self.boxes:
+            n = self._n
+            h = self._h_box
+            np.concatenate([c.h_value for c in self.boxes], out=h[:-1])
+            if self._single:
+                np.take(h, self._up_index, out=self.b_upper[:n])
+                np.negative(h.take(self._lo_index), out=self.b_lower[:n])
+            else:
+                np.min(h.take(self._up_index), axis=1, out=self.b_upper[:n])
+                np.negative(h.take(self._lo_index).min(axis=1), out=self.b_lower[:n])
 
     def solve(self) -> SolveOutcome:
         try:
@@ -122,7 +175,10 @@ class DaqpBackend(Backend):
                 model.settings = settings
                 self._model = model
             else:
-                model.update(H=self.H, f=self.f, A=self.A, bupper=self.b_upper)
+                if self.rows:
+                    model.update(H=self.H, f=self.f, A=self.A, bupper=self.b_upper, blower=self.b_lower)
+                else:  # no general rows: DAQP's update indexes into A, so leave the empty A out
+                    model.update(H=self.H, f=self.f, bupper=self.b_upper, blower=self.b_lower)
             x, _, flag, info = model.solve()
         except Exception as exc:  # a fault in the solver never escapes as an exception
             self._model = None

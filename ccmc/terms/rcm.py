@@ -15,9 +15,9 @@ time-varying fulcrum of HISAR) is followed without rebuilding the problem. The b
 to the linearization is ``eps - margin``, so that the nonlinear offset after a step stays
 within eps.
 
-The rows handed to the solver are scaled by ``s = 1 / (largest row norm of A)`` (A's entries
-are lever arms of ~100s of mm): unscaled, Clarabel at ccmc's tight tolerances stalls on the
-degenerate polygon rows. Checks, tolerances and messages stay in mm.
+The rows handed to the solver are scaled by ``s = 1 / (largest row norm of A)``: A's entries
+are lever arms of ~100s of mm, and rows of unit norm keep the problem data well scaled for
+interior-point solvers at ccmc's tight tolerances. Checks, tolerances and messages stay in mm.
 """
 
 from __future__ import annotations

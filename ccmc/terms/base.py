@@ -127,13 +127,14 @@ class RowsConstraint(ConstraintTerm):
 
     def _slack_of(self, dq: Array) -> Array:
         # violations() then active() on the same dq and rows (the controller's order): one product
-        key = (dq, self.G_value, self.h_value)
-        cached = self.__dict__.get("_slack_cache")
-        if cached is not None and all(a is b for a, b in zip(cached[0], key, strict=True)):
-            return cached[1]
+        c = self._slack_cache
+        if c[0] is dq and c[1] is self.G_value and c[2] is self.h_value:
+            return c[3]
         s = self.h_value - self.G_value @ dq
-        self._slack_cache = (key, s)
+        self._slack_cache = (dq, self.G_value, self.h_value, s)
         return s
+
+    _slack_cache: tuple[Array | None, Array | None, Array | None, Array] = (None, None, None, np.zeros(0))
 
     def violations(self, dq: Array, tol: float) -> list[Violation]:
         s = self._slack_of(dq)

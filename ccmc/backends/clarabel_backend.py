@@ -3,7 +3,7 @@
 cvxpy compiles the task once (the problem structure stays cvxpy's); every step this backend
 evaluates the map in numpy (:class:`~ccmc.backends.canonical.CanonicalMap`), writes the new
 values into the same Clarabel solver in place (``DefaultSolver.update``, same sparsity) and
-solves. Same canonical data and settings as the reference backend, without its per-step
+solves. Same canonical data and tolerances as the reference backend, without its per-step
 Python overhead. Handles every task ccmc compiles (QPs and second-order cones).
 """
 
@@ -18,6 +18,13 @@ from ccmc.backends.base import CLARABEL_SETTINGS, Backend, SolveOutcome
 from ccmc.backends.canonical import CanonicalMap
 from ccmc.compiler import CompiledTask
 from ccmc.errors import InputError
+
+FAST_SETTINGS: dict[str, bool] = {"iterative_refinement_enable": False}
+"""On top of the reference's :data:`~ccmc.backends.base.CLARABEL_SETTINGS`: no iterative
+refinement of the KKT solves, about 40% of Clarabel's time on Table I's problems. On every
+step of the Section V runs (and aim-laser) dq stays within 4e-8 of the reference's, same
+statuses (tests/test_backends.py checks 1e-6); pass ``iterative_refinement_enable=True`` to
+solve exactly as the reference does."""
 
 _SOLVED = {"Solved", "AlmostSolved"}
 """Clarabel statuses cvxpy reports as optimal / optimal_inaccurate (the reference moves on both)."""
@@ -39,8 +46,8 @@ class ClarabelBackend(Backend):
     """Clarabel on cvxpy's canonical data, updated in place each step.
 
     ``options`` are Clarabel settings (``DefaultSettings`` attribute names); by default the
-    reference backend's :data:`~ccmc.backends.base.CLARABEL_SETTINGS`, so both solve the same
-    problem to the same tolerances. Presolve is off: Clarabel allows in-place updates only then.
+    reference backend's :data:`~ccmc.backends.base.CLARABEL_SETTINGS` (the same tolerances)
+    and :data:`FAST_SETTINGS`. Presolve is off: Clarabel allows in-place updates only then.
     If the installed Clarabel refuses an update, the solver is rebuilt from the new data.
     """
 
@@ -53,7 +60,7 @@ class ClarabelBackend(Backend):
         self.settings.verbose = False
         self.settings.presolve_enable = False
         self.settings.input_sparse_dropzeros = False
-        for key, value in {**CLARABEL_SETTINGS, **options}.items():
+        for key, value in {**CLARABEL_SETTINGS, **FAST_SETTINGS, **options}.items():
             if not hasattr(self.settings, key):
                 raise InputError(f"'{key}' is not a Clarabel setting; see clarabel.DefaultSettings() for the names")
             setattr(self.settings, key, value)

@@ -126,3 +126,20 @@ def test_memory_check_detects_a_leak() -> None:
     ctrl.step = leaky  # type: ignore[method-assign]
     steps = 300
     assert memory.growth(ctrl, np.array([1.0, 0, 0, 0, 0, 0]), 100, steps, warmup=300) >= 16 * steps
+
+
+def test_mink_side_by_side_same_kinematics_and_dq() -> None:
+    pytest.importorskip("mink", reason="the mink comparison needs the bench extra: pip install 'ccmc[bench]'")
+    pytest.importorskip("mujoco", reason="the mink comparison needs the bench extra: pip install 'ccmc[bench]'")
+    compare = _load_benchmark("mink_compare")
+    result = compare.compare(repeats=1)
+    assert result["kinematics"]["pose"] <= 1e-9 and result["kinematics"]["jacobian"] <= 1e-9
+    assert result["max_dq_difference"] <= 1e-6
+    assert result["steps"] == 100 and result["ratio"] > 0
+
+
+def test_scaling_chain_builds_and_steps() -> None:
+    scaling = _load_benchmark("scaling")
+    row = scaling.run(16, "daqp", steps=5)
+    assert row["axes"] == 16 and row["sides"] == 16 and sum(row["statuses"].values()) == 5
+    assert row["statuses"].get("ok") == 5 and row["median"] > 0

@@ -5,7 +5,7 @@ long enough for CPython's free lists (e.g. up to 2000 small tuples) and the solv
 to fill, then ``--steps`` steps (default 10^4). Prints the growth of traced memory over them
 per task x robot x backend; a leak of one small object a step would show as >= 300 KB.
 
-    .venv/bin/python benchmarks/memory.py [--steps 10000] [--backend all]
+    .venv/bin/python benchmarks/memory.py [--steps 10000] [--backend all | NAME,NAME]
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         cmd = np.asarray(task.spec.protocol.command, dtype=float)
         for rname in TABLE_II_ROBOTS:
             robot = load_robot(_file(rname, "robots"))
-            for backend in resolve_backends(args.backend):
+            for backend in resolve_backends("all" if args.backend == "all" else args.backend.split(",")):
                 try:
                     ctrl = Controller(robot, task, backend=backend)
                 except CcmcError as exc:

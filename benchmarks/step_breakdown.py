@@ -1,0 +1,89 @@
+"""Where a control step's time goes: each stage of ``Controller.step`` timed on its own.
+
+At the 10th step of a task's Section V protocol, each stage is called repeatedly on that
+step's data (best of 7 repeats of 2000 calls, so the figures are lower bounds on a noisy
+machine): input checks, kinematics (FK and body Jacobians of the task's frames), the
+singularity check, the terms' parameter update, the solve, clip, verification, result
+fields and the FK check of q + dq. The full step is timed the same way.
+
+    .venv/bin/python benchmarks/step_breakdown.py [--task translate-gaze] [--robot plrcm] [--backend daqp] [--lean]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import timeit
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccmc.bench import LEAN
+from ccmc.controller import VERIFY_TOL, Controller
+from ccmc.robot import load_robot
+from ccmc.task import load_task
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def best(fn: Any, number: int = 2000, repeat: int = 7) -> float:
+    """Best time of one call (s)."""
+    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number
+
+
+def breakdown(task_name: str, robot_name: str, backend: str, lean: bool) -> dict[str, float]:
+    robot = load_robot(ROOT / "robots" / f"{robot_name}.yaml")
+    task = load_task(ROOT / "tasks" / f"{task_name}.yaml")
+    assert task.spec.protocol is not None
+    ctrl = Controller(robot, task, backend=backend, **(LEAN if lean else {}))
+    cmd = np.asarray(task.spec.protocol.command, dtype=float)
+    q = np.zeros(robot.n)
+    for _ in range(9):
+        q = q + ctrl.step(q, cmd).dq
+    comp = ctrl.compiled
+    state = ctrl.state(q, cmd)
+    comp.update(state)
+    outcome = ctrl.backend.solve()
+    assert outcome.dq is not None, outcome.detail
+    dq = outcome.dq
+    stages: dict[str, Any] = {
+        "full step": lambda: ctrl.step(q, cmd),
+        "input checks": lambda: (robot.check_q(q), ctrl._check_command(cmd)),
+        "kinematics (FK + Jacobians)": lambda: ctrl.state(q, cmd),
+        "singularity check": lambda: ctrl._singular(state),
+        "term updates": lambda: comp.update(state),
+        "outside-limits check": lambda: [j for jl in comp.joint_limits for j in jl.outside(state)],
+        "solve (backend)": ctrl.backend.solve,
+        "clip": lambda: [jl.clip(dq) for jl in comp.joint_limits],
+        "verification": lambda: [v for con in comp.constraints for v in con.violations(dq, VERIFY_TOL)],
+        "residuals + active + achieved": lambda: (
+            {o.name: o.residual(dq) for o in comp.objectives},
+            tuple(r for con in comp.constraints for r in con.active(dq, VERIFY_TOL)),
+            state.jacobians[state.command_frame] @ dq,
+        ),
+    }
+    if ctrl.nonlinear_check:
+        stages["FK check of q + dq"] = lambda: ctrl.nonlinear_residual(state, dq)
+    return {name: best(fn) for name, fn in stages.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="translate-gaze")
+    parser.add_argument("--robot", default="plrcm")
+    parser.add_argument("--backend", default="daqp")
+    parser.add_argument("--lean", action="store_true", help="controller without the optional per-step checks")
+    args = parser.parse_args(argv)
+    times = breakdown(args.task, args.robot, args.backend, args.lean)
+    lean = " (lean)" if args.lean else ""
+    print(f"{args.task} on {args.robot}, backend {args.backend}{lean}: best of 7 x 2000 calls")
+    for name, t in times.items():
+        print(f"  {name:<32}{t * 1e6:>8.1f} us")
+    parts = sum(t for name, t in times.items() if name != "full step")
+    print(f"  {'sum of the stages':<32}{parts * 1e6:>8.1f} us")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -64,7 +64,7 @@ class UprightRows(FrameRows):
     def __init__(self, frame: str, up_base: Array, angle: float, n: int, follow_command: bool = False) -> None:
         super().__init__(frame, np.array([0], dtype=np.intp), "zero", None, 1)
         up = np.asarray(up_base, dtype=float)
-        self.up = up / np.linalg.norm(up)
+        self.up = up / math.hypot(*up)  # hypot: no overflow for huge entries
         self.angle = float(angle)
         self.follow_command = follow_command
         self.phi = 0.0

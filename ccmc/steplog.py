@@ -161,7 +161,7 @@ class StepLog:
         task_path: str | Path | None = None,
     ) -> None:
         if not isinstance(controller, Controller):
-            raise InputError(f"a step log needs a ccmc Controller, got {type(controller).__name__}")
+            raise InputError(f"a step log needs a ccmc Controller (not the baseline), got {type(controller).__name__}")
         self.path = Path(path)
         self.controller = controller
         robot_file = robot_path if robot_path is not None else controller.robot.source
@@ -185,6 +185,7 @@ class StepLog:
             "joints": list(controller.robot.joint_names),
         }
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[str] | None = self.path.open("w", encoding="utf-8", buffering=1)
         except OSError as exc:
             raise InputError(f"cannot write the step log {self.path}: {exc.strerror or exc}") from None

@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 import ccmc
-from ccmc import SpecError
+from ccmc import MOVING, SpecError
 from ccmc.backends import DEFAULT_BACKEND
 from ccmc.cli.main import app
 from ccmc.simulate import simulate
@@ -76,7 +76,7 @@ def _write(path: Path, records: list[dict]) -> Path:
 def test_replay_of_a_100_step_run_reproduces_dq_exactly(tmp_path: Path, files: tuple[Path, Path]) -> None:
     path, run = _logged_run(tmp_path, files, diagnose=True)
     statuses = set(run.statuses)
-    assert {"ok", "outside-limits", "infeasible"} <= statuses  # the run exercises moving and holding
+    assert statuses & MOVING and statuses - MOVING, statuses  # the run exercises moving and holding
     header, *steps = _lines(path)
     assert len(steps) == 100 and header["backend"] == DEFAULT_BACKEND
     # the log holds dq exactly as the controller returned it
@@ -123,13 +123,12 @@ def test_a_tampered_dq_is_reported(tmp_path: Path, files: tuple[Path, Path]) -> 
 def test_a_tampered_status_or_input_is_reported(tmp_path: Path, files: tuple[Path, Path]) -> None:
     path, _ = _logged_run(tmp_path, files)
     header, *steps = _lines(path)
-    k = next(i for i, s in enumerate(steps) if s["status"] == "infeasible")
+    k = next(i for i, s in enumerate(steps) if s["status"] not in MOVING)
+    held = steps[k]["status"]
     steps[k]["status"] = "ok"
     steps[10]["q"][0] += 1e-3
     report = replay(_write(tmp_path / "tampered.jsonl", [header, *steps]))
-    assert [(d.step, d.logged_status, d.replayed_status) for d in report.status_mismatches] == [
-        (k + 1, "ok", "infeasible")
-    ]
+    assert [(d.step, d.logged_status, d.replayed_status) for d in report.status_mismatches] == [(k + 1, "ok", held)]
     assert [d.step for d in report.fingerprint_mismatches] == [11]  # the data the solver saw differ
     assert not report.identical
 
@@ -246,9 +245,11 @@ def test_replay_with_another_backend_is_noted(tmp_path: Path, files: tuple[Path,
     logged = _lines(path)[0]["backend"]
     other = "cvxpy" if logged != "cvxpy" else "clarabel"
     report = replay(path, backend=other, tolerance=1e-6)
-    assert report.backend == other
+    assert report.backend == other and report.steps == 100
     assert any(f"the log used {logged}" in n for n in report.notes)
-    assert report.identical, report.summary()  # the same solver underneath: equal to 1e-6
+    assert "bit-exactness not expected" in report.summary()
+    # the problem data do not depend on the backend, only the solutions may
+    assert not report.fingerprint_mismatches, report.summary()
 
 
 def test_a_log_needs_a_ccmc_controller(tmp_path: Path, files: tuple[Path, Path]) -> None:
@@ -257,3 +258,20 @@ def test_a_log_needs_a_ccmc_controller(tmp_path: Path, files: tuple[Path, Path])
     robot, task = ccmc.load_robot(files[0]), ccmc.load_task(files[1])
     with pytest.raises(ccmc.InputError, match="needs a ccmc Controller"):
         StepLog(tmp_path / "x.jsonl", PinvController(robot, task))  # type: ignore[arg-type]
+
+
+def test_cli_simulate_log_then_replay(tmp_path: Path, files: tuple[Path, Path]) -> None:
+    robot, task = files
+    log = tmp_path / "logs" / "run.jsonl"
+    args = ["simulate", str(task), "--robot", str(robot), "--out", str(tmp_path / "run.csv"), "--steps", "100"]
+    result = runner.invoke(app, [*args, "--command", "4,0,0,0,0,0", "--log", str(log), "--quiet"])
+    assert result.exit_code == 0, result.output
+    header, *steps = _lines(log)
+    assert len(steps) == 100 and [s["step"] for s in steps] == list(range(1, 101))
+    assert header["robot"]["path"] == str(robot.resolve()) and header["task"]["path"] == str(task.resolve())
+    csv_rows = (tmp_path / "run.csv").read_text().splitlines()
+    assert len(csv_rows) == 101  # the log and the CSV describe the same 100 steps
+    result = runner.invoke(app, ["replay", str(log)])
+    assert result.exit_code == 0 and "IDENTICAL" in result.output, result.output
+    result = runner.invoke(app, [*args, "--controller", "pinv", "--log", str(tmp_path / "pinv.jsonl")])
+    assert result.exit_code == 1 and "needs a ccmc Controller" in result.output

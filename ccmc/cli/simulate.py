@@ -64,6 +64,7 @@ def simulate(
     plot: Annotated[Path | None, typer.Option("--plot", help="also draw desired vs achieved motion as PNG")] = None,
     plot_frame: Annotated[str | None, typer.Option(help="frame to plot (default: the command frame)")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
+    log: Annotated[Path | None, typer.Option("--log", help="also write a step log (JSON lines) to replay")] = None,
 ) -> None:
     """Run TASK on a robot from its home pose and record every step (Section V's loop)."""
     from ccmc.robot import load_robot
@@ -89,6 +90,15 @@ def simulate(
             cmd = parse_vector(command, "--command")
             if cmd.shape != (6,):
                 raise InputError(f"--command needs 6 numbers x,y,z,rx,ry,rz (mm, rad), got {len(cmd)}")
+        ctrl: Any = controller
+        steplog = None
+        if log is not None:  # the log needs the controller object: build it here (ccmc only)
+            from ccmc.simulate import make_controller
+            from ccmc.steplog import StepLog
+
+            ctrl = make_controller(controller, r, t, backend)
+            steplog = StepLog(log, ctrl)
+        logger = steplog.on_step if steplog is not None else None
         n_steps = steps if steps is not None else (t.spec.protocol.steps if t.spec.protocol else None)
         echo = (lambda _text: None) if quiet else typer.echo
         show_bar = not quiet and n_steps is not None and n_steps >= PROGRESS_MIN_STEPS
@@ -111,9 +121,9 @@ def simulate(
                     steps=steps,
                     command=cmd,
                     mode=mode,
-                    controller=controller,
+                    controller=ctrl,
                     backend=backend,
-                    on_step=chain_callbacks(advance, stop_reporter(say)),
+                    on_step=chain_callbacks(advance, stop_reporter(say), logger),
                 )
         else:
             run = run_simulation(
@@ -122,12 +132,15 @@ def simulate(
                 steps=steps,
                 command=cmd,
                 mode=mode,
-                controller=controller,
+                controller=ctrl,
                 backend=backend,
-                on_step=stop_reporter(echo),
+                on_step=chain_callbacks(stop_reporter(echo), logger),
             )
         csv_path, json_path = run.write(out)
         written = [str(csv_path), str(json_path)]
+        if steplog is not None:
+            steplog.close()
+            written.append(str(log))
         if plot is not None:
             from ccmc.plots import plot_run
 

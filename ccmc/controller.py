@@ -144,9 +144,9 @@ class Controller:
 
     def _step(self, q: Array, cmd: Array, t0: float) -> StepResult:
         state = self.state(q, cmd)
-        singular = self._singular(state)
-        if singular:
-            return self._hold("singular", singular, t0)
+        broken = self._non_finite(state)
+        if broken:
+            return self._hold("singular", broken, t0)
         self.compiled.update(state)
         outside = [j for jl in self.compiled.joint_limits for j in jl.outside(state)]
         ts = time.perf_counter()
@@ -177,6 +177,10 @@ class Controller:
         if violations:
             text = "; ".join(str(v) for v in violations)
             return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
+        nonlinear = self.nonlinear_residual(state, dq) if self.nonlinear_check else {}
+        singular = self._singular(state, nonlinear)
+        if singular:
+            return self._hold("singular", singular, t0, solve_time=solve_time)
         status: Status = "outside-limits" if outside else "ok"
         message = f"started outside joint limits ({', '.join(outside)}); no joint moves further out" if outside else ""
         achieved = state.jacobians[state.command_frame] @ dq
@@ -187,29 +191,40 @@ class Controller:
             achieved=achieved,
             residuals={o.name: o.residual(dq) for o in self.compiled.objectives},
             active=tuple(r for con in self.compiled.constraints for r in con.active(dq, VERIFY_TOL)),
-            nonlinear=self.nonlinear_residual(state, dq) if self.nonlinear_check else {},
+            nonlinear=nonlinear,
             solve_time=solve_time,
             step_time=time.perf_counter() - t0,
         )
 
-    def _singular(self, state: StepState) -> str:
-        """Why the hard constraints cannot be verified at this configuration ('' if they can).
-
-        Non-finite kinematics, or a frame whose constrained Cartesian rows lose rank on the
-        free joints (the linearized bounds then say nothing reliable about the motion).
-        """
+    def _non_finite(self, state: StepState) -> str:
+        """Why the kinematics at this q cannot be used ('' if they can)."""
         for f in self._frames:
             if not (np.all(np.isfinite(state.jacobians[f])) and np.all(np.isfinite(state.poses[f]))):
                 return f"kinematics of frame '{f}' are not finite at this q"
-        if self.singular_tol is None:
+        return ""
+
+    def _singular(self, state: StepState, nonlinear: dict[str, float]) -> str:
+        """Why the step's hard constraints cannot be verified ('' if they can).
+
+        A frame whose constrained rows lose rank on the free joints is singular: the linear
+        model misses motion there. That matters when the actual motion (FK after q + dq)
+        breaks a hard constraint of the frame: then the linearized check says nothing and the
+        robot does not move. A singular frame whose constraints hold (a mechanical RCM, say)
+        is fine.
+        """
+        if self.singular_tol is None or not nonlinear:
             return ""
-        for f, dofs in self._constrained_dofs.items():
-            J = state.jacobians[f][np.ix_(dofs, self._free)]
-            sv = np.linalg.svd(J, compute_uv=False)
+        broken = {con.frame: con.name for con in self.compiled.constraints if nonlinear.get(con.name, 0.0) > VERIFY_TOL}
+        for f, name in broken.items():
+            dofs = self._constrained_dofs.get(f)
+            if dofs is None:
+                continue
+            sv = np.linalg.svd(state.jacobians[f][np.ix_(dofs, self._free)], compute_uv=False)
             if sv[-1] <= self.singular_tol * max(1.0, float(sv[0])):
                 return (
-                    f"frame '{f}' is singular for its constrained DOF "
-                    f"(smallest singular value {sv[-1]:.3g}); the hard constraints cannot be verified"
+                    f"frame '{f}' is singular for its constrained DOF (smallest singular value {sv[-1]:.3g}) "
+                    f"and the actual motion breaks '{name}' by {nonlinear[name]:.3g}: the hard constraints "
+                    "cannot be verified"
                 )
         return ""
 

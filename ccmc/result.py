@@ -22,8 +22,8 @@ STATUSES: dict[str, str] = {
     "solver-error": "the solver failed or returned no finite solution; dq is zero",
     "unverified": "the solver's dq failed ccmc's own check of the hard constraints; dq is zero",
     "deadline": "the step took longer than the controller's time budget; dq is zero (hold position)",
-    "singular": "the kinematics are not finite, or a constrained frame is singular so its hard constraints "
-    "cannot be verified; dq is zero",
+    "singular": "the kinematics are not finite, or a constrained frame is singular and the actual motion "
+    "breaks its hard constraints, so they cannot be verified; dq is zero",
 }
 """Every status a step can return, with what it means. Only ``MOVING`` statuses move the robot."""
 

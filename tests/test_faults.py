@@ -152,9 +152,25 @@ def test_singular_configuration(tmp_path: Path) -> None:
     task.add_constraint("interval", "tip", dofs="x y", bound=0.01)
     task.add_constraint("joint-limits")
     c = ccmc.Controller(robot, task)
-    held(c.step(np.zeros(2), [1, 0, 0, 0, 0, 0]), "singular")
+    # along y the linear model is exact to first order only: x moves by ~y^2/L, unseen by J
+    held(c.step(np.zeros(2), [0, 5, 0, 0, 0, 0]), "singular")
+    assert "frame 'tip' is singular" in c.step(np.zeros(2), [0, 5, 0, 0, 0, 0]).message
+    small = c.step(np.zeros(2), [0, 0.1, 0, 0, 0, 0])  # its x error (~1e-4 mm) is within the bound
+    assert small.ok, small.message
     bent = c.step(np.array([0.3, 0.6]), [0.1, 0, 0, 0, 0, 0])
     assert bent.ok, bent.message
+
+
+def test_singular_frame_whose_constraints_hold_moves() -> None:
+    """The tool tip of the distal PLRCM sits at the mechanism's RCM: its translation rows are
+    rank-deficient, yet rotating about the RCM keeps them exact, so aim-laser runs."""
+    robot = ccmc.load_robot(ROOT / "robots" / "plrcm-distal.yaml")
+    c = ccmc.Controller(robot, ccmc.load_task(ROOT / "tasks" / "aim-laser.yaml"))
+    q = np.zeros(8)
+    for _ in range(5):
+        res = c.step(q, [1, 0.5, 0, 0, 0, 0])
+        assert res.ok, res.message
+        q = q + res.dq
 
 
 def test_nonlinear_residual_reported(controller: ccmc.Controller) -> None:

@@ -453,6 +453,13 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
             constraints.append(term)
 
     section6.check_passive(res, constraints)
+    if spec.objectives and not objectives and not res.issues:
+        kind = "redundant" if robot.redundant else "deficient"
+        res.error(
+            ("objectives",),
+            f"no objective applies to robot '{robot.name}' ({kind}: {robot.n_free} free axes); "
+            "give at least one objective `when: always` or `when: " + kind + "`",
+        )
     res.raise_if_any()
     if robot.lock:
         index = np.array([robot.joint_names.index(j) for j in robot.lock], dtype=np.intp)

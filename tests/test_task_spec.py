@@ -126,3 +126,13 @@ def test_shipped_tasks_validate_against_every_pl_robot(plrcm: ccmc.Robot) -> Non
         robot = ccmc.load_robot(ROOT / "robots" / robot_file)
         for task_file in sorted((ROOT / "tasks").glob("*.yaml")):
             compile_task(robot, ccmc.load_task(task_file))
+
+
+def test_no_objective_for_this_robot_is_an_error(tmp_path: Path) -> None:
+    distal = ccmc.load_robot(ROOT / "robots" / "plrcm-distal.yaml")
+    text = "command: gaze\nobjectives:\n  - frame: gaze\n    weights: H\n    when: redundant\n"
+    found = errors(tmp_path, text, distal)
+    assert found == [
+        "task.yaml:2:1: objectives: no objective applies to robot 'plrcm-distal' (deficient: 5 free axes); "
+        "give at least one objective `when: always` or `when: deficient`"
+    ]

@@ -1,9 +1,10 @@
 """Memory: the controller allocates nothing per step that outlives the step (tracemalloc).
 
 Runs the Section V protocol (restarting from q = 0 when it ends) under tracemalloc: a warm-up
-long enough for CPython's free lists (e.g. up to 2000 small tuples) and the solvers' buffers
-to fill, then ``--steps`` steps (default 10^4). Prints the growth of traced memory over them
-per task x robot x backend; a leak of one small object a step would show as >= 300 KB.
+for the solvers' buffers and caches, then ``--steps`` steps (default 10^4). Prints the growth
+of traced memory over them per task x robot x backend, each end measured after a full
+``gc.collect()`` (which also empties CPython's free lists, up to 2000 small tuples, that
+tracemalloc otherwise counts as held); a leak of one small object a step shows as >= 160 KB.
 
     .venv/bin/python benchmarks/memory.py [--steps 10000] [--backend all | NAME,NAME]
 """
@@ -11,6 +12,7 @@ per task x robot x backend; a leak of one small object a step would show as >= 3
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 import tracemalloc
 
@@ -36,10 +38,12 @@ def growth(controller: Controller, command: np.ndarray, protocol_steps: int, ste
         before = 0
         for i in range(warmup + steps):
             if i == warmup:
+                gc.collect()  # a full collection also empties CPython's free lists
                 before = tracemalloc.get_traced_memory()[0]
             if i % protocol_steps == 0:
                 q = np.zeros(n)
             q = q + controller.step(q, command).dq
+        gc.collect()
         return tracemalloc.get_traced_memory()[0] - before
     finally:
         if started:

@@ -3,8 +3,9 @@
 At the 10th step of a task's Section V protocol, each stage is called repeatedly on that
 step's data (best of 7 repeats of 2000 calls, so the figures are lower bounds on a noisy
 machine): input checks, kinematics (FK and body Jacobians of the task's frames), the
-singularity check, the terms' parameter update, the solve, clip, verification, result
-fields and the FK check of q + dq. The full step is timed the same way.
+finite-kinematics check, the terms' parameter update, the solve, clip, verification, result
+fields, the FK check of q + dq and the singularity check that uses it. The full step is timed
+the same way.
 
     .venv/bin/python benchmarks/step_breakdown.py [--task translate-gaze] [--robot plrcm] [--backend daqp] [--lean]
 """
@@ -51,7 +52,7 @@ def breakdown(task_name: str, robot_name: str, backend: str, lean: bool) -> dict
         "full step": lambda: ctrl.step(q, cmd),
         "input checks": lambda: (robot.check_q(q), ctrl._check_command(cmd)),
         "kinematics (FK + Jacobians)": lambda: ctrl.state(q, cmd),
-        "singularity check": lambda: ctrl._singular(state),
+        "finite-kinematics check": lambda: ctrl._non_finite(state),
         "term updates": lambda: comp.update(state),
         "outside-limits check": lambda: [j for jl in comp.joint_limits for j in jl.outside(state)],
         "solve (backend)": ctrl.backend.solve,
@@ -64,7 +65,9 @@ def breakdown(task_name: str, robot_name: str, backend: str, lean: bool) -> dict
         ),
     }
     if ctrl.nonlinear_check:
+        nonlinear = ctrl.nonlinear_residual(state, dq)
         stages["FK check of q + dq"] = lambda: ctrl.nonlinear_residual(state, dq)
+        stages["singularity check"] = lambda: ctrl._singular(state, nonlinear)
     return {name: best(fn) for name, fn in stages.items()}
 
 

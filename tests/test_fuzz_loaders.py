@@ -33,12 +33,18 @@ from hypothesis import strategies as st
 import ccmc
 from ccmc import SpecError
 from ccmc.compiler import compile_task
+from ccmc.robot import build_robot
+from ccmc.spec.loader import parse_source, validate
+from ccmc.spec.robot import RobotSpec
+from ccmc.spec.task import TaskSpec
+from ccmc.task import Task
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = sorted((ROOT / "robots").glob("*.yaml")) + sorted((ROOT / "tasks").glob("*.yaml"))
 TEXT_MUTATIONS = 7200
 WRONG_TYPES = 2500
 HYPOTHESIS_EXAMPLES = 400
+FILE_EVERY = 5
 MUTATIONS_PER_FILE = -(-TEXT_MUTATIONS // len(SHIPPED))
 WRONG_TYPES_PER_FILE = -(-WRONG_TYPES // len(SHIPPED))
 TOTAL = len(SHIPPED) * (MUTATIONS_PER_FILE + WRONG_TYPES_PER_FILE) + HYPOTHESIS_EXAMPLES
@@ -137,7 +143,13 @@ def workdir(tmp_path: Path) -> Path:
 
 
 class Checker:
-    """Loads one input from a file and checks the outcome; counts what it saw."""
+    """Loads one input and checks the outcome; counts what it saw.
+
+    Through a file and ``ccmc.load_robot`` / ``ccmc.load_task`` for bytes (they may not be
+    UTF-8), robot files that ``extend`` another, and every FILE_EVERY-th input; the others go
+    through the same steps in memory (``parse_source``, ``validate``, ``build_robot``), which
+    is what the loaders do after reading the file, without a slow file write per input.
+    """
 
     def __init__(self, directory: Path) -> None:
         self.directory = directory
@@ -149,18 +161,30 @@ class Checker:
         self.count += 1
         path = self.directory / ("fuzz-robot.yaml" if kind == "robot" else "fuzz-task.yaml")
         raw = data.encode("utf-8", "surrogatepass") if isinstance(data, str) else data
-        path.write_bytes(raw)
         try:
             text: str | None = raw.decode("utf-8")
         except UnicodeDecodeError:
             text = None
+        via_file = text is None or isinstance(data, bytes) or "extend" in text or self.count % FILE_EVERY == 0
+        if via_file:
+            path.write_bytes(raw)
         try:
             if kind == "robot":
-                robot = ccmc.load_robot(path)
+                if via_file:
+                    robot = ccmc.load_robot(path)
+                else:
+                    assert text is not None
+                    source = parse_source(text, str(path))
+                    robot = build_robot(validate(RobotSpec, source), source, path.stem)
                 for frame in robot.frames:
                     robot.fk(robot.home, frame)
             else:
-                task = ccmc.load_task(path)
+                if via_file:
+                    task = ccmc.load_task(path)
+                else:
+                    assert text is not None
+                    source = parse_source(text, str(path))
+                    task = Task(validate(TaskSpec, source), source)
                 compile_task(_PLRCM, task)
             self.loaded += 1
         except SpecError as exc:
@@ -376,9 +400,12 @@ def _replaced(data: Any, path: tuple[Any, ...], value: Any) -> Any:
     return [(_replaced(v, rest, value) if i == head else v) for i, v in enumerate(data)]
 
 
+_Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml when there: the test's own cost
+
+
 def _dump(data: Any) -> str:
     # YAML 1.1 writes inf / nan as .inf / .nan and huge ints as digits: the loader must reject them
-    return yaml.safe_dump(data, sort_keys=False, width=10_000)
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, width=10_000)
 
 
 @pytest.mark.parametrize("shipped", SHIPPED, ids=lambda p: f"{p.parent.name}/{p.name}")

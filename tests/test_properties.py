@@ -39,6 +39,9 @@ RUNS = 420
 STEPS_PER_RUN = 25
 assert RUNS * STEPS_PER_RUN >= 10_000
 
+SLOW_AND_LARGE = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much]
+"""A run builds a controller and takes 25 steps: slow and large by hypothesis' measures."""
+
 TOL = 1e-6
 """Hard constraints hold on the linearized rows to this (mm / rad), as the issue asks."""
 
@@ -439,7 +442,7 @@ def run_and_check(scenario: Scenario, backend: str | None = None, tally: Tally =
 @settings(
     max_examples=RUNS,
     deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
+    suppress_health_check=SLOW_AND_LARGE,
 )
 @given(scenario=scenarios())
 def _property(scenario: Scenario) -> None:
@@ -461,14 +464,14 @@ def test_every_step_is_exact_or_nothing() -> None:
 OTHER_BACKEND_RUNS = 40
 
 
-@settings(max_examples=OTHER_BACKEND_RUNS, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=OTHER_BACKEND_RUNS, deadline=None, suppress_health_check=SLOW_AND_LARGE)
 @given(scenario=scenarios(steps=10))
 def test_the_cvxpy_backend_is_exact_or_nothing(scenario: Scenario) -> None:
     """The reference backend (cvxpy's Problem.solve, ~ms a step): fewer, shorter runs."""
     run_and_check(scenario, backend="cvxpy", tally=Tally())
 
 
-@settings(max_examples=OTHER_BACKEND_RUNS * 2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=OTHER_BACKEND_RUNS * 2, deadline=None, suppress_health_check=SLOW_AND_LARGE)
 @given(scenario=scenarios(cones=False))
 def test_the_daqp_backend_is_exact_or_nothing(scenario: Scenario) -> None:
     """The QP backend (DAQP, no cones: norms become inner polygons)."""
@@ -519,13 +522,8 @@ def test_the_independent_check_finds_violations() -> None:
     assert _joint_limit_breaks(robot, 3, q, np.array([0, 0, 0, np.nextafter(d, 1)]), "x")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="compile_task raises TypeError 'No arguments given to Hstack' (not a CcmcError) when `when` "
-    "drops every objective; reported in the issue-6 report",
-)
 def test_a_task_whose_objectives_all_drop_out_is_a_spec_error() -> None:
-    """Found by the generator: when every objective's ``when`` excludes the robot."""
+    """Regression (found while writing the generator; it raised TypeError from cvxpy's hstack)."""
     robot = build_robot(
         RobotSpec.model_validate(
             {
@@ -538,5 +536,5 @@ def test_a_task_whose_objectives_all_drop_out_is_a_spec_error() -> None:
     task = TaskSpec.model_validate(
         {"command": "tool", "objectives": [{"frame": "tool", "weights": "H", "when": "redundant"}]}
     )
-    with pytest.raises(ccmc.CcmcError):
+    with pytest.raises(ccmc.SpecError, match="no objective applies"):
         ccmc.Controller(robot, task)

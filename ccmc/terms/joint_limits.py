@@ -95,7 +95,9 @@ class JointLimits(RowsConstraint):
 class JointLock(RowsConstraint):
     """``|dq_i| <= band_i`` for locked joints: held to a small band of motion per step."""
 
-    def __init__(self, name: str, index: np.ndarray, bands: Array, joint_names: list[str], units: list[str], n: int) -> None:
+    def __init__(
+        self, name: str, index: np.ndarray, bands: Array, joint_names: list[str], units: list[str], n: int
+    ) -> None:
         self.index = np.asarray(index, dtype=np.intp)
         k = len(self.index)
         E = np.zeros((k, n))

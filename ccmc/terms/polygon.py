@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ccmc.kinematics.transforms import Array
 from ccmc.terms.base import RowsConstraint
 from ccmc.terms.frame import BoundFn, FrameRows
 from ccmc.terms.state import StepState

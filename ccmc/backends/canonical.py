@@ -71,10 +71,15 @@ class CanonicalMap:
         self.dq_slice = slice(start, start + compiled.dq.size)
         self.nx = nx
 
-        # column permutation: our p (C-order flattening, problem.parameters() order) -> cvxpy's
+        # column permutation: our p (C-order flattening, problem.parameters() order) -> cvxpy's;
+        # a Parameter that canonicalization dropped (it multiplies nothing) has no column
         by_id = {p.id: p for p in self.parameters}
-        if set(prog.param_id_to_col) - {-1} != set(by_id):
-            raise CompileError("cvxpy renamed the problem's Parameters while compiling; use backend 'cvxpy'")
+        if set(prog.param_id_to_col) - {-1} - set(by_id):
+            raise CompileError(
+                "cvxpy replaced some of the problem's Parameters while compiling, so backend 'clarabel' "
+                "cannot feed them; use backend='cvxpy' for this task"
+            )
+        self.parameters = [p for p in self.parameters if p.id in prog.param_id_to_col]
         cols: list[Array] = []
         for p in self.parameters:
             shape = p.shape if p.shape else (1,)

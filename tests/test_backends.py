@@ -151,3 +151,24 @@ def test_daqp_result_is_not_overwritten_by_the_next_step() -> None:
     kept = first.dq.copy()
     ctrl.step(qs[5], [0, 1, 0, 0, 0, 0])
     np.testing.assert_array_equal(first.dq, kept)
+
+
+def test_clarabel_default_solves_exactly_as_the_reference() -> None:
+    # same canonical data, same settings: the same dq to the last bit on a Section V run
+    qs, dqs, _ = reference_run("zoom-gaze", "plrcm")
+    task = load_task(ROOT / "tasks" / "zoom-gaze.yaml")
+    ctrl = Controller(robot("plrcm"), task, backend="clarabel")
+    for q, dq_ref in list(zip(qs, dqs, strict=True))[:30]:
+        np.testing.assert_array_equal(ctrl.step(q, [0, 0, 1, 0, 0, 0]).dq, dq_ref)
+
+
+def test_clarabel_fast_settings_still_agree() -> None:
+    from ccmc.backends.clarabel_backend import FAST_SETTINGS
+
+    qs, dqs, statuses = reference_run("rotate-view", "plrcm")
+    task = load_task(ROOT / "tasks" / "rotate-view.yaml")
+    ctrl = Controller(robot("plrcm"), task, backend="clarabel", **FAST_SETTINGS)
+    for q, dq_ref, status in zip(qs, dqs, statuses, strict=True):
+        result = ctrl.step(q, [0, 0, 0, 0, 0, 0.01])
+        assert result.status == status
+        assert float(np.max(np.abs(result.dq - dq_ref))) <= TOL * max(1.0, float(np.linalg.norm(dq_ref)))

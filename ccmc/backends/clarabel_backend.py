@@ -20,11 +20,11 @@ from ccmc.compiler import CompiledTask
 from ccmc.errors import InputError
 
 FAST_SETTINGS: dict[str, bool] = {"iterative_refinement_enable": False}
-"""On top of the reference's :data:`~ccmc.backends.base.CLARABEL_SETTINGS`: no iterative
-refinement of the KKT solves, about 40% of Clarabel's time on Table I's problems. On every
-step of the Section V runs (and aim-laser) dq stays within 4e-8 of the reference's, same
-statuses (tests/test_backends.py checks 1e-6); pass ``iterative_refinement_enable=True`` to
-solve exactly as the reference does."""
+"""Opt-in, ``Controller(robot, task, backend="clarabel", **FAST_SETTINGS)``: no iterative
+refinement of the KKT solves, about 40% of Clarabel's time on Table I's problems. dq stays
+within 4e-8 of the reference's on every step of the Section V runs, but within only 9.6e-7 on
+passive-wrist x rcm-translate-gaze, so it is not the default (which solves exactly as the
+reference does: the same dq to the last bit on those runs)."""
 
 _SOLVED = {"Solved", "AlmostSolved"}
 """Clarabel statuses cvxpy reports as optimal / optimal_inaccurate (the reference moves on both)."""
@@ -46,8 +46,9 @@ class ClarabelBackend(Backend):
     """Clarabel on cvxpy's canonical data, updated in place each step.
 
     ``options`` are Clarabel settings (``DefaultSettings`` attribute names); by default the
-    reference backend's :data:`~ccmc.backends.base.CLARABEL_SETTINGS` (the same tolerances)
-    and :data:`FAST_SETTINGS`. Presolve is off: Clarabel allows in-place updates only then.
+    reference backend's :data:`~ccmc.backends.base.CLARABEL_SETTINGS` (the same tolerances;
+    :data:`FAST_SETTINGS` trades some accuracy for time). Presolve is off: Clarabel allows
+    in-place updates only then.
     If the installed Clarabel refuses an update, the solver is rebuilt from the new data.
     """
 
@@ -60,7 +61,7 @@ class ClarabelBackend(Backend):
         self.settings.verbose = False
         self.settings.presolve_enable = False
         self.settings.input_sparse_dropzeros = False
-        for key, value in {**CLARABEL_SETTINGS, **FAST_SETTINGS, **options}.items():
+        for key, value in {**CLARABEL_SETTINGS, **options}.items():
             if not hasattr(self.settings, key):
                 raise InputError(f"'{key}' is not a Clarabel setting; see clarabel.DefaultSettings() for the names")
             setattr(self.settings, key, value)

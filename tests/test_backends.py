@@ -8,6 +8,7 @@ max(1, |dq|).
 
 from __future__ import annotations
 
+import importlib.util
 from functools import cache
 from pathlib import Path
 
@@ -27,7 +28,10 @@ from ccmc.task import load_task
 ROOT = Path(__file__).resolve().parent.parent
 TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")
 ROBOTS = ("plrcm", "plrcm-distal")
-FAST = ("clarabel", "daqp")
+NEEDS_DAQP = pytest.mark.skipif(
+    importlib.util.find_spec("daqp") is None, reason="backend 'daqp' needs the daqp package: pip install 'ccmc[fast]'"
+)
+FAST = ("clarabel", pytest.param("daqp", marks=NEEDS_DAQP))
 TOL = 1e-6
 
 
@@ -84,10 +88,12 @@ def test_clarabel_agrees_on_a_cone_constraint() -> None:
     compare("aim-laser", "plrcm", "clarabel")
 
 
+@NEEDS_DAQP
 def test_daqp_agrees_on_the_polygon_variant() -> None:
     compare("aim-laser-polygon", "plrcm", "daqp")
 
 
+@NEEDS_DAQP
 def test_daqp_refuses_a_norm_constraint_and_says_what_to_use() -> None:
     task = load_task(ROOT / "tasks" / "aim-laser.yaml")
     with pytest.raises(CcmcError) as info:
@@ -108,6 +114,7 @@ def test_registry_names_and_default() -> None:
     assert DEFAULT_BACKEND == "clarabel"
 
 
+@NEEDS_DAQP
 def test_unknown_solver_option_is_an_input_error() -> None:
     compiled = compile_task(robot("plrcm"), load_task(ROOT / "tasks" / "translate-gaze.yaml"))
     with pytest.raises(InputError, match="'tol_gapp' is not a Clarabel setting"):
@@ -143,6 +150,7 @@ def test_clarabel_updates_one_solver_in_place() -> None:
     assert ctrl.backend.iterations > 0  # type: ignore[attr-defined]
 
 
+@NEEDS_DAQP
 def test_daqp_result_is_not_overwritten_by_the_next_step() -> None:
     qs, _, _ = reference_run("translate-gaze", "plrcm-distal")
     task = load_task(ROOT / "tasks" / "translate-gaze.yaml")

@@ -19,6 +19,9 @@ from ccmc.robot import load_robot
 from ccmc.task import load_task
 
 ROOT = Path(__file__).resolve().parent.parent
+NEEDS_DAQP = pytest.mark.skipif(
+    importlib.util.find_spec("daqp") is None, reason="these runs use backend 'daqp': pip install 'ccmc[fast]'"
+)
 
 
 def _load_benchmark(name: str):  # type: ignore[no-untyped-def]
@@ -29,6 +32,7 @@ def _load_benchmark(name: str):  # type: ignore[no-untyped-def]
     return module
 
 
+@NEEDS_DAQP
 def test_bench_json_has_a_cell_per_task_robot_backend() -> None:
     result = CliRunner().invoke(
         app, ["bench", "--steps", "5", "--task", "translate-gaze", "--task", "aim-laser", "--backend", "all", "--json"]
@@ -62,6 +66,7 @@ def test_bench_json_has_a_cell_per_task_robot_backend() -> None:
         )
 
 
+@NEEDS_DAQP
 def test_bench_table_and_lean_option() -> None:
     result = CliRunner().invoke(app, ["bench", "--steps", "3", "--task", "zoom-gaze", "--robot", "plrcm", "--backend", "daqp", "--lean"])
     assert result.exit_code == 0, result.output
@@ -95,13 +100,14 @@ def test_table_helpers_on_hand_made_cells() -> None:
     assert isinstance(machine()["cores"], int)
 
 
+@NEEDS_DAQP
 def test_table_ii_runs_the_protocol_and_restarts_it() -> None:
     # aim-laser's protocol has 10 steps: 25 timed steps restart it from q = 0 twice
     (cell,) = table_ii("daqp", steps=25, tasks=["aim-laser-polygon"], robots=["plrcm"], warmup=0)
     assert cell.steps == 25 and cell.statuses == {"ok": 25}
 
 
-@pytest.mark.parametrize("backend", ["clarabel", "daqp"])
+@pytest.mark.parametrize("backend", ["clarabel", pytest.param("daqp", marks=NEEDS_DAQP)])
 def test_no_memory_growth_per_step(backend: str) -> None:
     memory = _load_benchmark("memory")
     task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
@@ -111,6 +117,7 @@ def test_no_memory_growth_per_step(backend: str) -> None:
     assert grown < 16 * steps, f"{grown} bytes more after {steps} steps: something is kept per step"
 
 
+@NEEDS_DAQP
 def test_memory_check_detects_a_leak() -> None:
     memory = _load_benchmark("memory")
     task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
@@ -128,6 +135,7 @@ def test_memory_check_detects_a_leak() -> None:
     assert memory.growth(ctrl, np.array([1.0, 0, 0, 0, 0, 0]), 100, steps, warmup=300) >= 16 * steps
 
 
+@NEEDS_DAQP
 def test_mink_side_by_side_same_kinematics_and_dq() -> None:
     pytest.importorskip("mink", reason="the mink comparison needs the bench extra: pip install 'ccmc[bench]'")
     pytest.importorskip("mujoco", reason="the mink comparison needs the bench extra: pip install 'ccmc[bench]'")
@@ -138,6 +146,7 @@ def test_mink_side_by_side_same_kinematics_and_dq() -> None:
     assert result["steps"] == 100 and result["ratio"] > 0
 
 
+@NEEDS_DAQP
 def test_scaling_chain_builds_and_steps() -> None:
     scaling = _load_benchmark("scaling")
     row = scaling.run(16, "daqp", steps=5)

@@ -9,12 +9,9 @@ from ccmc.terms.base import RowsConstraint
 from ccmc.terms.state import StepState
 
 
-class JointLimits(RowsConstraint):
-    """``q_lo - q <= dq <= q_hi - q`` for the joints ``index``.
-
-    A joint that starts outside its limits may not move further out: its margin on that
-    side is clamped to 0 (so every step from there moves it back in or holds it).
-    """
+class JointBox(RowsConstraint):
+    """Rows ``dq_i <= upper_i`` and ``-dq_i <= -lower_i`` for the joints ``index``, named
+    ``<name> <joint> upper|lower``; subclasses set the bounds each step."""
 
     def __init__(self, name: str, index: np.ndarray, joint_names: list[str], units: list[str], n: int) -> None:
         self.index = np.asarray(index, dtype=np.intp)
@@ -24,6 +21,18 @@ class JointLimits(RowsConstraint):
         super().__init__(name, n, 2 * k, constant_G=np.concatenate((E, -E)))
         self.row_names = [f"{name} {joint_names[i]} {s}" for s in ("upper", "lower") for i in self.index]
         self.units = [units[i] for _ in range(2) for i in self.index]
+
+
+class JointLimits(JointBox):
+    """``q_lo - q <= dq <= q_hi - q`` for the joints ``index``.
+
+    A joint that starts outside its limits may not move further out: its margin on that
+    side is clamped to 0 (so every step from there moves it back in or holds it).
+    """
+
+    def __init__(self, name: str, index: np.ndarray, joint_names: list[str], units: list[str], n: int) -> None:
+        super().__init__(name, index, joint_names, units, n)
+        k = len(self.index)
         self.q = np.zeros(n)
         self.lower_margin = np.zeros(k)
         self.upper_margin = np.zeros(k)
@@ -92,19 +101,13 @@ class JointLimits(RowsConstraint):
         return out
 
 
-class JointLock(RowsConstraint):
+class JointLock(JointBox):
     """``|dq_i| <= band_i`` for locked joints: held to a small band of motion per step."""
 
     def __init__(
         self, name: str, index: np.ndarray, bands: Array, joint_names: list[str], units: list[str], n: int
     ) -> None:
-        self.index = np.asarray(index, dtype=np.intp)
-        k = len(self.index)
-        E = np.zeros((k, n))
-        E[np.arange(k), self.index] = 1.0
-        super().__init__(name, n, 2 * k, constant_G=np.concatenate((E, -E)))
-        self.row_names = [f"{name} {joint_names[i]} {s}" for s in ("upper", "lower") for i in self.index]
-        self.units = [units[i] for _ in range(2) for i in self.index]
+        super().__init__(name, index, joint_names, units, n)
         self.bands = np.concatenate((bands, bands))
 
     def update(self, state: StepState) -> None:

@@ -92,7 +92,25 @@ class CommandSource:
         """Release the source's resources."""
 
 
-class QueueSource(CommandSource):
+class _QueuedSource(CommandSource):
+    """A source whose messages arrive in a queue (from another thread); None ends the input."""
+
+    _queue: queue.SimpleQueue[Received | None]
+
+    def poll(self) -> list[Received]:
+        out: list[Received] = []
+        while True:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                return out
+            if item is None:
+                self.exhausted = True
+                return out
+            out.append(item)
+
+
+class QueueSource(_QueuedSource):
     """Messages put from Python (any thread): dicts or JSON text; :meth:`end` ends the input."""
 
     description = "queue"
@@ -112,20 +130,9 @@ class QueueSource(CommandSource):
         """No more messages: the loop stops once it has used the ones already put."""
         self._queue.put(None)
 
-    def poll(self) -> list[Received]:
-        out: list[Received] = []
-        while True:
-            try:
-                item = self._queue.get_nowait()
-            except queue.Empty:
-                return out
-            if item is None:
-                self.exhausted = True
-                return out
-            out.append(item)
 
 
-class StreamSource(CommandSource):
+class StreamSource(_QueuedSource):
     """JSON lines from a binary stream (stdin), read by a daemon thread into a queue.
 
     A stream with a file descriptor is read with ``os.read`` (no buffered-reader lock
@@ -187,17 +194,6 @@ class StreamSource(CommandSource):
     def _put(self, raw: bytes, line: int, error: str | None = None) -> None:
         self._queue.put(Received(raw, self._clock(), line, error))
 
-    def poll(self) -> list[Received]:
-        out: list[Received] = []
-        while True:
-            try:
-                item = self._queue.get_nowait()
-            except queue.Empty:
-                return out
-            if item is None:
-                self.exhausted = True
-                return out
-            out.append(item)
 
 
 class UdpSource(CommandSource):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -13,6 +13,9 @@ from ccmc.cli.fk import parse_vector
 from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.result import StepResult
+
+if TYPE_CHECKING:
+    from ccmc.simulate import StepCallback, Trajectory
 
 PROGRESS_MIN_STEPS = 200
 """Runs at least this long show a progress bar (unless --quiet)."""
@@ -102,6 +105,11 @@ def simulate(
         n_steps = steps if steps is not None else (t.spec.protocol.steps if t.spec.protocol else None)
         echo = (lambda _text: None) if quiet else typer.echo
         show_bar = not quiet and n_steps is not None and n_steps >= PROGRESS_MIN_STEPS
+        def go(on_step: StepCallback) -> Trajectory:
+            return run_simulation(
+                r, t, steps=steps, command=cmd, mode=mode, controller=ctrl, backend=backend, on_step=on_step
+            )
+
         if show_bar:
             from rich.console import Console
             from rich.progress import Progress
@@ -115,27 +123,9 @@ def simulate(
                 def say(text: str) -> None:
                     bar.console.print(text, markup=False, highlight=False)
 
-                run = run_simulation(
-                    r,
-                    t,
-                    steps=steps,
-                    command=cmd,
-                    mode=mode,
-                    controller=ctrl,
-                    backend=backend,
-                    on_step=chain_callbacks(advance, stop_reporter(say), logger),
-                )
+                run = go(chain_callbacks(advance, stop_reporter(say), logger))
         else:
-            run = run_simulation(
-                r,
-                t,
-                steps=steps,
-                command=cmd,
-                mode=mode,
-                controller=ctrl,
-                backend=backend,
-                on_step=chain_callbacks(stop_reporter(echo), logger),
-            )
+            run = go(chain_callbacks(stop_reporter(echo), logger))
         csv_path, json_path = run.write(out)
         written = [str(csv_path), str(json_path)]
         if steplog is not None:

@@ -51,7 +51,7 @@ from ccmc.terms import (
     PolygonConstraint,
     StepState,
 )
-from ccmc.terms.frame import BoundFn, constant_bound, relative_bound
+from ccmc.terms.frame import BoundFn, constant_bound, negated, relative_bound
 
 PathKey = tuple[str | int, ...]
 
@@ -408,7 +408,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
                 hi = res.bound(cspec.bound, cspec.frame, dof_index, (*path, "bound"))
                 if hi is None:
                     continue
-                lo: BoundFn | None = _negated(hi)
+                lo: BoundFn | None = negated(hi)
                 up: BoundFn | None = hi
             else:
                 lo = up = None
@@ -493,13 +493,6 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
         command_frame=spec.command,
         joint_limits=joint_limits,
     )
-
-
-def _negated(fn: BoundFn) -> BoundFn:
-    def lower(state: StepState) -> Array:
-        return -fn(state)
-
-    return lower
 
 
 def _check_dpp(obj: Any, name: str) -> None:

@@ -2,22 +2,35 @@
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy.linalg.lapack import dgesdd as _gesdd
 
 from ccmc.backends import DEFAULT_BACKEND, make_backend
-from ccmc.backends.base import CLARABEL_SETTINGS
+from ccmc.backends.base import CLARABEL_SETTINGS, SolveOutcome
 from ccmc.compiler import CompiledTask, compile_task
 from ccmc.errors import InputError, SolverError
+from ccmc.fused import FusedTask, UnfusedError, unfused_reason
 from ccmc.kinematics.transforms import Array, pose_displacement
 from ccmc.result import Status, StepResult
 from ccmc.robot import Robot
 from ccmc.spec.task import IMPORTANCE, TaskSpec, Weights
 from ccmc.task import Task
 from ccmc.terms import StepState
+
+
+def singular_values(A: Array) -> Array:
+    """Singular values of a small matrix, largest first (LAPACK's dgesdd without the numpy layers)."""
+    s, info = _gesdd(A, compute_uv=0)[1::2]
+    if info != 0:
+        return np.asarray(np.linalg.svd(A, compute_uv=False), dtype=float)
+    return np.asarray(s, dtype=float)
+
 
 VERIFY_TOL = 1e-6
 """Hard constraints are checked on the executed dq to this absolute tolerance (mm / rad)."""
@@ -42,6 +55,7 @@ class Controller:
         singular_tol: float | None = 1e-9,
         nonlinear_check: bool = True,
         diagnose_infeasible: bool = True,
+        fused: bool = True,
         **backend_options: Any,
     ) -> None:
         self.robot = robot
@@ -71,6 +85,22 @@ class Controller:
             f: np.array(sorted(d)) for f, d in dofs.items() if 0 < len(d) <= len(self._free)
         }
         self._constraint_frames = tuple(sorted(dofs))
+        # flat indices of the constrained rows x free columns in a frame's (6, n) Jacobian
+        self._rank_index = {
+            f: (d[:, None] * robot.n + self._free[None, :]) for f, d in self._constrained_dofs.items()
+        }
+        self._last: tuple[Array, Array] | None = None
+        self.fallbacks = 0
+        """Fast-path steps whose solve failed and were solved by the per-term form instead."""
+        self.fused: FusedTask | None = None
+        """The fast path's stacked data, when the task and backend take it (``fused=False``: never)."""
+        self.unfused_reason = "" if fused else "fused=False"
+        if fused:
+            self.unfused_reason = unfused_reason(self.compiled) or (
+                "" if self.backend.fuses else f"backend '{self.backend.name}' has no fused form"
+            )
+            if not self.unfused_reason:
+                self.fused = FusedTask(self.compiled)
 
     # -- weights (Section IV-A-3: changed between steps without a rebuild) -----------------
     @property
@@ -106,6 +136,12 @@ class Controller:
                 raise
             return self._hold("invalid-input", str(exc), t0)
         try:
+            if self.fused is not None and self.backend.fuses:
+                try:
+                    return self._step_fused(self.fused, qv, cmd, t0)
+                except UnfusedError as exc:  # a term changed to one without a fused form: per-term from now on
+                    self.fused = None
+                    self.unfused_reason = str(exc)
             return self._step(qv, cmd, t0)
         except Exception as exc:  # a fault inside the loop never moves the robot
             if self.raise_errors:
@@ -119,7 +155,8 @@ class Controller:
             raise InputError(f"command must be 6 numbers [x, y, z, rx, ry, rz], got {command!r}") from None
         if cmd.shape != (6,):
             raise InputError(f"command must be 6 numbers [x, y, z, rx, ry, rz] (mm, rad), got shape {cmd.shape}")
-        if not np.all(np.isfinite(cmd)):
+        # a float sum in Python is finite when every entry is; when it is not, look closer
+        if not math.isfinite(sum(cmd.tolist())) and not np.isfinite(cmd).all():
             raise InputError("command must be finite")
         return cmd
 
@@ -152,25 +189,11 @@ class Controller:
         ts = time.perf_counter()
         outcome = self.backend.solve()
         solve_time = time.perf_counter() - ts
-        if self.deadline is not None and time.perf_counter() - t0 > self.deadline:
-            late = (time.perf_counter() - t0) * 1e3
-            text = f"step took {late:.3f} ms, budget {self.deadline * 1e3:.3f} ms; hold position"
-            return self._hold("deadline", text, t0, solve_time=solve_time)
-        if outcome.status == "infeasible":
-            blocking = self.diagnose() if self.diagnose_infeasible else []
-            msg = "no motion meets every hard constraint"
-            if blocking:
-                msg += "; blocking: " + "; ".join(blocking)
-            return self._hold("infeasible", msg, t0, blocking=tuple(blocking), solve_time=solve_time)
-        if outcome.status != "optimal" or outcome.dq is None:
-            if self.raise_errors:
-                raise SolverError(outcome.detail)
-            text = outcome.detail or "the solver returned no solution"
-            return self._hold("solver-error", text, t0, solve_time=solve_time)
+        held = self._unsolved(outcome, t0, solve_time)
+        if held is not None:
+            return held
         dq = outcome.dq
-        if dq.shape != (self.robot.n,) or not np.all(np.isfinite(dq)):
-            text = "the solver returned a non-finite or wrongly shaped dq"
-            return self._hold("solver-error", text, t0, solve_time=solve_time)
+        assert dq is not None
         for jl in self.compiled.joint_limits:
             dq = jl.clip(dq)
         violations = [v for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]
@@ -178,7 +201,7 @@ class Controller:
             text = "; ".join(str(v) for v in violations)
             return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
         nonlinear = self.nonlinear_residual(state, dq) if self.nonlinear_check else {}
-        singular = self._singular(state, nonlinear)
+        singular = self._singular(state.jacobians.__getitem__, nonlinear)
         if singular:
             return self._hold("singular", singular, t0, solve_time=solve_time)
         status: Status = "outside-limits" if outside else "ok"
@@ -196,6 +219,130 @@ class Controller:
             step_time=time.perf_counter() - t0,
         )
 
+    def _unsolved(
+        self,
+        outcome: SolveOutcome,
+        t0: float,
+        solve_time: float,
+        before_diagnosis: Callable[[], object] | None = None,
+        finite: bool = True,
+    ) -> StepResult | None:
+        """The held result of a late step or a solve without a usable dq (None: dq is usable).
+
+        ``finite``: also check that dq is finite (the fast path's checks do it themselves).
+        """
+        if self.deadline is not None and time.perf_counter() - t0 > self.deadline:
+            late = (time.perf_counter() - t0) * 1e3
+            text = f"step took {late:.3f} ms, budget {self.deadline * 1e3:.3f} ms; hold position"
+            return self._hold("deadline", text, t0, solve_time=solve_time)
+        if outcome.status == "infeasible":
+            if before_diagnosis is not None:
+                before_diagnosis()
+            blocking = self.diagnose() if self.diagnose_infeasible else []
+            msg = "no motion meets every hard constraint"
+            if blocking:
+                msg += "; blocking: " + "; ".join(blocking)
+            return self._hold("infeasible", msg, t0, blocking=tuple(blocking), solve_time=solve_time)
+        if outcome.status != "optimal" or outcome.dq is None:
+            if self.raise_errors:
+                raise SolverError(outcome.detail)
+            text = outcome.detail or "the solver returned no solution"
+            return self._hold("solver-error", text, t0, solve_time=solve_time)
+        dq = outcome.dq
+        if dq.shape != (self.robot.n,) or (finite and not np.isfinite(dq).all()):
+            text = "the solver returned a non-finite or wrongly shaped dq"
+            return self._hold("solver-error", text, t0, solve_time=solve_time)
+        return None
+
+    def _step_fused(self, fz: FusedTask, q: Array, cmd: Array, t0: float) -> StepResult:
+        """:meth:`_step` on the fast path's stacked arrays: the same checks and statuses.
+
+        Rare outcomes (infeasible, unverified, outside limits, a broken nonlinear check) also
+        set the terms' Parameters, so that their messages and the diagnosis read this step.
+        """
+        self._last = None
+        if not fz.load(q, cmd):
+            return self._hold("singular", self._non_finite(self.state(q, cmd)), t0)
+        self._last = (q, cmd)
+        ts = time.perf_counter()
+        outcome = self.backend.solve_fused(fz)
+        if outcome.status == "error":
+            # the per-term form (the reference's data) decides where the fast form fails
+            self._terms_state(fz, q, cmd)
+            outcome = self.backend.solve()
+            self.fallbacks += 1
+        solve_time = time.perf_counter() - ts
+        held = self._unsolved(outcome, t0, solve_time, lambda: self._terms_state(fz, q, cmd), finite=False)
+        if held is not None:
+            return held
+        dq = outcome.dq
+        assert dq is not None
+        checked = fz.after(dq, VERIFY_TOL, self.nonlinear_check, self.singular_tol)
+        dq = checked.dq
+        if not np.isfinite(dq).all() if checked.active_rows is None else False:
+            text = "the solver returned a non-finite or wrongly shaped dq"
+            return self._hold("solver-error", text, t0, solve_time=solve_time)
+        if checked.violated:
+            self._terms_state(fz, q, cmd)
+            found = [str(v) for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]
+            text = "; ".join(found) or "a row misses its bound by more than 1e-6"
+            return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
+        nonlinear = checked.nonlinear
+        if checked.singular is not None or (
+            checked.active_rows is None
+            and self.singular_tol is not None
+            and nonlinear
+            and max(nonlinear.values()) > VERIFY_TOL
+        ):
+            singular = self._singular(lambda f: fz.J[fz.frame_rows(f)], nonlinear)
+            if singular:
+                return self._hold("singular", singular, t0, solve_time=solve_time)
+        message = ""
+        status: Status = "ok"
+        if fz.outside:
+            state = self._terms_state(fz, q, cmd)
+            outside = [j for jl in self.compiled.joint_limits for j in jl.outside(state)]
+            status = "outside-limits"
+            message = f"started outside joint limits ({', '.join(outside)}); no joint moves further out"
+        return StepResult(
+            dq=dq,
+            status=status,
+            message=message,
+            achieved=checked.achieved,
+            residuals=checked.residuals,
+            active=fz.active(checked.slack, dq, VERIFY_TOL, checked.active_rows),
+            nonlinear=nonlinear,
+            solve_time=solve_time,
+            step_time=time.perf_counter() - t0,
+        )
+
+    def sync_terms(self) -> None:
+        """Set the terms' Parameters to the last step's values.
+
+        The fast path computes a step from its stacked arrays and leaves the terms' own
+        values (``term.h_value``, the cvxpy Parameters) as they were; the per-term path sets
+        them every step. Call this to read them (the step log's fingerprint does).
+        """
+        if self.fused is not None and self._last is not None:
+            # the reference kinematics (Chain), so that the values match the per-term path's bits
+            self.compiled.update(self.state(*self._last))
+            self._last = None
+
+    def _terms_state(self, fz: FusedTask, q: Array, cmd: Array) -> StepState:
+        """This step's StepState from the fast path's buffers, with every term updated from it."""
+        J = fz.J
+        state = StepState(
+            q=q,
+            command=cmd,
+            command_frame=self.compiled.command_frame,
+            poses={f: fz.poses[i].copy() for i, f in enumerate(fz.frames)},
+            jacobians={"joints": self._eye, **{f: J[6 * i : 6 * i + 6].copy() for i, f in enumerate(fz.frames)}},
+            lower=self.robot.lower,
+            upper=self.robot.upper,
+        )
+        self.compiled.update(state)
+        return state
+
     def _non_finite(self, state: StepState) -> str:
         """Why the kinematics at this q cannot be used ('' if they can)."""
         for f in self._frames:
@@ -203,23 +350,23 @@ class Controller:
                 return f"kinematics of frame '{f}' are not finite at this q"
         return ""
 
-    def _singular(self, state: StepState, nonlinear: dict[str, float]) -> str:
+    def _singular(self, jacobian: Callable[[str], Array], nonlinear: dict[str, float]) -> str:
         """Why the step's hard constraints cannot be verified ('' if they can).
 
         A frame whose constrained rows lose rank on the free joints is singular: the linear
         model misses motion there. That matters when the actual motion (FK after q + dq)
         breaks a hard constraint of the frame: then the linearized check says nothing and the
         robot does not move. A singular frame whose constraints hold (a mechanical RCM, say)
-        is fine.
+        is fine. ``jacobian(frame)`` gives the frame's body Jacobian at this step.
         """
         if self.singular_tol is None or not nonlinear:
             return ""
         broken = {con.frame: con.name for con in self.compiled.constraints if nonlinear.get(con.name, 0.0) > VERIFY_TOL}
         for f, name in broken.items():
-            dofs = self._constrained_dofs.get(f)
-            if dofs is None:
+            index = self._rank_index.get(f)
+            if index is None:
                 continue
-            sv = np.linalg.svd(state.jacobians[f][np.ix_(dofs, self._free)], compute_uv=False)
+            sv = singular_values(jacobian(f).take(index))
             if sv[-1] <= self.singular_tol * max(1.0, float(sv[0])):
                 return (
                     f"frame '{f}' is singular for its constrained DOF (smallest singular value {sv[-1]:.3g}) "

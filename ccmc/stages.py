@@ -31,8 +31,7 @@ from ccmc.spec.quantity import parse_quantity
 from ccmc.spec.task import Relative, StageSpec, TaskSpec
 from ccmc.task import Task, load_task
 from ccmc.terms import ConstraintTerm, IntervalConstraint, NormConstraint, PolygonConstraint
-from ccmc.terms.frame import BoundFn, constant_bound, relative_bound
-from ccmc.terms.state import StepState
+from ccmc.terms.frame import BoundFn, constant_bound, negated, relative_bound
 
 PathKey = tuple[str | int, ...]
 
@@ -258,7 +257,7 @@ class StagedController:
         for name, fn in stage.bounds.items():
             term = controller.compiled.constraint(name)
             if isinstance(term, IntervalConstraint):
-                _set_bound(term, None if term.lower is None else _negated(fn), None if term.upper is None else fn)
+                _set_bound(term, None if term.lower is None else negated(fn), None if term.upper is None else fn)
             else:
                 _set_bound(term, fn)
 
@@ -362,13 +361,6 @@ def _set_bound(term: ConstraintTerm, *fns: Any) -> None:
         term.lower, term.upper = fns
     elif isinstance(term, NormConstraint | PolygonConstraint):
         term.bound = fns[0]
-
-
-def _negated(fn: BoundFn) -> BoundFn:
-    def lower(state: StepState) -> Array:
-        return -fn(state)
-
-    return lower
 
 
 def _unknown(kind: str, name: str, choices: Any) -> str:

@@ -95,7 +95,9 @@ def _decode_list(x: Any) -> Any:
 
 
 def fingerprint(controller: Controller) -> str:
-    """SHA-256 of every Parameter value of the compiled problem, in ``problem.parameters()`` order."""
+    """SHA-256 of every Parameter value of the compiled problem, in ``problem.parameters()`` order
+    (after :meth:`Controller.sync_terms`: the same on the fast and the per-term path)."""
+    controller.sync_terms()
     h = hashlib.sha256()
     for param in controller.compiled.problem.parameters():
         h.update(param.name().encode())

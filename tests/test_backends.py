@@ -161,11 +161,11 @@ def test_daqp_result_is_not_overwritten_by_the_next_step() -> None:
     np.testing.assert_array_equal(first.dq, kept)
 
 
-def test_clarabel_default_solves_exactly_as_the_reference() -> None:
+def test_clarabel_per_term_path_solves_exactly_as_the_reference() -> None:
     # same canonical data, same settings: the same dq to the last bit on a Section V run
     qs, dqs, _ = reference_run("zoom-gaze", "plrcm")
     task = load_task(ROOT / "tasks" / "zoom-gaze.yaml")
-    ctrl = Controller(robot("plrcm"), task, backend="clarabel")
+    ctrl = Controller(robot("plrcm"), task, backend="clarabel", fused=False)
     for q, dq_ref in list(zip(qs, dqs, strict=True))[:30]:
         np.testing.assert_array_equal(ctrl.step(q, [0, 0, 1, 0, 0, 0]).dq, dq_ref)
 

@@ -66,6 +66,7 @@ def test_bounds_and_weights_change_on_entry(plrcm: Robot) -> None:
     sc = StagedController(plrcm, ROOT / "tasks" / "aim-laser-staged.yaml")
     beam = sc.controller.compiled.constraint("beam")
     sc.step(plrcm.home)
+    sc.controller.sync_terms()  # the fast path leaves the terms' own values to this call
     assert isinstance(beam, NormConstraint) and beam.eps_value == pytest.approx(1.0)
     assert sc.controller.compiled.objective("gaze").weights[5] == pytest.approx(0.1)
 

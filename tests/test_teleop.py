@@ -133,7 +133,8 @@ def test_each_dx_is_one_cycle_and_q_integrates(controller: ccmc.Controller) -> N
     np.testing.assert_allclose(summary.q, q, atol=1e-12)
     # the joint commands move the gaze frame by the commanded displacement (first step, linearized)
     J = controller.robot.jacobian(controller.robot.home, "gaze")
-    np.testing.assert_allclose(J @ np.array(cyc[0]["dq"]), DX, atol=1e-3)
+    # within translate-gaze's bounds (rotation error up to 0.001 rad, reached exactly by an exact solve)
+    np.testing.assert_allclose(J @ np.array(cyc[0]["dq"]), DX, atol=1e-3 + 1e-12)
 
 
 def test_dead_man_after_the_timeout(controller: ccmc.Controller) -> None:

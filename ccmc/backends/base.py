@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from ccmc.kinematics.transforms import Array
 
@@ -33,9 +33,19 @@ class SolveOutcome:
 
 
 class Backend(ABC):
-    """Solves a :class:`~ccmc.compiler.CompiledTask` whose Parameters are already set."""
+    """Solves a :class:`~ccmc.compiler.CompiledTask` whose Parameters are already set.
+
+    A backend with ``fuses = True`` also solves the controller's fast path,
+    :meth:`solve_fused` on a loaded :class:`~ccmc.fused.FusedTask` (no Parameters involved).
+    """
 
     name: str
+    fuses: bool = False
+    """True when :meth:`solve_fused` is implemented."""
+
+    def solve_fused(self, fused: Any) -> SolveOutcome:
+        """Solve the fast path's stacked data as loaded; never raises for solver trouble."""
+        raise NotImplementedError(f"backend '{self.name}' has no fused form")
 
     @abstractmethod
     def solve(self) -> SolveOutcome:

@@ -16,8 +16,10 @@ import numpy as np
 
 from ccmc.backends.base import CLARABEL_SETTINGS, Backend, SolveOutcome
 from ccmc.backends.canonical import CanonicalMap
+from ccmc.backends.clarabel_direct import DirectForm
 from ccmc.compiler import CompiledTask
 from ccmc.errors import InputError
+from ccmc.fused import FusedTask
 
 FAST_SETTINGS: dict[str, bool] = {"iterative_refinement_enable": False}
 """Opt-in, ``Controller(robot, task, backend="clarabel", **FAST_SETTINGS)``: no iterative
@@ -29,6 +31,36 @@ reference does: the same dq to the last bit on those runs)."""
 _SOLVED = {"Solved", "AlmostSolved"}
 """Clarabel statuses cvxpy reports as optimal / optimal_inaccurate (the reference moves on both)."""
 _INFEASIBLE = {"PrimalInfeasible", "AlmostPrimalInfeasible"}
+
+
+DIRECT_SETTINGS: dict[str, float] = {**CLARABEL_SETTINGS, "tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
+"""Tolerances of the direct form (the fast path): ``H = M'M`` squares the conditioning of the
+least-squares objective that the canonical form keeps in auxiliary variables, so at the
+canonical 1e-10 its dq strayed up to 6e-6 from the exact optimum on zoom-gaze (8 axes); at
+1e-12 it stays within 1.3e-7 on all 8 Section V runs, at about one more iteration."""
+
+
+QUICK_SETTINGS: dict[str, Any] = {
+    **CLARABEL_SETTINGS,
+    "iterative_refinement_enable": False,
+    "equilibrate_enable": False,
+}
+"""The fast path's first solve: the usual tolerances without iterative refinement or
+equilibration (9 interior-point iterations on average on the Section V runs, instead of 11).
+Only its active set is used: the polish then solves the KKT system on it exactly, which
+certified the optimum on 94% of those steps; the other steps take the exact solve."""
+
+
+def _settings(values: dict[str, Any]) -> Any:
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.presolve_enable = False
+    settings.input_sparse_dropzeros = False
+    for key, value in values.items():
+        if not hasattr(settings, key):
+            raise InputError(f"'{key}' is not a Clarabel setting; see clarabel.DefaultSettings() for the names")
+        setattr(settings, key, value)
+    return settings
 
 
 def _cones(mapping: CanonicalMap) -> list[Any]:
@@ -53,25 +85,36 @@ class ClarabelBackend(Backend):
     """
 
     name = "clarabel"
+    fuses = True
 
-    def __init__(self, compiled: CompiledTask, **options: Any) -> None:
+    def __init__(self, compiled: CompiledTask, *, polish: bool = True, **options: Any) -> None:
         self.compiled = compiled
-        self.map = CanonicalMap(compiled)
-        self.settings = clarabel.DefaultSettings()
-        self.settings.verbose = False
-        self.settings.presolve_enable = False
-        self.settings.input_sparse_dropzeros = False
-        for key, value in {**CLARABEL_SETTINGS, **options}.items():
-            if not hasattr(self.settings, key):
-                raise InputError(f"'{key}' is not a Clarabel setting; see clarabel.DefaultSettings() for the names")
-            setattr(self.settings, key, value)
-        self.cones = _cones(self.map)
+        self._map: CanonicalMap | None = None
+        self.cones: list[Any] = []
+        self.settings = _settings({**CLARABEL_SETTINGS, **options})
+        self.direct_settings = _settings({**DIRECT_SETTINGS, **options})
+        """Settings of the fast path's direct form (:data:`DIRECT_SETTINGS`, then ``options``)."""
         self._solver: Any = None
         self.rebuilds = 0
         """How many times the solver object was built (1 when in-place updates work)."""
         self.iterations = 0
         """Interior-point iterations of the last solve."""
-        self._dq = self.map.dq_slice
+        self._direct: DirectForm | None = None
+        self._quick: Any = None
+        self._exact: Any = None
+        self.quick_settings = _settings({**QUICK_SETTINGS, **options})
+        self.polish = polish
+        """Fast path without cones: quick solve, then the exact polish (``polish=False``: exact solve only)."""
+        self.polished = 0
+        """Fast-path steps answered by the polish (the others by the exact solve)."""
+
+    @property
+    def map(self) -> CanonicalMap:
+        """cvxpy's parameter-to-data map of the task (taken at the first per-term solve)."""
+        if self._map is None:
+            self._map = CanonicalMap(self.compiled)
+            self.cones = _cones(self._map)
+        return self._map
 
     def _build(self) -> None:
         P, q, A, b = self.map.matrices()
@@ -106,10 +149,63 @@ class ClarabelBackend(Backend):
         except Exception as exc:  # Clarabel raises its own (Rust panic) types
             self._solver = None
             return SolveOutcome("error", None, f"clarabel: {type(exc).__name__}: {exc}")
+        return self._outcome(solution, self.map.dq_slice)
+
+    def solve_fused(self, fused: FusedTask) -> SolveOutcome:
+        """The fast path's stacked problem in :class:`~ccmc.backends.clarabel_direct.DirectForm`
+        (n variables, no auxiliary ones).
+
+        Without cones: a quick solve (:data:`QUICK_SETTINGS`), then the exact polish on its
+        active set (:meth:`DirectForm.polish`); when the polish does not certify the optimum,
+        or the quick solve is not Solved, the exact solve (:data:`DIRECT_SETTINGS`) decides.
+        With cones: the exact solve. Each is one persistent Clarabel solver updated in place.
+        """
+        try:
+            form = self._direct
+            if form is None or form.fused is not fused:
+                form = self._direct = DirectForm(fused)
+                self._quick = self._exact = None
+            form.refresh()
+            data = {"P": form.p_data().tolist(), "q": form.q.tolist(), "A": form.a_data().tolist()}
+            data["b"] = form.b.tolist()
+            at = slice(0, fused.n)
+            self.iterations = 0
+            if not fused.cones and self.polish:
+                self._quick = solver = self._run(self._quick, form, self.quick_settings, data)
+                solution = solver.solve()
+                self.iterations = solution.iterations
+                if str(solution.status) in _SOLVED:
+                    x = form.polish(solution.z, solution.s)
+                    if x is not None:
+                        self.polished += 1
+                        return SolveOutcome("optimal", x, "Solved (polished)")
+            self._exact = solver = self._run(self._exact, form, self.direct_settings, data)
+            solution = solver.solve()
+            self.iterations += solution.iterations
+            if not fused.cones and self.polish and str(solution.status) in _SOLVED:
+                x = form.polish(solution.z, solution.s)
+                if x is not None:
+                    self.polished += 1
+                    return SolveOutcome("optimal", x, "Solved (polished)")
+        except Exception as exc:  # Clarabel raises its own (Rust panic) types
+            self._quick = self._exact = None
+            return SolveOutcome("error", None, f"clarabel: {type(exc).__name__}: {exc}")
+        return self._outcome(solution, at)
+
+    def _run(self, solver: Any, form: DirectForm, settings: Any, data: dict[str, Any]) -> Any:
+        """``solver`` updated in place with ``data``, or a new one."""
+        if solver is not None:
+            # lists: Clarabel's Python binding reads a list several times faster than an ndarray
+            solver.update(**data)
+            return solver
+        self.rebuilds += 1
+        return clarabel.DefaultSolver(*form.matrices(), form.cones(), settings)
+
+    def _outcome(self, solution: Any, at: slice) -> SolveOutcome:
         status = str(solution.status)
         self.iterations = solution.iterations
         if status in _SOLVED:
-            dq = np.array(solution.x[self._dq])
+            dq = np.array(solution.x[at])
             if not np.isfinite(dq).all():
                 return SolveOutcome("error", None, f"solver returned status {status} without a finite solution")
             return SolveOutcome("optimal", dq, status)

@@ -21,6 +21,8 @@ import numpy as np
 from ccmc.backends.base import Backend, SolveOutcome
 from ccmc.compiler import CompiledTask
 from ccmc.errors import CompileError, InputError
+from ccmc.fused import FusedTask
+from ccmc.kinematics.transforms import Array
 from ccmc.terms import FrameObjective, NormConstraint, RowsConstraint
 
 DAQP_SETTINGS: dict[str, float] = {"primal_tol": 1e-9}
@@ -61,6 +63,7 @@ class DaqpBackend(Backend):
     """DAQP on the dense QP of the terms' current values; a norm (cone) constraint is refused."""
 
     name = "daqp"
+    fuses = True
 
     def __init__(self, compiled: CompiledTask, **options: Any) -> None:
         self._daqp = _import_daqp()
@@ -164,28 +167,41 @@ class DaqpBackend(Backend):
     def solve(self) -> SolveOutcome:
         try:
             self._assemble()
+        except Exception as exc:  # a fault in the assembly never escapes as an exception
+            return SolveOutcome("error", None, f"daqp: {type(exc).__name__}: {exc}")
+        return self._run(self.H, self.f, self.A, self.b_upper, self.b_lower, bool(self.rows))
+
+    def solve_fused(self, fused: FusedTask) -> SolveOutcome:
+        """Solve the fast path's stacked data (:class:`~ccmc.fused.FusedTask`) as loaded."""
+        H, f, A, upper, lower = fused.daqp_data()
+        return self._run(H, f, A, upper, lower, fused.m > 0, checked=True)
+
+    def _run(
+        self, H: Array, f: Array, A: Array, upper: Array, lower: Array, rows: bool, checked: bool = False
+    ) -> SolveOutcome:
+        """Solve; ``checked``: the caller checks that x is finite (the fast path's checks do)."""
+        try:
             model = self._model
             if model is None:
                 model = self._daqp.Model()
-                flag, _ = model.setup(self.H, self.f, self.A, self.b_upper, self.b_lower)
+                flag, _ = model.setup(H, f, A, upper, lower)
                 if flag < 0 and flag != _INFEASIBLE:
                     return SolveOutcome("error", None, f"daqp setup failed (exit flag {flag})")
                 settings = model.settings
                 settings.update(self.settings)
                 model.settings = settings
                 self._model = model
-            else:
-                if self.rows:
-                    model.update(H=self.H, f=self.f, A=self.A, bupper=self.b_upper, blower=self.b_lower)
-                else:  # no general rows: DAQP's update indexes into A, so leave the empty A out
-                    model.update(H=self.H, f=self.f, bupper=self.b_upper, blower=self.b_lower)
+            elif rows:
+                model.update(H=H, f=f, A=A, bupper=upper, blower=lower)
+            else:  # no general rows: DAQP's update indexes into A, so leave the empty A out
+                model.update(H=H, f=f, bupper=upper, blower=lower)
             x, _, flag, info = model.solve()
         except Exception as exc:  # a fault in the solver never escapes as an exception
             self._model = None
             return SolveOutcome("error", None, f"daqp: {type(exc).__name__}: {exc}")
         self.iterations = int(info["iterations"])
         if flag >= 1:
-            if not np.isfinite(x).all():
+            if not checked and not np.isfinite(x).all():
                 return SolveOutcome("error", None, "daqp returned a solution that is not finite")
             return SolveOutcome("optimal", x, "optimal")
         if flag == _INFEASIBLE:

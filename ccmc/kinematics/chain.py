@@ -73,6 +73,8 @@ class _Frame:
     """Flat buffer indices of X: joint axes, joint origins, the frame origin (repeated)."""
     z_index: Index
     """Indices into Y of the four factors of every Jacobian entry."""
+    source_start: int
+    """Offset in the flat buffer of the prefix transform the frame is mounted on (-1: the base)."""
 
 
 def _groups(elements: list[JointElement], ends: set[int]) -> list[list[int]]:
@@ -167,6 +169,13 @@ class Chain:
             base_x[n + e.joint] = start + np.arange(3) * 4 + 3
             movable_group[e.joint] = k
             revolute[e.joint] = e.kind[0] == "r"
+        self.joint_group = movable_group
+        """Group of each joint (a frame on group k moves with the joints of groups <= k)."""
+        self.revolute = revolute
+        self.axis_index = base_x[:n].copy()
+        """Flat buffer indices of each joint's axis (base coordinates) after :meth:`update`."""
+        self.origin_index = base_x[n : 2 * n].copy()
+        """Flat buffer indices of each joint's origin (base coordinates) after :meth:`update`."""
         self._X = np.empty((3 * n, 3))
         self._X_axes_origins, self._X_origins, self._X_frame = self._X[: 2 * n], self._X[n : 2 * n], self._X[2 * n :]
         # Y = X[:2n] @ pose[:3]: rows [R^T a, a . p_f] and [R^T (p - p_f), ...] (the 4th column
@@ -180,13 +189,14 @@ class Chain:
         self._Z0, self._Z1, self._W0, self._W1 = self._Z[0], self._Z[1], self._W[0], self._W[1]
 
         self._frames: dict[str, _Frame] = {}
+        self._frame_group: dict[str, int] = {}
         for name, mount in mounts.items():
             identity = bool(np.array_equal(mount.offset, _EYE4))
             offset = None if identity else np.array(mount.offset, dtype=float)
             if mount.segment < 0:
                 pose = np.array(mount.offset, dtype=float)
                 pose.setflags(write=False)
-                self._frames[name] = _Frame(None, None, pose, pose[:3], base_x, np.full((2, 2, 6, n), zero))
+                self._frames[name] = _Frame(None, None, pose, pose[:3], base_x, np.full((2, 2, 6, n), zero), -1)
                 continue
             k = group_of[mount.segment]
             pose = P[k] if identity else slot
@@ -207,7 +217,12 @@ class Chain:
                         z[:, 0, 3 + r, j] = a[r], one  # w = a'
                 else:
                     z[:, 0, :3, j] = a, np.full(3, one)  # v = a', w = 0
-            self._frames[name] = _Frame(P[k], offset, pose, pose[:3], x_index, z)
+            self._frames[name] = _Frame(P[k], offset, pose, pose[:3], x_index, z, flat_start(k))
+            self._frame_group[name] = k
+
+    def frame_group(self, frame: str) -> int:
+        """The group ``frame`` is mounted on (-1: the base)."""
+        return self._frame_group.get(frame, -1)
 
     def update(self, q: Array) -> None:
         """Forward kinematics at joint vector ``q`` (checked, length n) into the buffers."""

@@ -49,25 +49,54 @@ class FrameRows:
 BoundFn = Callable[[StepState], Array]
 """Per-step value of a bound vector (one entry per DOF row)."""
 
-
-def constant_bound(values: Array) -> BoundFn:
-    def fn(state: StepState) -> Array:
-        return values
-
-    return fn
+MAGNITUDES = ("translation", "rotation", "all")
+"""What a relative bound scales with: |dx_d[x, y, z]|, |dx_d[rx, ry, rz]| or |dx_d|."""
 
 
-def relative_bound(factor: float, of: str, k: int) -> BoundFn:
-    """``factor * |dx_d[of]|`` for each of ``k`` rows."""
-    ones = np.ones(k)
+class Bound:
+    """A bound vector ``constant + factor * |dx_d[of]|`` (one entry per row): a BoundFn whose
+    coefficients the controller's fast path reads directly. ``-bound`` negates both."""
 
-    def fn(state: StepState) -> Array:
+    def __init__(self, constant: Array, factor: Array | None = None, of: str = "translation") -> None:
+        if of not in MAGNITUDES:
+            raise ValueError(f"a relative bound scales with one of {', '.join(MAGNITUDES)}, not '{of}'")
+        self.constant = np.asarray(constant, dtype=float)
+        self.factor = np.zeros_like(self.constant) if factor is None else np.asarray(factor, dtype=float)
+        self.of = of
+        self._relative = bool(np.any(self.factor != 0.0))
+
+    def __call__(self, state: StepState) -> Array:
+        if not self._relative:
+            return self.constant
+        of = self.of
         if of == "translation":
             mag = state.command_translation
         elif of == "rotation":
             mag = state.command_rotation
         else:
             mag = float(np.linalg.norm(state.command))
-        return factor * mag * ones
+        return self.constant + self.factor * mag
 
-    return fn
+    def __neg__(self) -> Bound:
+        return Bound(-self.constant, -self.factor, self.of)
+
+
+def constant_bound(values: Array) -> Bound:
+    """The same ``values`` every step."""
+    return Bound(values)
+
+
+def relative_bound(factor: float, of: str, k: int) -> Bound:
+    """``factor * |dx_d[of]|`` for each of ``k`` rows."""
+    return Bound(np.zeros(k), np.full(k, float(factor)), of)
+
+
+def negated(fn: BoundFn) -> BoundFn:
+    """``-fn``: the lower side of a symmetric bound."""
+    if isinstance(fn, Bound):
+        return -fn
+
+    def lower(state: StepState) -> Array:
+        return -fn(state)
+
+    return lower

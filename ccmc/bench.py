@@ -49,6 +49,12 @@ class BenchCell:
     p99: float = 0.0
     solve_median: float = 0.0
     statuses: dict[str, int] = field(default_factory=dict)
+    path: str = ""
+    """How the steps ran: ``compiled`` (the fast path in numba's loops), ``numpy`` (the fast
+    path without numba) or ``per-term`` (each term sets its Parameters: the reference path)."""
+    shortcut: float = 0.0
+    """Share of the timed steps answered without the backend's full solve: daqp's warm-started
+    active set, clarabel's polish of its quick solve (both checked against the KKT conditions)."""
     error: str = ""
 
     @property
@@ -134,7 +140,9 @@ def bench_cell(
     controller.step(np.zeros(robot.n), protocol.command)  # cvxpy compiles, solvers are built, here
     compile_time = time.perf_counter() - t0
     count = steps if steps is not None else max(1000, protocol.steps)
+    before = _shortcuts(controller)
     times, solves, statuses = time_controller(controller, protocol.command, protocol.steps, count, warmup)
+    shortcut = (_shortcuts(controller) - before) / (count + warmup)
     return BenchCell(
         task.name,
         robot.name,
@@ -146,7 +154,20 @@ def bench_cell(
         p99=float(np.percentile(times, 99)),
         solve_median=float(np.median(solves)),
         statuses=dict(statuses),
+        path=_path(controller),
+        shortcut=shortcut,
     )
+
+
+def _path(controller: Controller) -> str:
+    if controller.fused is None:
+        return "per-term"
+    return "compiled" if controller.fused.compiled_loops else "numpy"
+
+
+def _shortcuts(controller: Controller) -> int:
+    backend = controller.backend
+    return int(getattr(backend, "certified", 0)) + int(getattr(backend, "polished", 0))
 
 
 def resolve_backends(backend: str | Sequence[str]) -> list[str]:
@@ -212,7 +233,7 @@ def format_table(cells: Sequence[BenchCell]) -> str:
     """A Table II-style text table: one row per task x robot x backend."""
     ratio = speedups(cells)
     head = f"{'task':<16}{'robot':<14}{'axes':>4}  {'backend':<9}{'rate Hz':>9}{'median us':>11}{'p99 us':>9}"
-    head += f"{'solve us':>10}{'compile ms':>12}{'speedup':>9}"
+    head += f"{'solve us':>10}{'compile ms':>12}{'speedup':>9}  {'path':<9}{'exact':>6}"
     lines = [head, "-" * len(head)]
     for c in cells:
         lead = f"{c.task:<16}{c.robot:<14}{c.axes:>4}  {c.backend:<9}"
@@ -223,6 +244,7 @@ def format_table(cells: Sequence[BenchCell]) -> str:
         lines.append(
             lead
             + f"{c.rate:>9.0f}{c.median * 1e6:>11.1f}{c.p99 * 1e6:>9.1f}{c.solve_median * 1e6:>10.1f}"
-            + f"{c.compile_time * 1e3:>12.1f}{'' if s is None else f'{s:>8.1f}x'}"
+            + f"{c.compile_time * 1e3:>12.1f}{'' if s is None else f'{s:>8.1f}x':>9}"
+            + f"  {c.path:<9}{f'{100 * c.shortcut:.0f}%' if c.shortcut else '':>6}"
         )
     return "\n".join(lines)

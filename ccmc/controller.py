@@ -278,10 +278,10 @@ class Controller:
         dq = outcome.dq
         assert dq is not None
         checked = fz.after(dq, VERIFY_TOL, self.nonlinear_check, self.singular_tol)
-        dq = checked.dq
-        if not np.isfinite(dq).all() if checked.active_rows is None else False:
+        if checked is None:
             text = "the solver returned a non-finite or wrongly shaped dq"
             return self._hold("solver-error", text, t0, solve_time=solve_time)
+        dq = checked.dq
         if checked.violated:
             self._terms_state(fz, q, cmd)
             found = [str(v) for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]
@@ -289,7 +289,7 @@ class Controller:
             return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
         nonlinear = checked.nonlinear
         if checked.singular is not None or (
-            checked.active_rows is None
+            (checked.active_rows is None or fz.cones)  # the compiled test covers row terms' frames
             and self.singular_tol is not None
             and nonlinear
             and max(nonlinear.values()) > VERIFY_TOL
@@ -304,16 +304,16 @@ class Controller:
             outside = [j for jl in self.compiled.joint_limits for j in jl.outside(state)]
             status = "outside-limits"
             message = f"started outside joint limits ({', '.join(outside)}); no joint moves further out"
-        return StepResult(
-            dq=dq,
-            status=status,
-            message=message,
-            achieved=checked.achieved,
-            residuals=checked.residuals,
-            active=fz.active(checked.slack, dq, VERIFY_TOL, checked.active_rows),
-            nonlinear=nonlinear,
-            solve_time=solve_time,
-            step_time=time.perf_counter() - t0,
+        return StepResult.of_step(
+            dq,
+            status,
+            message,
+            checked.achieved,
+            checked.residuals,
+            fz.active(checked.slack, dq, VERIFY_TOL, checked.active_rows),
+            nonlinear,
+            solve_time,
+            time.perf_counter() - t0,
         )
 
     def sync_terms(self) -> None:

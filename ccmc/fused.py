@@ -563,11 +563,12 @@ class FusedTask:
         return self._limited | (self._cap[: self.n] < INFINITY * 0.5)
 
     # -- after the solve -------------------------------------------------------------------
-    def after(self, dq: Array, tol: float, nonlinear: bool, singular_tol: float | None = None) -> Checked:
+    def after(self, dq: Array, tol: float, nonlinear: bool, singular_tol: float | None = None) -> Checked | None:
         """Every check of a solver's dq: the clipped dq, its slack, whether a general row or
         a cone misses by more than ``tol``, the residuals, ``J_c dq`` and (``nonlinear``)
         the FK check. With compiled loops and ``singular_tol``, also the singular-value test
-        of the frames whose bounds the actual motion breaks (``singular``: that frame)."""
+        of the frames of row terms whose bounds the actual motion breaks (``singular``).
+        None when dq is not finite. ``slack`` may be a buffer that the next call overwrites."""
         if self.compiled_loops:
             d = np.empty(self.n)
             achieved = np.empty(6)
@@ -575,8 +576,9 @@ class FusedTask:
             finite, gmin, count, frame = kernels.post(
                 dq, self._q, self._F64, self._I64, d, achieved, tol, nonlinear, stol
             )
-            if finite:
-                return self._checked(d, achieved, tol, nonlinear, gmin, count, frame)
+            return self._checked(d, achieved, tol, nonlinear, gmin, count, frame) if finite else None
+        if not np.isfinite(dq).all():
+            return None
         d = self.clip(dq)
         s = self.slack(d)
         found = self.nonlinear(self._q, d) if nonlinear else {}

@@ -584,3 +584,76 @@ def direct_refresh(G, h, upper, lower, f, up, lo, AT, b, q, scale):  # type: ign
         b[m + nu + t] = -lower[lo[t]]
     for j in range(n):
         q[j] = scale * f[j]
+
+
+@njit(cache=True)
+def active_set(F64, I64, active, x):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    """The loaded QP ``min 1/2 dq'H dq + f'dq  s.t.  A dq <= h`` (the box and general rows)
+    from the last step's active rows: KKT solves, adding the most violated row or dropping
+    the most negative multiplier, at most 8 times. True (``x`` set, ``active`` updated)
+    only when the answer satisfies the KKT conditions: every row within 1e-9 and no
+    multiplier below -1e-9 of the largest, with H positive definite (a unique optimum).
+    False otherwise: the caller solves it another way."""
+    dims = _i(I64, DIMS_)
+    n, k, m = dims[N], dims[K], dims[M]
+    H = _f(F64, I64, H_).reshape(n, n)
+    f = _f(F64, I64, F_)
+    B = _f(F64, I64, B_).reshape(dims[NB], n)
+    V = _f(F64, I64, V_)
+    rows = B[k : k + 2 * n + m]
+    b = V[k : k + 2 * n + m]
+    L = np.zeros((n, n))  # Cholesky: H positive definite, else no unique optimum to certify
+    for j in range(n):
+        acc = H[j, j]
+        for t in range(j):
+            acc -= L[j, t] * L[j, t]
+        if not acc > 1e-300:
+            return False
+        L[j, j] = math.sqrt(acc)
+        for i in range(j + 1, n):
+            acc = H[i, j]
+            for t in range(j):
+                acc -= L[i, t] * L[j, t]
+            L[i, j] = acc / L[j, j]
+    scale = 1.0 / max(H.max(), 1e-300)  # a KKT matrix of order-one entries
+    q = np.empty(n)
+    for j in range(n):
+        q[j] = scale * f[j]
+    total = rows.shape[0]
+    act = np.empty(total, dtype=np.int64)
+    for _ in range(8):
+        a = 0
+        for i in range(total):
+            if active[i]:
+                act[a] = i
+                a += 1
+        if a > n:
+            return False
+        sol = _kkt(H, q, rows, b, act, a, scale)
+        if sol.shape[0] == 0:
+            return False
+        ymax = 0.0
+        for t in range(a):
+            ymax = max(ymax, abs(sol[n + t]))
+        worst_y, drop = -1e-9 * ymax, -1
+        for t in range(a):
+            if sol[n + t] < worst_y:
+                worst_y, drop = sol[n + t], act[t]
+        worst_v, add = 1e-9, -1
+        for i in range(total):
+            acc = 0.0
+            for j in range(n):
+                acc += rows[i, j] * sol[j]
+            if not acc - b[i] <= worst_v:
+                if not math.isfinite(acc):
+                    return False
+                worst_v, add = acc - b[i], i
+        if drop < 0 and add < 0:
+            for j in range(n):
+                x[j] = sol[j]
+            return True
+        if add >= 0:
+            active[add] = True
+        else:
+            active[drop] = False
+    return False

@@ -53,6 +53,36 @@ class StepResult:
     solve_time: float = 0.0
     step_time: float = 0.0
 
+    @classmethod
+    def of_step(
+        cls,
+        dq: Array,
+        status: Status,
+        message: str,
+        achieved: Array,
+        residuals: dict[str, float],
+        active: tuple[str, ...],
+        nonlinear: dict[str, float],
+        solve_time: float,
+        step_time: float,
+    ) -> StepResult:
+        """The same as the constructor with these fields (and no ``blocking``), in a fraction
+        of its time: the control loop's hot path (a frozen dataclass sets fields one by one)."""
+        out = object.__new__(cls)
+        out.__dict__.update(
+            dq=dq,
+            status=status,
+            message=message,
+            blocking=(),
+            achieved=achieved,
+            residuals=residuals,
+            active=active,
+            nonlinear=nonlinear,
+            solve_time=solve_time,
+            step_time=step_time,
+        )
+        return out
+
     @property
     def ok(self) -> bool:
         """True when the step executed the commanded motion (status ``ok``)."""

@@ -18,6 +18,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
+from ccmc import kernels
 from ccmc.backends.base import Backend, SolveOutcome
 from ccmc.compiler import CompiledTask
 from ccmc.errors import CompileError, InputError
@@ -32,6 +33,10 @@ violated by 1e-7 would be left out of the active set. 1e-9 keeps dq within ~1e-9
 _INFEASIBLE = -1
 """DAQP exit flag for a primal-infeasible problem (>= 1: solved; other negatives: failures)."""
 _NO_BOUND = 1e30  # DAQP's infinity
+
+
+def _certified(x: Array) -> SolveOutcome:
+    return SolveOutcome("optimal", x, "optimal (warm-started active set, KKT conditions checked)")
 
 
 def _box_rows(con: RowsConstraint) -> list[tuple[int, float]] | None:
@@ -65,7 +70,7 @@ class DaqpBackend(Backend):
     name = "daqp"
     fuses = True
 
-    def __init__(self, compiled: CompiledTask, **options: Any) -> None:
+    def __init__(self, compiled: CompiledTask, *, warm_kkt: bool = True, **options: Any) -> None:
         self._daqp = _import_daqp()
         self.compiled = compiled
         for con in compiled.constraints:
@@ -113,6 +118,11 @@ class DaqpBackend(Backend):
         self._n = n
         self._setup_box(n)
         self._model: Any = None
+        self.warm_kkt = warm_kkt
+        """Try the compiled warm-started active set first on the fast path (see :meth:`solve_fused`)."""
+        self.certified = 0
+        """Fast-path steps the warm-started active set answered (the others: DAQP)."""
+        self._mask: np.ndarray | None = None
         self.iterations = 0
         """Active-set iterations of the last solve."""
 
@@ -172,7 +182,22 @@ class DaqpBackend(Backend):
         return self._run(self.H, self.f, self.A, self.b_upper, self.b_lower, bool(self.rows))
 
     def solve_fused(self, fused: FusedTask) -> SolveOutcome:
-        """Solve the fast path's stacked data (:class:`~ccmc.fused.FusedTask`) as loaded."""
+        """Solve the fast path's stacked data (:class:`~ccmc.fused.FusedTask`) as loaded.
+
+        With the compiled loops (``ccmc[fast]``) and ``warm_kkt``, first the last step's
+        active rows in compiled code (:func:`ccmc.kernels.active_set`): its answer is taken
+        only when it satisfies the KKT conditions, which makes it the optimum DAQP would
+        return (to DAQP's own tolerance). Otherwise, and for infeasible steps, DAQP decides.
+        """
+        if self.warm_kkt and fused.compiled_loops:
+            mask = self._mask
+            if mask is None or len(mask) != len(fused.h_all):
+                mask = self._mask = np.zeros(len(fused.h_all), dtype=np.bool_)
+            x = np.empty(fused.n)
+            if kernels.active_set(fused._F64, fused._I64, mask, x):
+                self.certified += 1
+                return _certified(x)
+            mask[:] = False
         H, f, A, upper, lower = fused.daqp_data()
         return self._run(H, f, A, upper, lower, fused.m > 0, checked=True)
 

@@ -37,6 +37,7 @@ from ccmc import kernels
 from ccmc.compiler import CompiledTask
 from ccmc.kinematics.stack import FrameStack
 from ccmc.kinematics.transforms import Array, frame_map, inverse, rotation_vector
+from ccmc.revision import revision
 from ccmc.terms import (
     FrameObjective,
     IntervalConstraint,
@@ -159,14 +160,15 @@ class FusedTask:
             "kin": 16 * F + nJ * n, "moved": 16 * F, "T": nT, "R_J": nB * nJ, "R_T": nV * nT, "B": nB * n,
             "V": nV, "H": n * n, "f": n, "b_lower": n + m, "floor": 2 * n, "cap": 2 * n, "hi_q": n, "lo_q": n,
             "nl_map": m * 6 * F, "nl_mask": m, "carry": len(self._carry_rows) * 6, "slack": m + 2 * n, "e": k,
-            "qd": n, "D": 6 * F, "worst": nt, "cvec": 1 + 3 * n, "flat": 32 * g, "Bc": 16 * g * (1 + 3 * n),
+            "qd": n, "D": 6 * F, "worst": nt, "cvec": 1 + 3 * n, "flat": 32 * g, "Bc": int(np.count_nonzero(chain._B)),
             "offsets": 16 * F, "base": 16 * F, "res": no, "sv": 2,
         }  # fmt: skip
         rank_total = sum(len(d) * len(np.flatnonzero(~robot.locked)) for d in self._rank_dofs().values())
         isizes = {
             "dims": len(kernels.DIMS), "src": 16 * F, "fgroup": F, "axis": 3 * n, "origin": 3 * n, "rev": n,
             "jgroup": n, "row_starts": nt, "obj_starts": no, "active": m + 2 * n, "term_frame": nt,
-            "rank_off": F + 1, "rank_rows": F, "rank_idx": rank_total,
+            "rank_off": F + 1, "rank_rows": F, "rank_idx": rank_total, "Bc_ptr": 16 * g + 1,
+            "Bc_col": int(np.count_nonzero(chain._B)),
         }  # fmt: skip
         self._F64, fv = _arena(kernels.FLOAT_SLOTS, sizes, float)
         self._I64, iv = _arena(kernels.INDEX_SLOTS, isizes, np.int64, header=True)
@@ -309,7 +311,10 @@ class FusedTask:
         stack = self.stack
         fv, iv = self._fv, self._iv
         n, F = self.n, len(self.frames)
-        fv["Bc"][:] = chain._B.reshape(-1)
+        rows, cols = np.nonzero(chain._B)  # the chain's group matrix, row by row (CSR)
+        fv["Bc"][:] = chain._B[rows, cols]
+        iv["Bc_col"][:] = cols
+        iv["Bc_ptr"][:] = np.searchsorted(rows, np.arange(chain._B.shape[0] + 1))
         fv["offsets"][:] = stack._offsets.reshape(-1)
         base = fv["base"].reshape(F, 4, 4)
         for i, pose in stack._base:
@@ -499,6 +504,7 @@ class FusedTask:
         self._nl_map[:] = R_J[k + 2 * n : k + 2 * n + m, :F6] * cart[:, None]
         self._nl_mask[:] = np.where(cart, 0.0, -np.inf)
         self._signature = self._ids()
+        self._revision = revision()
 
     # -- per step --------------------------------------------------------------------------
     def load(self, q: Array, command: Array) -> bool:
@@ -506,8 +512,10 @@ class FusedTask:
 
         False if the kinematics are not finite (then nothing else is set), True otherwise.
         """
-        if self._ids() != self._signature:
-            self._relayout()
+        if revision() != self._revision:
+            self._revision = revision()
+            if self._ids() != self._signature:
+                self._relayout()
         if self.compiled_loops:
             finite, self.outside = kernels.load(q, command, self._F64, self._I64)
             if finite:
@@ -592,11 +600,11 @@ class FusedTask:
         bad = gmin < -tol
         if self.cones and not bad:
             bad = any(_norm(cone.J.dot(d) - cone.t) - cone.eps > tol for cone in self.cones)
-        residuals = dict(zip(self._objective_names, self._res.tolist(), strict=True))
+        residuals = dict(zip(self._objective_names, self._res.tolist()))  # noqa: B905 (same lengths)
         out: dict[str, float] = {}
         if nonlinear:
             out = self._nonlinear_zero.copy()
-            for name, w in zip(self._row_term_names, self._worst.tolist(), strict=True):
+            for name, w in zip(self._row_term_names, self._worst.tolist()):  # noqa: B905
                 if w > 0.0:
                     out[name] = w
             for cone in self.cones:
@@ -636,6 +644,11 @@ class FusedTask:
         """Names of the hard-constraint rows within ``tol`` of their bound, in constraint order
         (``rows``: those rows' indices when already known)."""
         idx = np.flatnonzero(np.abs(s) <= tol).tolist() if rows is None else rows
+        if self._simple_box and not self.cones:  # the hot path: no merged box rows, no cones
+            names = self.all_names
+            if len(idx) > 1:
+                idx.sort(key=self._rank.__getitem__)
+            return tuple([names[i] for i in idx])
         if not self._simple_box:
             idx = [i for i in idx if i >= 2 * self.n or len(self._box_rows[i]) == 1] + self._merged_active(idx, dq, tol)
         found = [(self._rank[i], self.all_names[i]) if isinstance(i, int) else i for i in idx]

@@ -41,7 +41,7 @@ FLOAT_SLOTS = (
 """The float buffer of a :class:`~ccmc.fused.FusedTask`, slot by slot (its views have these names)."""
 INDEX_SLOTS = (
     "dims", "src", "fgroup", "axis", "origin", "rev", "jgroup", "row_starts", "obj_starts", "active", "term_frame",
-    "rank_off", "rank_rows", "rank_idx",
+    "rank_off", "rank_rows", "rank_idx", "Bc_ptr", "Bc_col",
 )  # fmt: skip
 """The index buffer, slot by slot, after its header."""
 DIMS = (
@@ -55,24 +55,24 @@ _NF, _NI = len(FLOAT_SLOTS), len(INDEX_SLOTS)
 (KIN, MOVED, T_, R_J, R_T, B_, V_, H_, F_, B_LOWER, FLOOR, CAP, HI_Q, LO_Q, NL_MAP, NL_MASK, CARRY, SLACK, E_, QD,
  D_, WORST, CVEC, FLAT, BC, OFFSETS, BASE, RES, SV) = range(_NF)  # fmt: skip
 (DIMS_, SRC, FGROUP, AXIS, ORIGIN, REV, JGROUP, ROW_STARTS, OBJ_STARTS, ACTIVE, TERM_FRAME, RANK_OFF, RANK_ROWS,
- RANK_IDX) = range(_NI)  # fmt: skip
+ RANK_IDX, BC_PTR, BC_COL) = range(_NI)  # fmt: skip
 (N, NFRAMES, G, K, M, KC, NC, NT, NJ, NB, NV, K6, NTERMS, NOBJ, MAG, Q_AT, CMD, NFREE) = range(len(DIMS))  # fmt: skip
 
 
 @njit(cache=True)
-def _fk(q, cvec, Bc, flat, g):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    """Chain.update: c = [1, cos q, sin q, q]; group transforms B c; prefix products."""
+def _fk(q, cvec, Bc, flat, g, ptr, col):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    """Chain.update: c = [1, cos q, sin q, q]; group transforms B c (B's nonzeros: row
+    ``r`` holds ``Bc[ptr[r]:ptr[r + 1]]`` at columns ``col[...]``); prefix products."""
     n = q.shape[0]
     cvec[0] = 1.0
     for j in range(n):
         cvec[1 + j] = math.cos(q[j])
         cvec[1 + n + j] = math.sin(q[j])
         cvec[1 + 2 * n + j] = q[j]
-    rows, cols = Bc.shape
-    for r in range(rows):
+    for r in range(ptr.shape[0] - 1):
         acc = 0.0
-        for c in range(cols):
-            acc += Bc[r, c] * cvec[c]
+        for t in range(ptr[r], ptr[r + 1]):
+            acc += Bc[t] * cvec[col[t]]
         flat[r] = acc
     for k in range(1, g):
         prev = (g - 2 + k) * 16
@@ -237,11 +237,14 @@ def _i(I64, slot):  # type: ignore[no-untyped-def]  # pragma: no cover - compile
 
 @njit(cache=True)
 def _chain(F64, I64, dims):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    n, F, g = dims[N], dims[NFRAMES], dims[G]
-    Bc = _f(F64, I64, BC).reshape(16 * g, 1 + 3 * n)
+    F = dims[NFRAMES]
+    Bc = _f(F64, I64, BC)
     offsets = _f(F64, I64, OFFSETS).reshape(F, 4, 4)
     base = _f(F64, I64, BASE).reshape(F, 4, 4)
-    return _f(F64, I64, CVEC), Bc, _f(F64, I64, FLAT), offsets, base, _i(I64, SRC), _i(I64, FGROUP)
+    return (
+        _f(F64, I64, CVEC), Bc, _f(F64, I64, FLAT), offsets, base, _i(I64, SRC), _i(I64, FGROUP),
+        _i(I64, BC_PTR), _i(I64, BC_COL),
+    )  # fmt: skip
 
 
 @njit(cache=True)
@@ -250,11 +253,11 @@ def load(q, cmd, F64, I64):  # type: ignore[no-untyped-def]  # pragma: no cover 
     dims = _i(I64, DIMS_)
     n, F, g, k = dims[N], dims[NFRAMES], dims[G], dims[K]
     nJ, nB, nT = dims[NJ], dims[NB], dims[NT]
-    cvec, Bc, flat, offsets, base, src, fgroup = _chain(F64, I64, dims)
+    cvec, Bc, flat, offsets, base, src, fgroup, ptr, col = _chain(F64, I64, dims)
     kin = _f(F64, I64, KIN)
     poses = kin[: 16 * F].reshape(F, 4, 4)
     J = kin[16 * F :].reshape(nJ, n)
-    _fk(q, cvec, Bc, flat, g)
+    _fk(q, cvec, Bc, flat, g, ptr, col)
     _poses(flat, src, offsets, base, fgroup, poses)
     axis = _i(I64, AXIS).reshape(n, 3)
     origin = _i(I64, ORIGIN).reshape(n, 3)
@@ -394,10 +397,10 @@ def post(dq, q, F64, I64, d, achieved, tol, nonlinear, singular_tol):  # type: i
     qd = _f(F64, I64, QD)
     for j in range(n):
         qd[j] = q[j] + d[j]
-    cvec, Bc, flat, offsets, base, src, fgroup = _chain(F64, I64, dims)
+    cvec, Bc, flat, offsets, base, src, fgroup, ptr, col = _chain(F64, I64, dims)
     poses = kin[: 16 * F].reshape(F, 4, 4)
     moved = _f(F64, I64, MOVED).reshape(F, 4, 4)
-    _fk(qd, cvec, Bc, flat, g)
+    _fk(qd, cvec, Bc, flat, g, ptr, col)
     _poses(flat, src, offsets, base, fgroup, moved)
     D = _f(F64, I64, D_)
     rel = np.empty((3, 3))

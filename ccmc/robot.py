@@ -14,6 +14,7 @@ import numpy as np
 from ccmc.errors import InputError, SpecError, SpecIssue, did_you_mean, unknown_name
 from ccmc.kinematics.chain import Chain, FrameKinematics, FrameMount, JointElement
 from ccmc.kinematics.transforms import AXES, Array, elementary
+from ccmc.revision import Watched
 from ccmc.spec.loader import Source, load_source, validate
 from ccmc.spec.quantity import looks_like_quantity, parse_quantity
 from ccmc.spec.robot import RobotSpec
@@ -29,6 +30,10 @@ class Robot:
     Build one with :func:`load_robot`. ``q`` always has one entry per joint in
     ``joint_names`` order, locked and passive joints included.
     """
+
+    # assigning these bumps ccmc.revision (the fast path lays them out again)
+    lower = Watched()
+    upper = Watched()
 
     def __init__(
         self,

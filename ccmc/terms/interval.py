@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ccmc.kinematics.transforms import Array
+from ccmc.revision import Watched
 from ccmc.terms.base import RowsConstraint
 from ccmc.terms.frame import BoundFn, FrameRows
 from ccmc.terms.state import StepState
@@ -16,6 +17,10 @@ class IntervalConstraint(RowsConstraint):
     Rows: ``J_S dq <= target + upper`` and ``-J_S dq <= -(target + lower)``; a side given as
     None is not built.
     """
+
+    # assigning these bumps ccmc.revision (the fast path lays them out again)
+    lower = Watched()
+    upper = Watched()
 
     def __init__(
         self,

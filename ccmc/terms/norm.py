@@ -6,6 +6,7 @@ import cvxpy as cp
 import numpy as np
 
 from ccmc.kinematics.transforms import Array
+from ccmc.revision import Watched
 from ccmc.terms.base import ConstraintTerm, Violation, _safe
 from ccmc.terms.frame import BoundFn, FrameRows
 from ccmc.terms.state import StepState
@@ -13,6 +14,9 @@ from ccmc.terms.state import StepState
 
 class NormConstraint(ConstraintTerm):
     """``||J_S dq - target_S||_2 <= eps``, solved as a cone by Clarabel (no polygon)."""
+
+    # assigning these bumps ccmc.revision (the fast path lays them out again)
+    bound = Watched()
 
     def __init__(self, name: str, rows: FrameRows, n: int, bound: BoundFn, unit: str) -> None:
         self.name = name

@@ -8,6 +8,7 @@ import cvxpy as cp
 import numpy as np
 
 from ccmc.kinematics.transforms import Array
+from ccmc.revision import Watched
 from ccmc.terms.base import ObjectiveTerm, _safe
 from ccmc.terms.frame import FrameRows
 from ccmc.terms.state import StepState
@@ -19,6 +20,9 @@ class FrameObjective(ObjectiveTerm):
     ``W J`` and ``W target`` are computed in numpy and passed as single Parameters, which
     keeps the problem DPP and lets the weights change between steps without a rebuild.
     """
+
+    # assigning these bumps ccmc.revision (the fast path lays them out again)
+    weights = Watched()
 
     def __init__(self, name: str, rows: FrameRows, weights: Array, n: int, scale: Array | None = None) -> None:
         self.name = name

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ccmc.revision import Watched
 from ccmc.terms.base import RowsConstraint
 from ccmc.terms.frame import BoundFn, FrameRows
 from ccmc.terms.state import StepState
@@ -16,6 +17,9 @@ class PolygonConstraint(RowsConstraint):
     errors up to eps / cos(pi/n) pass); ``fit='inner'`` uses eps' = eps cos(pi/n), a polygon
     inside the circle, so the norm bound always holds.
     """
+
+    # assigning these bumps ccmc.revision (the fast path lays them out again)
+    bound = Watched()
 
     def __init__(self, name: str, rows: FrameRows, n: int, bound: BoundFn, sides: int, fit: str, unit: str) -> None:
         theta = 2.0 * np.pi * np.arange(1, sides + 1) / sides

@@ -56,6 +56,7 @@ class Controller:
         nonlinear_check: bool = True,
         diagnose_infeasible: bool = True,
         fused: bool = True,
+        compiled_loops: bool = True,
         **backend_options: Any,
     ) -> None:
         self.robot = robot
@@ -100,7 +101,7 @@ class Controller:
                 "" if self.backend.fuses else f"backend '{self.backend.name}' has no fused form"
             )
             if not self.unfused_reason:
-                self.fused = FusedTask(self.compiled)
+                self.fused = FusedTask(self.compiled, compiled_loops)
 
     # -- weights (Section IV-A-3: changed between steps without a rebuild) -----------------
     @property

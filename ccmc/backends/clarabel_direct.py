@@ -8,7 +8,7 @@ dense ``H = M'M`` and ``f = M'r`` of the same objective, so this form hands Clar
     min 1/2 dq' (s H) dq + (s f)' dq   s.t.   G dq <= h,  lower <= dq <= upper,
                                               (eps, J_S dq - t_S) in SOC (one per norm bound)
 
-(``s = OBJECTIVE_SCALE``, as the compiled problem): n variables, one Nonnegative cone and
+(``s = DIRECT_SCALE``): n variables, one Nonnegative cone and
 the second-order cones. The sparsity pattern is fixed: dense rows for ``G`` and the cones
 (explicit zeros kept), one entry per joint bound, so every step is one in-place
 ``DefaultSolver.update`` of the data in CSC order.
@@ -24,16 +24,24 @@ import scipy.sparse as sp
 from scipy.linalg.lapack import dgesv
 
 from ccmc import kernels
-from ccmc.compiler import OBJECTIVE_SCALE
 from ccmc.fused import FusedTask
 from ccmc.kinematics.transforms import Array
+
+DIRECT_SCALE = 1e4
+"""The objective's scale in the direct form. The compiled problem's OBJECTIVE_SCALE (1e6)
+serves the canonical form; here, with the polish making the answer exact, the scale only
+sets how many interior-point iterations the quick solve takes. Measured on the 8 Section V
+runs (median iterations per run): 1e6 gave 8-9, but 15 on pivot-gaze with 8 axes; 1e4 gave
+9-11 on every run; 1e3 about the same, 1e8 up to 26."""
 
 
 class DirectForm:
     """The Clarabel data of a :class:`FusedTask`: built once, refreshed from each load."""
 
-    def __init__(self, fused: FusedTask) -> None:
+    def __init__(self, fused: FusedTask, scale: float = DIRECT_SCALE) -> None:
         self.fused = fused
+        self.scale = scale
+        """The objective's scale in Clarabel's data (:data:`DIRECT_SCALE`)."""
         n = fused.n
         m = fused.m
         self._up = np.flatnonzero(fused.bounded_upper).astype(np.int64)
@@ -98,7 +106,7 @@ class DirectForm:
         fz = self.fused
         if fz.compiled_loops:
             kernels.direct_refresh(
-                fz.G, fz.h, fz.upper, fz.lower, fz.f, self._up, self._lo, self._AT, self.b, self.q, OBJECTIVE_SCALE
+                fz.G, fz.h, fz.upper, fz.lower, fz.f, self._up, self._lo, self._AT, self.b, self.q, self.scale
             )
             for at, cone in zip(self._cone_at, fz.cones, strict=True):
                 k = len(cone.t)
@@ -118,7 +126,7 @@ class DirectForm:
             np.negative(cone.J.T, out=self._AT[:, at + 1 : at + 1 + k])
             self.b[at] = cone.eps
             np.negative(cone.t, out=self.b[at + 1 : at + 1 + k])
-        np.multiply(fz.f, OBJECTIVE_SCALE, out=self.q)
+        np.multiply(fz.f, self.scale, out=self.q)
 
     def polish(self, z: list[float], s: list[float]) -> Array | None:
         """The exact optimum on the active set of an interior-point answer, or None.
@@ -135,7 +143,7 @@ class DirectForm:
         sv = np.array(s[:N])
         if fz.compiled_loops:
             x = np.empty(n)
-            ok = kernels.polish(fz.H, self.q, self._rows, fz.G, self.b, zv, sv, OBJECTIVE_SCALE, x)
+            ok = kernels.polish(fz.H, self.q, self._rows, fz.G, self.b, zv, sv, self.scale, x)
             return x if ok else None
         act = np.flatnonzero(zv > sv)
         a = len(act)
@@ -145,7 +153,7 @@ class DirectForm:
             self._rows_G[:] = fz.G
         K = np.zeros((n + a, n + a))
         K[:n, :n] = fz.H
-        K[:n, :n] *= OBJECTIVE_SCALE
+        K[:n, :n] *= self.scale
         Aa = self._rows.take(act, axis=0)
         K[n:, :n] = Aa
         K[:n, n:] = Aa.T
@@ -166,7 +174,7 @@ class DirectForm:
         return x
 
     def p_data(self) -> Array:
-        return self.fused.H.reshape(-1).take(self._P_index) * OBJECTIVE_SCALE
+        return self.fused.H.reshape(-1).take(self._P_index) * self.scale
 
     def a_data(self) -> Array:
         return self._AT.reshape(-1).take(self._A_index)

@@ -273,10 +273,11 @@ class Controller:
             outcome = self.backend.solve()
             self.fallbacks += 1
         solve_time = time.perf_counter() - ts
-        held = self._unsolved(outcome, t0, solve_time, lambda: self._terms_state(fz, q, cmd), finite=False)
-        if held is not None:
-            return held
         dq = outcome.dq
+        if outcome.status != "optimal" or self.deadline is not None or dq is None or dq.shape != self._zero.shape:
+            held = self._unsolved(outcome, t0, solve_time, lambda: self._terms_state(fz, q, cmd), finite=False)
+            if held is not None:
+                return held
         assert dq is not None
         checked = fz.after(dq, VERIFY_TOL, self.nonlinear_check, self.singular_tol)
         if checked is None:

@@ -31,6 +31,14 @@ class SolveOutcome:
     dq: Array | None
     detail: str = ""
 
+    @classmethod
+    def optimal(cls, dq: Array, detail: str) -> SolveOutcome:
+        """``SolveOutcome("optimal", dq, detail)`` in a fraction of the constructor's time (the
+        control loop's hot path; a frozen dataclass sets its fields one by one)."""
+        out = object.__new__(cls)
+        out.__dict__.update(status="optimal", dq=dq, detail=detail)
+        return out
+
 
 class Backend(ABC):
     """Solves a :class:`~ccmc.compiler.CompiledTask` whose Parameters are already set.

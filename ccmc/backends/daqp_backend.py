@@ -36,7 +36,7 @@ _NO_BOUND = 1e30  # DAQP's infinity
 
 
 def _certified(x: Array) -> SolveOutcome:
-    return SolveOutcome("optimal", x, "optimal (warm-started active set, KKT conditions checked)")
+    return SolveOutcome.optimal(x, "optimal (warm-started active set, KKT conditions checked)")
 
 
 def _box_rows(con: RowsConstraint) -> list[tuple[int, float]] | None:

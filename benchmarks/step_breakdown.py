@@ -30,6 +30,7 @@ from ccmc.controller import VERIFY_TOL, Controller
 from ccmc.robot import load_robot
 from ccmc.task import load_task
 
+NUMPY = "--numpy" in sys.argv
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -43,7 +44,7 @@ def breakdown(task_name: str, robot_name: str, backend: str, lean: bool, per_ter
     task = load_task(ROOT / "tasks" / f"{task_name}.yaml")
     assert task.spec.protocol is not None
     options = {**(LEAN if lean else {}), **({"fused": False} if per_term else {})}
-    ctrl = Controller(robot, task, backend=backend, **options)
+    ctrl = Controller(robot, task, backend=backend, **options, **({"compiled_loops": False} if NUMPY else {}))
     cmd = np.asarray(task.spec.protocol.command, dtype=float)
     q = np.zeros(robot.n)
     for _ in range(9):
@@ -113,6 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", default="daqp")
     parser.add_argument("--lean", action="store_true", help="controller without the optional per-step checks")
     parser.add_argument("--per-term", action="store_true", help="the per-term path (Controller(..., fused=False))")
+    parser.add_argument("--numpy", action="store_true", help="the fast path without the compiled loops")
     args = parser.parse_args(argv)
     times = breakdown(args.task, args.robot, args.backend, args.lean, args.per_term)
     lean = (" (lean)" if args.lean else "") + (" (per-term)" if args.per_term else "")

@@ -31,9 +31,12 @@ def _daqp(compiled: CompiledTask, **options: Any) -> Backend:
 BACKENDS: dict[str, Callable[..., Backend]] = {"cvxpy": _cvxpy, "clarabel": _clarabel, "daqp": _daqp}
 """Registered backends by name; ``DEFAULT_BACKEND`` is used when none is given.
 
-``cvxpy``: the reference, ``Problem.solve()`` with Clarabel every step. ``clarabel``: the same
-canonical data and solver, updated in place (no cvxpy call per step). ``daqp``: a dense
-active-set QP solver for tasks without cone constraints (``pip install 'ccmc[fast]'``).
+``cvxpy``: the reference, ``Problem.solve()`` with Clarabel every step. ``clarabel``: on the
+fast path the direct n-variable form of the stacked data with an exact polish
+(``clarabel_direct.py``), on the per-term path the same canonical data and solver as the
+reference, updated in place (no cvxpy call per step). ``daqp``: a dense active-set QP solver
+for tasks without cone constraints (``pip install 'ccmc[fast]'``), on the fast path after a
+KKT-checked try of the last step's active rows.
 """
 
 DEFAULT_BACKEND = "clarabel"

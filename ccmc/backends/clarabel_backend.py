@@ -1,10 +1,14 @@
-"""The fast conic backend: a persistent Clarabel solver fed from cvxpy's parameter-to-data map.
+"""The default backend: Clarabel, with no cvxpy call per step, on either step path.
 
-cvxpy compiles the task once (the problem structure stays cvxpy's); every step this backend
-evaluates the map in numpy (:class:`~ccmc.backends.canonical.CanonicalMap`), writes the new
-values into the same Clarabel solver in place (``DefaultSolver.update``, same sparsity) and
-solves. Same canonical data and tolerances as the reference backend, without its per-step
-Python overhead. Handles every task ccmc compiles (QPs and second-order cones).
+Per-term path (:meth:`ClarabelBackend.solve`): cvxpy compiles the task once (the problem
+structure stays cvxpy's); every step this backend evaluates cvxpy's parameter-to-data map in
+numpy (:class:`~ccmc.backends.canonical.CanonicalMap`), writes the new values into the same
+Clarabel solver in place (``DefaultSolver.update``, same sparsity) and solves: the reference's
+data and tolerances, bit for bit. Handles every task ccmc compiles (QPs and second-order cones).
+
+Fast path (:meth:`ClarabelBackend.solve_fused`): the stacked data of
+:class:`~ccmc.fused.FusedTask` in the direct form of :mod:`ccmc.backends.clarabel_direct`, a
+quick solve and an exact polish.
 """
 
 from __future__ import annotations

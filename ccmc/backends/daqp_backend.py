@@ -8,7 +8,9 @@ same values cvxpy would read): each objective ``||W J dq - W t||^2`` and each ro
 
 with ``M = [W_1 J_1; W_2 J_2; ...]`` and ``r = [W_1 t_1; ...]``: a handful of numpy calls,
 then one persistent ``daqp.Model`` updated in place (the previous active set is its warm
-start). Optional dependency: ``pip install 'ccmc[fast]'``.
+start). On the fast path the same QP comes stacked from :class:`~ccmc.fused.FusedTask`, and
+with the compiled loops the last step's active rows are tried first
+(:meth:`DaqpBackend.solve_fused`). Optional dependency: ``pip install 'ccmc[fast]'``.
 """
 
 from __future__ import annotations

@@ -288,6 +288,22 @@ def test_fused_steps_equal_per_term_steps_on_section_v_runs(task_name: str, robo
     assert run[0][2].ok, f"first step not ok: {run[0][2].status} {run[0][2].message}"
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("task_name", TABLE_I)
+def test_numpy_fast_path_steps_equal_per_term_steps(task_name: str, backend: str) -> None:
+    # what a plain install (no numba) runs: the same steps as the per-term path
+    r, t = robot("plrcm"), task(task_name)
+    cmd, steps = protocol(t)
+    fast = Controller(r, t, backend=backend, compiled_loops=False)
+    ref = Controller(r, t, backend=backend, fused=False)
+    assert fast.fused is not None and not fast.fused.compiled_loops
+    q = np.zeros(r.n)
+    for i in range(steps):
+        a, b = fast.step(q, cmd), ref.step(q, cmd)
+        assert_same_step(a, b, f"{task_name} ({backend}, numpy path), step {i + 1}", backend == "daqp")
+        q = q + b.dq
+
+
 # -- 4. Norm cone ----------------------------------------------------------------------------
 
 

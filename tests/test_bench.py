@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from ccmc import kernels
 from ccmc.bench import BenchCell, format_table, machine, resolve_backends, speedups, table_ii, to_json
 from ccmc.cli.main import app
 from ccmc.controller import Controller
@@ -74,6 +75,20 @@ def test_bench_table_and_lean_option() -> None:
     assert lines[0].startswith("machine: ")
     assert any(line.startswith("zoom-gaze") and " daqp " in line for line in lines)
     assert "rate Hz" in result.output and "p99 us" in result.output and "compile ms" in result.output
+
+
+@pytest.mark.parametrize(
+    ("flags", "path"),
+    [([], "compiled" if kernels.AVAILABLE else "numpy"), (["--numpy"], "numpy"), (["--per-term"], "per-term")],
+)
+def test_bench_reports_the_step_path(flags: list[str], path: str) -> None:
+    args = ["bench", "--steps", "3", "--task", "translate-gaze", "--robot", "plrcm", "--backend", "clarabel", "--json"]
+    result = CliRunner().invoke(app, [*args, *flags])
+    assert result.exit_code == 0, result.output
+    (cell,) = json.loads(result.output)["cells"]
+    assert cell["path"] == path
+    # the polish answers every step of this run on the fast path; the per-term path has none
+    assert cell["shortcut"] == (0.0 if path == "per-term" else pytest.approx(1.0))
 
 
 def test_bench_rejects_unknown_backend_and_bad_steps() -> None:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg.lapack import dgesdd as _gesdd
 
+from ccmc import kernels
 from ccmc.backends import DEFAULT_BACKEND, make_backend
 from ccmc.backends.base import CLARABEL_SETTINGS, SolveOutcome
 from ccmc.compiler import CompiledTask, compile_task
@@ -21,7 +22,7 @@ from ccmc.result import Status, StepResult
 from ccmc.robot import Robot
 from ccmc.spec.task import IMPORTANCE, TaskSpec, Weights
 from ccmc.task import Task
-from ccmc.terms import StepState
+from ccmc.terms import RowsConstraint, StepState
 
 
 def singular_values(A: Array) -> Array:
@@ -31,6 +32,11 @@ def singular_values(A: Array) -> Array:
         return np.asarray(np.linalg.svd(A, compute_uv=False), dtype=float)
     return np.asarray(s, dtype=float)
 
+
+_UNVERIFIABLE = (
+    "the solver's dq is too large to verify the hard constraints to 1e-6 in floating point "
+    "(a direction no objective or bound limits: add a joint objective or joint limits)"
+)
 
 VERIFY_TOL = 1e-6
 """Hard constraints are checked on the executed dq to this absolute tolerance (mm / rad)."""
@@ -197,6 +203,10 @@ class Controller:
         assert dq is not None
         for jl in self.compiled.joint_limits:
             dq = jl.clip(dq)
+        rows = [c.G_value for c in self.compiled.constraints if isinstance(c, RowsConstraint) and c.G_value.size]
+        gmax = max((float(np.abs(G).max()) for G in rows), default=0.0)
+        if kernels.unverifiable(gmax, float(np.abs(dq).sum()), self.robot.n, VERIFY_TOL):
+            return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)
         violations = [v for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]
         if violations:
             text = "; ".join(str(v) for v in violations)
@@ -284,6 +294,8 @@ class Controller:
             text = "the solver returned a non-finite or wrongly shaped dq"
             return self._hold("solver-error", text, t0, solve_time=solve_time)
         dq = checked.dq
+        if checked.unverifiable:
+            return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)
         if checked.violated:
             self._terms_state(fz, q, cmd)
             found = [str(v) for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]

@@ -104,6 +104,8 @@ class Checked(NamedTuple):
     """Indices of the rows within the tolerance (compiled loops), else None."""
     singular: str | None
     """A frame the compiled loops found singular with its bounds broken (``singular_tol``)."""
+    unverifiable: bool = False
+    """dq is so large that rounding can hide a row's violation (:func:`ccmc.kernels.unverifiable`)."""
 
 
 class _Cone:
@@ -213,6 +215,7 @@ class FusedTask:
         self._carry_map = fv["carry"].reshape(-1, 6)
         self._carry_map[:] = self._carry_rows
         self._slack, self._e, self._qd, self._D = fv["slack"], fv["e"], fv["qd"], fv["D"]
+        self._q_in, self._cmd_in, self._dq_in = np.zeros(n), np.zeros(6), np.zeros(n)
         self._worst, self._res, self._sv = fv["worst"], fv["res"], fv["sv"]
         self._active = iv["active"]
         self.cones: list[_Cone] = []
@@ -517,7 +520,11 @@ class FusedTask:
             if self._ids() != self._signature:
                 self._relayout()
         if self.compiled_loops:
-            finite, self.outside = kernels.load(q, command, self._F64, self._I64)
+            # owned contiguous copies: another array layout would make numba compile anew
+            q_in, cmd_in = self._q_in, self._cmd_in
+            q_in[:] = q
+            cmd_in[:] = command
+            finite, self.outside = kernels.load(q_in, cmd_in, self._F64, self._I64)
             if finite:
                 for cone in self.cones:
                     if not cone.eps >= 0.0:
@@ -581,14 +588,18 @@ class FusedTask:
             d = np.empty(self.n)
             achieved = np.empty(6)
             stol = 0.0 if singular_tol is None or self.cones else singular_tol
+            dq_in = self._dq_in
+            dq_in[:] = dq  # an owned contiguous copy (see load)
             finite, gmin, count, frame = kernels.post(
-                dq, self._q, self._F64, self._I64, d, achieved, tol, nonlinear, stol
+                dq_in, self._q_in, self._F64, self._I64, d, achieved, tol, nonlinear, stol
             )
             return self._checked(d, achieved, tol, nonlinear, gmin, count, frame) if finite else None
         if not np.isfinite(dq).all():
             return None
         d = self.clip(dq)
         s = self.slack(d)
+        if self.m and kernels.unverifiable(float(np.abs(self.G).max()), float(np.abs(d).sum()), self.n, tol):
+            return Checked(d, s, True, {}, {}, np.zeros(6), None, None, True)
         found = self.nonlinear(self._q, d) if nonlinear else {}
         achieved = self.J[self.command_rows].dot(d)
         return Checked(d, s, self.violated(s, d, tol), self.residuals(d), found, achieved, None, None)
@@ -597,6 +608,8 @@ class FusedTask:
         self, d: Array, achieved: Array, tol: float, nonlinear: bool, gmin: float, count: int, frame: int
     ) -> Checked:
         """:class:`Checked` from what :func:`ccmc.kernels.post` left in the buffers."""
+        if count < 0:  # the rows cannot be checked to tol in floating point at this dq
+            return Checked(d, self._slack, True, {}, {}, achieved, None, None, True)
         bad = gmin < -tol
         if self.cones and not bad:
             bad = any(_norm(cone.J.dot(d) - cone.t) - cone.eps > tol for cone in self.cones)

@@ -223,6 +223,16 @@ def _extreme_singular_values(A):  # type: ignore[no-untyped-def]  # pragma: no c
     return smin, smax
 
 
+def unverifiable(gmax: float, d1: float, n: int, tol: float) -> bool:
+    """True when rounding can hide a row's violation: a row's product G_i dq, with G's entries
+    known to about 4 (n + 1) ulps of its largest entry ``gmax``, can be off by more than
+    ``tol`` for a dq of 1-norm ``d1`` (a huge dq in a direction no objective weighs)."""
+    return bool(4.0 * (n + 1) * 2.220446049250313e-16 * gmax * d1 > tol)
+
+
+_unverifiable = njit(cache=True)(unverifiable)
+
+
 @njit(cache=True)
 def _f(F64, I64, slot):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
     at = I64[slot]
@@ -360,10 +370,13 @@ def post(dq, q, F64, I64, d, achieved, tol, nonlinear, singular_tol):  # type: i
     active = _i(I64, ACTIVE)
     gmin = np.inf
     count = 0
+    gmax = 0.0
     for i in range(2 * n + m):
         acc = 0.0
         for j in range(n):
             acc += B[k + i, j] * d[j]
+            if i >= 2 * n:
+                gmax = max(gmax, abs(B[k + i, j]))
         v = V[k + i] - acc
         s[i] = v
         if i >= 2 * n and v < gmin:
@@ -371,6 +384,11 @@ def post(dq, q, F64, I64, d, achieved, tol, nonlinear, singular_tol):  # type: i
         if abs(v) <= tol:
             active[count] = i
             count += 1
+    d1 = 0.0
+    for j in range(n):
+        d1 += abs(d[j])
+    if _unverifiable(gmax, d1, n, tol):
+        return True, -np.inf, -1, -1
     e = _f(F64, I64, E_)
     for i in range(k):
         acc = V[i]

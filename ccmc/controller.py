@@ -22,7 +22,7 @@ from ccmc.result import Status, StepResult
 from ccmc.robot import Robot
 from ccmc.spec.task import IMPORTANCE, TaskSpec, Weights
 from ccmc.task import Task
-from ccmc.terms import RowsConstraint, StepState
+from ccmc.terms import NormConstraint, RowsConstraint, StepState
 
 
 def singular_values(A: Array) -> Array:
@@ -204,6 +204,7 @@ class Controller:
         for jl in self.compiled.joint_limits:
             dq = jl.clip(dq)
         rows = [c.G_value for c in self.compiled.constraints if isinstance(c, RowsConstraint) and c.G_value.size]
+        rows += [c.J_value for c in self.compiled.constraints if isinstance(c, NormConstraint) and c.J_value.size]
         gmax = max((float(np.abs(G).max()) for G in rows), default=0.0)
         if kernels.unverifiable(gmax, float(np.abs(dq).sum()), self.robot.n, VERIFY_TOL):
             return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)

@@ -598,7 +598,8 @@ class FusedTask:
             return None
         d = self.clip(dq)
         s = self.slack(d)
-        if self.m and kernels.unverifiable(float(np.abs(self.G).max()), float(np.abs(d).sum()), self.n, tol):
+        gmax = max([float(np.abs(self.G).max()) if self.m else 0.0, *(float(np.abs(c.J).max()) for c in self.cones)])
+        if kernels.unverifiable(gmax, float(np.abs(d).sum()), self.n, tol):
             return Checked(d, s, True, {}, {}, np.zeros(6), None, None, True)
         found = self.nonlinear(self._q, d) if nonlinear else {}
         achieved = self.J[self.command_rows].dot(d)

@@ -384,6 +384,9 @@ def post(dq, q, F64, I64, d, achieved, tol, nonlinear, singular_tol):  # type: i
         if abs(v) <= tol:
             active[count] = i
             count += 1
+    for i in range(k + 2 * n + m, k + 2 * n + m + dims[KC]):  # the cones' rows too
+        for j in range(n):
+            gmax = max(gmax, abs(B[i, j]))
     d1 = 0.0
     for j in range(n):
         d1 += abs(d[j])

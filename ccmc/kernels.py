@@ -505,15 +505,23 @@ def polish(H, q, rows, G, b, z, s, scale, x):  # type: ignore[no-untyped-def]  #
 
 @njit(cache=True)
 def _polish_on(H, q, rows, b, z, s, scale, x, floor):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    """KKT solves from the guess ``z > s, z > floor``, then up to 4 corrections: add the
-    most violated row, or drop the row with the most negative multiplier."""
-    n = q.shape[0]
+    """KKT solves from the guess ``z > s, z > floor``, then up to 4 corrections."""
     N = rows.shape[0]
     active = np.zeros(N, dtype=np.bool_)
     for i in range(N):
         active[i] = z[i] > s[i] and z[i] > floor
+    return _refine(H, q, rows, b, scale, active, x, 5)
+
+
+@njit(cache=True)
+def _refine(H, q, rows, b, scale, active, x, rounds):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    """KKT solves on the ``active`` rows, each round adding the most violated row or dropping
+    the most negative multiplier (``active`` updated). True (``x`` set) when a solve satisfies
+    the KKT conditions: every row within 1e-9, no multiplier below -1e-9 of the largest."""
+    n = q.shape[0]
+    N = rows.shape[0]
     act = np.empty(N, dtype=np.int64)
-    for _ in range(5):
+    for _ in range(rounds):
         a = 0
         for i in range(N):
             if active[i]:
@@ -643,41 +651,4 @@ def active_set(F64, I64, active, x):  # type: ignore[no-untyped-def]  # pragma: 
     q = np.empty(n)
     for j in range(n):
         q[j] = scale * f[j]
-    total = rows.shape[0]
-    act = np.empty(total, dtype=np.int64)
-    for _ in range(8):
-        a = 0
-        for i in range(total):
-            if active[i]:
-                act[a] = i
-                a += 1
-        if a > n:
-            return False
-        sol = _kkt(H, q, rows, b, act, a, scale)
-        if sol.shape[0] == 0:
-            return False
-        ymax = 0.0
-        for t in range(a):
-            ymax = max(ymax, abs(sol[n + t]))
-        worst_y, drop = -1e-9 * ymax, -1
-        for t in range(a):
-            if sol[n + t] < worst_y:
-                worst_y, drop = sol[n + t], act[t]
-        worst_v, add = 1e-9, -1
-        for i in range(total):
-            acc = 0.0
-            for j in range(n):
-                acc += rows[i, j] * sol[j]
-            if not acc - b[i] <= worst_v:
-                if not math.isfinite(acc):
-                    return False
-                worst_v, add = acc - b[i], i
-        if drop < 0 and add < 0:
-            for j in range(n):
-                x[j] = sol[j]
-            return True
-        if add >= 0:
-            active[add] = True
-        else:
-            active[drop] = False
-    return False
+    return _refine(H, q, rows, b, scale, active, x, 8)

@@ -161,15 +161,13 @@ class DirectForm:
         np.negative(self.q, out=rhs[:n])
         self.b.take(act, out=rhs[n:])
         _, _, sol, info = dgesv(K, rhs)
-        if info != 0:
+        if info != 0 or not np.isfinite(sol).all():  # a (nearly) singular KKT system
             return None
         x = sol[:n]
         y = sol[n:]
         if a and y.min() < -1e-9 * max(float(np.abs(y).max()), 1e-300):
             return None
         if N and float((self._rows.dot(x) - self.b[:N]).max()) > 1e-9:
-            return None
-        if not np.isfinite(x).all():
             return None
         return x
 

@@ -96,6 +96,8 @@ class Controller:
         self._rank_index = {
             f: (d[:, None] * robot.n + self._free[None, :]) for f, d in self._constrained_dofs.items()
         }
+        self._linear_terms = [c for c in self.compiled.constraints if isinstance(c, RowsConstraint | NormConstraint)]
+        """The constraints whose rows the unverifiable-dq check reads (per-term path)."""
         self._last: tuple[Array, Array] | None = None
         self.fallbacks = 0
         """Fast-path steps whose solve failed and were solved by the per-term form instead."""
@@ -203,9 +205,8 @@ class Controller:
         assert dq is not None
         for jl in self.compiled.joint_limits:
             dq = jl.clip(dq)
-        rows = [c.G_value for c in self.compiled.constraints if isinstance(c, RowsConstraint) and c.G_value.size]
-        rows += [c.J_value for c in self.compiled.constraints if isinstance(c, NormConstraint) and c.J_value.size]
-        gmax = max((float(np.abs(G).max()) for G in rows), default=0.0)
+        rows = [c.G_value if isinstance(c, RowsConstraint) else c.J_value for c in self._linear_terms]
+        gmax = max((float(np.abs(G).max()) for G in rows if G.size), default=0.0)
         if kernels.unverifiable(gmax, float(np.abs(dq).sum()), self.robot.n, VERIFY_TOL):
             return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)
         violations = [v for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]

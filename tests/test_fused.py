@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shipped import protocol, random_command, random_q, robot, task
 
-from ccmc import CompileError, Controller, Robot, StepResult, compile_task, load_robot, load_task
+from ccmc import CompileError, Controller, Robot, StepResult, compile_task, load_robot
 from ccmc.fused import FusedTask, unfused_reason
 from ccmc.kinematics.stack import FrameStack
 from ccmc.spec.task import Weights
@@ -51,33 +52,6 @@ TOL = 1e-6
 DATA_RTOL = 1e-9
 """Problem data agreement, relative to the largest entry of the reference array."""
 ROWS = (IntervalConstraint, PolygonConstraint, LinearConstraint)
-
-
-@cache
-def robot(name: str) -> Robot:
-    """A shipped robot, shared by the tests that do not change it."""
-    return load_robot(ROOT / "robots" / f"{name}.yaml")
-
-
-def task(name: str) -> Task:
-    return load_task(ROOT / "tasks" / f"{name}.yaml")
-
-
-def protocol(t: Task) -> tuple[np.ndarray, int]:
-    assert t.spec.protocol is not None
-    return np.asarray(t.spec.protocol.command, dtype=float), t.spec.protocol.steps
-
-
-def random_q(r: Robot, rng: np.random.Generator) -> np.ndarray:
-    """q uniform within the joint limits (infinite limits clipped to +-1)."""
-    lo = np.where(np.isfinite(r.lower), r.lower, -1.0)
-    hi = np.where(np.isfinite(r.upper), r.upper, 1.0)
-    return rng.uniform(lo, hi)
-
-
-def random_command(rng: np.random.Generator) -> np.ndarray:
-    """A step command: about 1 mm and 0.01 rad."""
-    return np.concatenate((rng.normal(0.0, 1.0, 3), rng.normal(0.0, 0.01, 3)))
 
 
 def assert_close(actual: np.ndarray, expected: np.ndarray, what: str, rtol: float = DATA_RTOL) -> None:

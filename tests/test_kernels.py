@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shipped import protocol, random_command, random_q, robot, task
 
-from ccmc import Controller, Robot, StepResult, compile_task, kernels, load_robot, load_task, new_task
+from ccmc import Controller, Robot, StepResult, compile_task, kernels, load_robot, new_task
 from ccmc.backends import make_backend
 from ccmc.backends.base import Backend, SolveOutcome
 from ccmc.backends.clarabel_direct import DirectForm
@@ -25,7 +26,6 @@ from ccmc.compiler import CompiledTask
 from ccmc.controller import VERIFY_TOL
 from ccmc.fused import INFINITY, Checked, FusedTask, unfused_reason
 from ccmc.spec.task import TaskSpec
-from ccmc.task import Task
 from ccmc.terms import IntervalConstraint
 from ccmc.terms.frame import constant_bound
 
@@ -70,36 +70,9 @@ PLANAR = (
 
 
 @cache
-def robot(name: str) -> Robot:
-    """A shipped robot, shared by the tests that do not change it."""
-    return load_robot(ROOT / "robots" / f"{name}.yaml")
-
-
-def task(name: str) -> Task:
-    return load_task(ROOT / "tasks" / f"{name}.yaml")
-
-
-@cache
 def compiled_task(task_name: str, robot_name: str) -> CompiledTask:
     """The compiled task, shared by tests that only build FusedTasks from it (they change nothing)."""
     return compile_task(robot(robot_name), task(task_name))
-
-
-def protocol(t: Task) -> tuple[np.ndarray, int]:
-    assert t.spec.protocol is not None
-    return np.asarray(t.spec.protocol.command, dtype=float), t.spec.protocol.steps
-
-
-def random_q(r: Robot, rng: np.random.Generator) -> np.ndarray:
-    """q uniform within the joint limits (infinite limits clipped to +-1)."""
-    lo = np.where(np.isfinite(r.lower), r.lower, -1.0)
-    hi = np.where(np.isfinite(r.upper), r.upper, 1.0)
-    return rng.uniform(lo, hi)
-
-
-def random_command(rng: np.random.Generator) -> np.ndarray:
-    """A step command: N(0, 1) mm and N(0, 0.01) rad."""
-    return np.concatenate((rng.normal(0.0, 1.0, 3), rng.normal(0.0, 0.01, 3)))
 
 
 def fused_pair(compiled: CompiledTask) -> tuple[FusedTask, FusedTask]:

@@ -1,0 +1,27 @@
+"""Documented size limits on everything ccmc reads, checked before the expensive work.
+
+A robot has at most a few dozen joints and its files a few kilobytes; these limits sit far
+above any real robot, task or log, and far below what would exhaust memory or time on a
+laptop. Each is checked where the input is read, and exceeding one is a located error that
+names the limit (docs/reliability.md lists them).
+"""
+
+from __future__ import annotations
+
+MAX_SPEC_BYTES = 1024 * 1024
+"""Largest robot, task (or other ccmc YAML) file: 1 MiB (the shipped ones are 1-3 KB)."""
+
+MAX_JOINTS = 256
+"""Most joints in a robot (a robot file, a URDF chain): 256."""
+
+MAX_LIST_ITEMS = 4096
+"""Longest list in a spec file (a chain, a frame's offset, a weight vector): 4096 entries."""
+
+MAX_URDF_BYTES = 16 * 1024 * 1024
+"""Largest URDF file: 16 MiB."""
+
+MAX_LOG_LINE_BYTES = 1024 * 1024
+"""Longest line of a step log: 1 MiB (a 256-joint step is about 20 KB)."""
+
+MAX_MESSAGE_BYTES = 65536
+"""Longest teleoperation message line or datagram: 64 KiB."""

@@ -21,7 +21,7 @@ import numpy as np
 from ccmc.bench import TABLE_II_ROBOTS, TABLE_II_TASKS, resolve_backends
 from ccmc.controller import Controller
 from ccmc.errors import CcmcError
-from ccmc.robot import load_robot
+from ccmc.robot_file import load_robot
 from ccmc.task import load_task
 
 WARMUP = 3000

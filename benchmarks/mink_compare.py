@@ -34,7 +34,8 @@ import numpy as np
 
 from ccmc.controller import Controller
 from ccmc.kinematics.transforms import Array, elementary
-from ccmc.robot import Robot, load_robot
+from ccmc.robot import Robot
+from ccmc.robot_file import load_robot
 from ccmc.spec.loader import load_source, validate
 from ccmc.spec.quantity import parse_quantity
 from ccmc.spec.robot import RobotSpec

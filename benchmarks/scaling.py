@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from ccmc.controller import Controller
-from ccmc.robot import Robot, build_robot
+from ccmc.robot import Robot
+from ccmc.robot_file import build_robot
 from ccmc.spec.loader import parse_source, validate
 from ccmc.spec.robot import RobotSpec
 from ccmc.spec.task import TaskSpec

@@ -9,7 +9,8 @@ from ccmc.compiler import CompiledTask, compile_task
 from ccmc.controller import Controller
 from ccmc.errors import CcmcError, CompileError, InputError, SolverError, SpecError, SpecIssue
 from ccmc.result import MOVING, STATUSES, StepResult
-from ccmc.robot import Robot, load_robot
+from ccmc.robot import Robot
+from ccmc.robot_file import load_robot
 from ccmc.spec.task import TaskSpec
 from ccmc.task import Task, load_task, new_task
 from ccmc.teleop import TeleopLoop

@@ -23,7 +23,8 @@ import numpy as np
 from ccmc.backends import BACKENDS
 from ccmc.controller import Controller
 from ccmc.errors import CcmcError, InputError, unknown_name
-from ccmc.robot import Robot, load_robot
+from ccmc.robot import Robot
+from ccmc.robot_file import load_robot
 from ccmc.task import Task, load_task
 
 REPO = Path(__file__).resolve().parent.parent

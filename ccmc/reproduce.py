@@ -27,7 +27,8 @@ import numpy as np
 from ccmc.controller import VERIFY_TOL, Controller
 from ccmc.errors import InputError
 from ccmc.plots import PlottedLine
-from ccmc.robot import Robot, load_robot
+from ccmc.robot import Robot
+from ccmc.robot_file import load_robot
 from ccmc.simulate import Trajectory, make_controller, simulate
 from ccmc.task import Task, load_task
 from ccmc.terms import JointLimits

@@ -427,7 +427,7 @@ def replay(
     data (fingerprint) or its dq (bit for bit) differ; ``tolerance`` (mm, rad) relaxes the dq
     comparison for ``identical``, e.g. when replaying with another backend.
     """
-    from ccmc.robot import load_robot
+    from ccmc.robot_file import load_robot
     from ccmc.task import load_task
 
     header, steps = read_log(path)

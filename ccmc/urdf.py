@@ -30,7 +30,8 @@ import numpy as np
 
 from ccmc.errors import CcmcError, SpecError, SpecIssue, did_you_mean, unknown_name
 from ccmc.kinematics.transforms import Array, elementary
-from ccmc.robot import Robot, build_robot
+from ccmc.robot import Robot
+from ccmc.robot_file import build_robot
 from ccmc.spec.loader import parse_source, validate
 from ccmc.spec.quantity import looks_like_quantity
 from ccmc.spec.robot import RobotSpec

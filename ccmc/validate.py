@@ -56,7 +56,8 @@ def file_kind(path: Path) -> str:
 def validate_paths(paths: Iterable[str | Path], robot: str | Path | None = None) -> ValidationReport:
     """Check every file; with ``robot``, also compile each task against that robot."""
     from ccmc.compiler import compile_task
-    from ccmc.robot import Robot, load_robot
+    from ccmc.robot import Robot
+    from ccmc.robot_file import load_robot
     from ccmc.task import load_task
 
     report = ValidationReport()

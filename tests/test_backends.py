@@ -22,7 +22,8 @@ from ccmc.backends.canonical import CanonicalMap
 from ccmc.compiler import compile_task
 from ccmc.controller import Controller
 from ccmc.errors import CcmcError, InputError
-from ccmc.robot import Robot, load_robot
+from ccmc.robot import Robot
+from ccmc.robot_file import load_robot
 from ccmc.task import load_task
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -16,7 +16,7 @@ from ccmc.bench import BenchCell, format_table, machine, resolve_backends, speed
 from ccmc.cli.main import app
 from ccmc.controller import Controller
 from ccmc.errors import InputError
-from ccmc.robot import load_robot
+from ccmc.robot_file import load_robot
 from ccmc.task import load_task
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -33,7 +33,7 @@ from hypothesis import strategies as st
 import ccmc
 from ccmc import SpecError
 from ccmc.compiler import compile_task
-from ccmc.robot import build_robot
+from ccmc.robot_file import build_robot
 from ccmc.spec.loader import parse_source, validate
 from ccmc.spec.robot import RobotSpec
 from ccmc.spec.task import TaskSpec

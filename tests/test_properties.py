@@ -31,7 +31,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import ccmc
-from ccmc.robot import Robot, build_robot
+from ccmc.robot import Robot
+from ccmc.robot_file import build_robot
 from ccmc.spec.robot import RobotSpec
 from ccmc.spec.task import TaskSpec
 

@@ -34,7 +34,7 @@ def fk(
     as_json: Annotated[bool, typer.Option("--json", help="JSON output, with body Jacobians")] = False,
 ) -> None:
     """Print the pose of one or all frames at joint vector q (and with --json their body Jacobians)."""
-    from ccmc.robot import load_robot
+    from ccmc.robot_file import load_robot
 
     with cli_errors():
         r = load_robot(robot)

@@ -70,7 +70,7 @@ def simulate(
     log: Annotated[Path | None, typer.Option("--log", help="also write a step log (JSON lines) to replay")] = None,
 ) -> None:
     """Run TASK on a robot from its home pose and record every step (Section V's loop)."""
-    from ccmc.robot import load_robot
+    from ccmc.robot_file import load_robot
     from ccmc.simulate import CONTROLLERS, MODES
     from ccmc.simulate import simulate as run_simulation
     from ccmc.task import load_task

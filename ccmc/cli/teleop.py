@@ -31,7 +31,7 @@ def teleop(
     Messages and output records: docs/teleop.md. Ends on {"stop": true}, end of input or Ctrl-C.
     """
     from ccmc.controller import Controller
-    from ccmc.robot import load_robot
+    from ccmc.robot_file import load_robot
     from ccmc.task import load_task
     from ccmc.teleop import JsonLinesSink, TeleopLoop, open_source
 

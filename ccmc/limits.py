@@ -25,3 +25,7 @@ MAX_LOG_LINE_BYTES = 1024 * 1024
 
 MAX_MESSAGE_BYTES = 65536
 """Longest teleoperation message line or datagram: 64 KiB."""
+
+MAX_WEIGHT = 1e6
+"""Largest objective importance (a file's weight or ``Controller.set_weights``); 1 is ``H``.
+Squared in the objective, larger weights overflow the solvers' data."""

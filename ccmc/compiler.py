@@ -16,15 +16,16 @@ import cvxpy as cp
 import numpy as np
 
 from ccmc import compiler_section6 as section6
-from ccmc.errors import CompileError, SpecError, SpecIssue, did_you_mean
+from ccmc.errors import CompileError, InputError, SpecError, SpecIssue, did_you_mean
 from ccmc.kinematics.transforms import Array
+from ccmc.limits import MAX_WEIGHT
+from ccmc.revision import Revision
 from ccmc.robot import Robot
 from ccmc.spec.loader import format_path
 from ccmc.spec.quantity import parse_quantity
 from ccmc.spec.task import (
     CARTESIAN_DOFS,
     DIMENSION_SCALE,
-    IMPORTANCE,
     Dofs,
     IntervalSpec,
     JointLimitsSpec,
@@ -52,6 +53,7 @@ from ccmc.terms import (
     StepState,
 )
 from ccmc.terms.frame import BoundFn, constant_bound, negated, relative_bound
+from ccmc.values import importance
 
 PathKey = tuple[str | int, ...]
 
@@ -78,6 +80,13 @@ class CompiledTask:
     command_frame: str
     joint_limits: list[JointLimits] = field(default_factory=list)
     _elastic: ElasticProblem | None = None
+    revision: Revision = field(default_factory=Revision)
+    """Counts changes of the terms' weights and bounds (each term bumps it when one is assigned)."""
+
+    def __post_init__(self) -> None:
+        for term in (*self.objectives, *self.constraints):
+            term.revision = self.revision
+            term.seal()
 
     def update(self, state: StepState) -> None:
         """Set every Parameter for this step (no cvxpy object is created)."""
@@ -209,27 +218,18 @@ class _Resolver:
         return np.array(index, dtype=np.intp), given
 
     def weights(self, spec: ObjectiveSpec, path: PathKey) -> Array | None:
-        k = len(self.dof_names(spec.frame))
-        raw: list[Any]
-        w = spec.weights
-        if isinstance(w, str) and w not in IMPORTANCE:
-            if not w or any(c not in IMPORTANCE for c in w):
-                self.error((*path, "weights"), f"weights '{w}': use letters H, M, L (e.g. 'HHHLLH') or numbers")
-                return None
-            raw = list(w)
-        elif isinstance(w, list):
-            raw = w
-        else:
-            raw = [w] * k
-        if len(raw) != k:
-            self.error((*path, "weights"), f"{spec.frame} has {k} DOF, got {len(raw)} weights")
-            return None
-        importance = np.array([IMPORTANCE[v] if isinstance(v, str) else float(v) for v in raw])
-        if np.any(importance < 0) or not np.all(np.isfinite(importance)):
-            self.error((*path, "weights"), "weights must be finite and >= 0")
+        try:
+            value = importance(spec.weights, len(self.dof_names(spec.frame)), spec.frame)
+        except InputError as exc:
+            self.error((*path, "weights"), str(exc))
             return None
         scale = self.scale(spec.frame, spec.scale, (*path, "scale"))
-        return None if scale is None else importance * scale
+        if scale is None:
+            return None
+        if np.any(value * scale > MAX_WEIGHT):
+            self.error((*path, "scale"), f"importance x scale must be at most {MAX_WEIGHT:g}; use a smaller scale")
+            return None
+        return value * scale
 
     def scale(self, frame: str, scale: float | list[float] | None, path: PathKey) -> Array | None:
         k = len(self.dof_names(frame))
@@ -238,8 +238,8 @@ class _Resolver:
                 return np.where(self.robot.prismatic, DIMENSION_SCALE, 1.0)
             return np.array([DIMENSION_SCALE] * 3 + [1.0] * 3)
         arr = np.full(k, float(scale)) if isinstance(scale, int | float) else np.asarray(scale, dtype=float)
-        if arr.shape != (k,) or np.any(arr < 0):
-            self.error(path, f"scale must be one number or {k} numbers >= 0")
+        if arr.shape != (k,) or not np.all((arr >= 0) & (arr <= MAX_WEIGHT)):
+            self.error(path, f"scale must be one number or {k} numbers in [0, {MAX_WEIGHT:g}]")
             return None
         return arr
 
@@ -265,6 +265,13 @@ class _Resolver:
         return target, None
 
     def bound(self, bound: Any, frame: str, dof_index: Array, path: PathKey) -> BoundFn | None:
+        try:
+            return self._bound(bound, frame, dof_index, path)
+        except InputError as exc:  # a value the Bound refuses
+            self.error(path, str(exc))
+            return None
+
+    def _bound(self, bound: Any, frame: str, dof_index: Array, path: PathKey) -> BoundFn | None:
         units = [self.units(frame)[i] for i in dof_index]
         k = len(dof_index)
         if isinstance(bound, Relative):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import threading
 import time
 import warnings
 from collections.abc import Callable
@@ -19,10 +19,12 @@ from ccmc.errors import InputError, SolverError
 from ccmc.fused import FusedTask, UnfusedError, unfused_reason
 from ccmc.kinematics.transforms import Array, pose_displacement
 from ccmc.result import Status, StepResult
+from ccmc.revision import Sealed
 from ccmc.robot import Robot
-from ccmc.spec.task import IMPORTANCE, TaskSpec, Weights
+from ccmc.spec.task import TaskSpec, Weights
 from ccmc.task import Task
 from ccmc.terms import NormConstraint, RowsConstraint, StepState
+from ccmc.values import importance, real_number, real_vector
 
 
 def singular_values(A: Array) -> Array:
@@ -38,17 +40,26 @@ _UNVERIFIABLE = (
     "(a direction no objective or bound limits: add a joint objective or joint limits)"
 )
 
+_NON_FINITE_DATA = "the step's problem data are not finite (a bound, weight or limit); hold position"
+
 VERIFY_TOL = 1e-6
 """Hard constraints are checked on the executed dq to this absolute tolerance (mm / rad)."""
 
 
-class Controller:
+class Controller(Sealed):
     """Compiles ``task`` for ``robot`` once; ``step(q, command)`` returns a :class:`StepResult`.
 
     Either the step meets every hard constraint (checked here, independently of the
     solver) and ``dq`` is returned, or ``dq`` is zero and ``status`` says why. With
     ``raise_errors=True`` faults raise instead (for debugging, never in a control loop).
+
+    A controller may be used from several threads: its steps and setters take turns (a lock
+    around each; a step never sees a half-made change). Several controllers of one robot
+    each have their own kinematics buffers and run side by side.
     """
+
+    FIXED = frozenset({"robot", "compiled", "task"})
+    REBUILD = "build a new controller"
 
     def __init__(
         self,
@@ -65,7 +76,9 @@ class Controller:
         compiled_loops: bool = True,
         **backend_options: Any,
     ) -> None:
+        self._lock = threading.RLock()
         self.robot = robot
+        self._chain = robot.chain.copy()  # kinematics buffers of this controller's own
         self.compiled: CompiledTask = compile_task(robot, task)
         self.task = self.compiled.task
         self.compile_count = 1
@@ -75,7 +88,6 @@ class Controller:
         self._frames = self.compiled.frames
         self._eye = np.eye(robot.n)
         self.deadline = deadline
-        """Time budget of a step (s): a later step holds position with status 'deadline'."""
         self.singular_tol = singular_tol
         self.nonlinear_check = nonlinear_check
         self.diagnose_infeasible = diagnose_infeasible
@@ -109,7 +121,30 @@ class Controller:
                 "" if self.backend.fuses else f"backend '{self.backend.name}' has no fused form"
             )
             if not self.unfused_reason:
-                self.fused = FusedTask(self.compiled, compiled_loops)
+                self.fused = FusedTask(self.compiled, compiled_loops, robot.chain.copy())
+        self.seal()
+
+    # -- settings that may change between steps -------------------------------------------
+    @property
+    def deadline(self) -> float | None:
+        """Time budget of a step (s, > 0, or None): a later step holds position with status 'deadline'."""
+        return self._deadline
+
+    @deadline.setter
+    def deadline(self, value: float | None) -> None:
+        budget = None if value is None else real_number(value, "deadline (s)", low=0.0, high=3600.0)
+        if budget == 0.0:
+            raise InputError("deadline (s) must be > 0 (or None for no deadline)")
+        self._deadline = budget
+
+    @property
+    def singular_tol(self) -> float | None:
+        """Relative smallest singular value below which a constrained frame is singular (None: no test)."""
+        return self._singular_tol
+
+    @singular_tol.setter
+    def singular_tol(self, value: float | None) -> None:
+        self._singular_tol = None if value is None else real_number(value, "singular_tol", low=0.0, high=1.0)
 
     # -- weights (Section IV-A-3: changed between steps without a rebuild) -----------------
     @property
@@ -119,59 +154,44 @@ class Controller:
     def set_weights(self, objective: str, weights: Weights) -> None:
         """Set an objective's importance per DOF (H/M/L or numbers); the dimensional scale stays."""
         term = self.compiled.objective(objective)
-        k = len(term.weights)
-        raw: list[Any]
-        if (isinstance(weights, str) and weights not in IMPORTANCE) or isinstance(weights, list | tuple | np.ndarray):
-            raw = list(weights)
-        else:
-            raw = [weights] * k
-        try:
-            importance = np.array([IMPORTANCE[v] if isinstance(v, str) else float(v) for v in raw])
-        except (KeyError, ValueError, TypeError):
-            raise InputError(f"weights must be H, M, L or numbers, got {weights!r}") from None
-        if importance.shape != (k,) or np.any(importance < 0) or not np.all(np.isfinite(importance)):
-            raise InputError(f"objective '{objective}' needs {k} finite weights >= 0, got {weights!r}")
-        term.set_weights(importance * term.scale)
+        value = importance(weights, len(term.weights), f"objective '{objective}'")
+        with self._lock:
+            term.set_weights(value * term.scale)
 
     # -- the control step ------------------------------------------------------------------
     def step(self, q: Any, command: Any) -> StepResult:
-        """One control cycle: Δq for joint vector ``q`` and command ``dx_d`` (6, command frame)."""
-        t0 = time.perf_counter()
-        try:
-            qv = self.robot.check_q(q)
-            cmd = self._check_command(command)
-        except InputError as exc:
-            if self.raise_errors:
-                raise
-            return self._hold("invalid-input", str(exc), t0)
-        try:
-            if self.fused is not None and self.backend.fuses:
-                try:
-                    return self._step_fused(self.fused, qv, cmd, t0)
-                except UnfusedError as exc:  # a term changed to one without a fused form: per-term from now on
-                    self.fused = None
-                    self.unfused_reason = str(exc)
-            return self._step(qv, cmd, t0)
-        except Exception as exc:  # a fault inside the loop never moves the robot
-            if self.raise_errors:
-                raise
-            return self._hold("solver-error", f"{type(exc).__name__}: {exc}", t0)
+        """One control cycle: Δq for joint vector ``q`` and command ``dx_d`` (6, command frame).
 
-    def _check_command(self, command: Any) -> Array:
-        try:
-            cmd = np.asarray(command, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError(f"command must be 6 numbers [x, y, z, rx, ry, rz], got {command!r}") from None
-        if cmd.shape != (6,):
-            raise InputError(f"command must be 6 numbers [x, y, z, rx, ry, rz] (mm, rad), got shape {cmd.shape}")
-        # a float sum in Python is finite when every entry is; when it is not, look closer
-        if not math.isfinite(sum(cmd.tolist())) and not np.isfinite(cmd).all():
-            raise InputError("command must be finite")
-        return cmd
+        Returns a :class:`StepResult` for every input; nothing raises (unless
+        ``raise_errors=True``). Steps from several threads take turns.
+        """
+        t0 = time.perf_counter()
+        with self._lock:
+            try:
+                qv = self.robot.check_q(q)
+                cmd = real_vector(command, 6, "command", detail=" [x, y, z, rx, ry, rz] (mm, rad)")
+            except Exception as exc:  # InputError, or anything a hostile container raises
+                if self.raise_errors:
+                    raise
+                text = str(exc) if isinstance(exc, InputError) else f"unreadable input: {type(exc).__name__}"
+                return self._hold("invalid-input", text, t0)
+            try:
+                if self.fused is not None and self.backend.fuses:
+                    try:
+                        return self._step_fused(self.fused, qv, cmd, t0)
+                    except UnfusedError as exc:  # a term changed to one without a fused form: per-term from now on
+                        self.fused = None
+                        self.unfused_reason = str(exc)
+                return self._step(qv, cmd, t0)
+            except Exception as exc:  # a fault inside the loop never moves the robot
+                if self.raise_errors:
+                    raise
+                return self._hold("solver-error", f"{type(exc).__name__}: {exc}", t0)
 
     def state(self, q: Array, command: Array) -> StepState:
         """Kinematics of every frame the task uses, from one FK pass."""
-        chain = self.robot.chain
+        lower, upper = self.robot.limits  # one consistent pair for the whole step
+        chain = self._chain
         chain.update(q)
         poses: dict[str, Array] = {}
         jacobians: dict[str, Array] = {"joints": self._eye}
@@ -184,8 +204,8 @@ class Controller:
             command_frame=self.compiled.command_frame,
             poses=poses,
             jacobians=jacobians,
-            lower=self.robot.lower,
-            upper=self.robot.upper,
+            lower=lower,
+            upper=upper,
         )
 
     def _step(self, q: Array, cmd: Array, t0: float) -> StepResult:
@@ -194,6 +214,9 @@ class Controller:
         if broken:
             return self._hold("singular", broken, t0)
         self.compiled.update(state)
+        broken = self._non_finite_data()
+        if broken:
+            return self._hold("invalid-input", broken, t0)
         outside = [j for jl in self.compiled.joint_limits for j in jl.outside(state)]
         ts = time.perf_counter()
         outcome = self.backend.solve()
@@ -277,6 +300,9 @@ class Controller:
         if not fz.load(q, cmd):
             return self._hold("singular", self._non_finite(self.state(q, cmd)), t0)
         self._last = (q, cmd)
+        if not fz.data_finite():
+            self._terms_state(fz, q, cmd)
+            return self._hold("invalid-input", self._non_finite_data() or _NON_FINITE_DATA, t0)
         ts = time.perf_counter()
         outcome = self.backend.solve_fused(fz)
         if outcome.status == "error":
@@ -339,25 +365,36 @@ class Controller:
         values (``term.h_value``, the cvxpy Parameters) as they were; the per-term path sets
         them every step. Call this to read them (the step log's fingerprint does).
         """
-        if self.fused is not None and self._last is not None:
-            # the reference kinematics (Chain), so that the values match the per-term path's bits
-            self.compiled.update(self.state(*self._last))
-            self._last = None
+        with self._lock:
+            if self.fused is not None and self._last is not None:
+                # the reference kinematics (Chain), so that the values match the per-term path's bits
+                self.compiled.update(self.state(*self._last))
+                self._last = None
 
     def _terms_state(self, fz: FusedTask, q: Array, cmd: Array) -> StepState:
         """This step's StepState from the fast path's buffers, with every term updated from it."""
         J = fz.J
+        lower, upper = fz.limits
         state = StepState(
             q=q,
             command=cmd,
             command_frame=self.compiled.command_frame,
             poses={f: fz.poses[i].copy() for i, f in enumerate(fz.frames)},
             jacobians={"joints": self._eye, **{f: J[6 * i : 6 * i + 6].copy() for i, f in enumerate(fz.frames)}},
-            lower=self.robot.lower,
-            upper=self.robot.upper,
+            lower=lower,
+            upper=upper,
         )
         self.compiled.update(state)
         return state
+
+    def _non_finite_data(self) -> str:
+        """Which term's problem data for this step are not finite ('' if all are)."""
+        for term in (*self.compiled.objectives, *self.compiled.constraints):
+            for p in term.parameters():
+                value = p.value
+                if value is not None and not np.isfinite(value).all():
+                    return f"the problem data of '{term.name}' are not finite this step ({p.name()}); hold position"
+        return ""
 
     def _non_finite(self, state: StepState) -> str:
         """Why the kinematics at this q cannot be used ('' if they can)."""
@@ -397,7 +434,7 @@ class Controller:
         The linearization error of the step, in the constraint's units (mm / rad); 0 where
         the constraint holds. Large values say the steps are too large for the linear model.
         """
-        chain = self.robot.chain
+        chain = self._chain
         chain.update(state.q + dq)
         moved = {f: pose_displacement(state.poses[f], chain.frame_pose(f)) for f in self._constraint_frames}
         return {

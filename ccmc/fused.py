@@ -35,9 +35,10 @@ from numpy.typing import NDArray
 
 from ccmc import kernels
 from ccmc.compiler import CompiledTask
+from ccmc.kinematics.chain import Chain
 from ccmc.kinematics.stack import FrameStack
 from ccmc.kinematics.transforms import Array, frame_map, inverse, rotation_vector
-from ccmc.revision import revision
+from ccmc.limits import UNBOUNDED
 from ccmc.terms import (
     FrameObjective,
     IntervalConstraint,
@@ -132,12 +133,14 @@ class FusedTask:
     ``t`` and ``eps``. All are views into persistent buffers that each load overwrites.
     """
 
-    def __init__(self, compiled: CompiledTask, compiled_loops: bool = True) -> None:
+    def __init__(self, compiled: CompiledTask, compiled_loops: bool = True, chain: Chain | None = None) -> None:
         reason = unfused_reason(compiled)
         if reason:
             raise UnfusedError(reason)
         self.compiled = compiled
         robot = self.robot = compiled.robot
+        self.chain = robot.chain.copy() if chain is None else chain
+        """This task's own chain (its buffers are not shared with other controllers or threads)."""
         n = self.n = robot.n
         frames = self.frames = compiled.frames
         F = len(frames)
@@ -147,7 +150,7 @@ class FusedTask:
         self.cone_terms = [c for c in compiled.constraints if isinstance(c, NormConstraint)]
         self.box_terms = [c for c in compiled.constraints if isinstance(c, JointLimits | JointLock)]
         self.command_rows = self.frame_rows(compiled.command_frame)
-        chain = robot.chain
+        chain = self.chain
         nT = self._layout_targets()
         k = self.k = sum(len(o.rows.dofs) for o in self.objectives)
         m = self.m = sum(c.m for c in self.row_terms)
@@ -162,7 +165,7 @@ class FusedTask:
             "kin": 16 * F + nJ * n, "moved": 16 * F, "T": nT, "R_J": nB * nJ, "R_T": nV * nT, "B": nB * n,
             "V": nV, "H": n * n, "f": n, "b_lower": n + m, "floor": 2 * n, "cap": 2 * n, "hi_q": n, "lo_q": n,
             "nl_map": m * 6 * F, "nl_mask": m, "carry": len(self._carry_rows) * 6, "slack": m + 2 * n, "e": k,
-            "qd": n, "D": 6 * F, "worst": nt, "cvec": 1 + 3 * n, "flat": 32 * g, "Bc": int(np.count_nonzero(chain._B)),
+            "qd": n, "D": 6 * F, "worst": nt, "cvec": 1 + 3 * n, "flat": 32 * g, "Bc": len(chain.group_values),
             "offsets": 16 * F, "base": 16 * F, "res": no, "sv": 2,
         }  # fmt: skip
         rank_total = sum(len(d) * len(np.flatnonzero(~robot.locked)) for d in self._rank_dofs().values())
@@ -170,11 +173,15 @@ class FusedTask:
             "dims": len(kernels.DIMS), "src": 16 * F, "fgroup": F, "axis": 3 * n, "origin": 3 * n, "rev": n,
             "jgroup": n, "row_starts": nt, "obj_starts": no, "active": m + 2 * n, "term_frame": nt,
             "rank_off": F + 1, "rank_rows": F, "rank_idx": rank_total, "Bc_ptr": 16 * g + 1,
-            "Bc_col": int(np.count_nonzero(chain._B)),
+            "Bc_col": len(chain.group_values),
         }  # fmt: skip
         self._F64, fv = _arena(kernels.FLOAT_SLOTS, sizes, float)
         self._I64, iv = _arena(kernels.INDEX_SLOTS, isizes, np.int64, header=True)
         self._fv, self._iv = fv, iv
+        # B, V, H, f: every number the solver reads, adjacent in the arena (one finiteness check)
+        at_B = _offsets(self._F64, fv, ("B",))[0]
+        self._data = self._F64[at_B : at_B + sizes["B"] + sizes["V"] + sizes["H"] + sizes["f"]]
+        self._data_zero = np.zeros(len(self._data))
         # poses and Jacobians in one buffer (one finiteness check), then the joint-space rows
         self._kin = fv["kin"]
         self.poses = self._kin[: 16 * F].reshape(F, 4, 4)
@@ -232,7 +239,6 @@ class FusedTask:
         self._objective_names = [o.name for o in self.objectives]
         self._row_term_names = [c.name for c in self.row_terms]
         self._nonlinear_zero = dict.fromkeys(self._constraint_names, 0.0)
-        self._watched = self._watch()
         self.compiled_loops = compiled_loops and kernels.AVAILABLE and not self._moving
         """True when :mod:`ccmc.kernels` (numba) runs the step's data and checks."""
         self._fill_kernel_constants(nT, nB, nV, nc, kc)
@@ -310,14 +316,13 @@ class FusedTask:
 
     def _fill_kernel_constants(self, nT: int, nB: int, nV: int, nc: int, kc: int) -> None:
         """The chain's constants and the index tables the compiled loops read."""
-        chain = self.robot.chain
+        chain = self.chain
         stack = self.stack
         fv, iv = self._fv, self._iv
         n, F = self.n, len(self.frames)
-        rows, cols = np.nonzero(chain._B)  # the chain's group matrix, row by row (CSR)
-        fv["Bc"][:] = chain._B[rows, cols]
-        iv["Bc_col"][:] = cols
-        iv["Bc_ptr"][:] = np.searchsorted(rows, np.arange(chain._B.shape[0] + 1))
+        fv["Bc"][:] = chain.group_values  # the chain's group matrix, row by row (CSR)
+        iv["Bc_col"][:] = chain.group_columns
+        iv["Bc_ptr"][:] = chain.group_rows
         fv["offsets"][:] = stack._offsets.reshape(-1)
         base = fv["base"].reshape(F, 4, 4)
         for i, pose in stack._base:
@@ -402,21 +407,13 @@ class FusedTask:
                 limited[box.index] = True
         self._limited = limited
 
-    def _watch(self) -> list[tuple[Any, str]]:
-        """Attributes whose replacement (set_weights, a stage's bound, new limits) needs a relayout."""
-        out: list[tuple[Any, str]] = [(o, "weights") for o in self.objectives]
-        for c in self.compiled.constraints:
-            if isinstance(c, IntervalConstraint):
-                out += [(c, "upper"), (c, "lower")]
-            elif isinstance(c, PolygonConstraint | NormConstraint):
-                out.append((c, "bound"))
-        return [*out, (self.robot, "lower"), (self.robot, "upper")]
-
-    def _ids(self) -> list[int]:
-        return [id(getattr(o, a)) for o, a in self._watched]
+    def _revisions(self) -> tuple[int, int]:
+        """The counts of changes of the terms and of the robot's limits (see ccmc.revision)."""
+        return self.compiled.revision.count, self.robot.revision.count
 
     def _relayout(self) -> None:
         """Fill R_J and R_T from the terms' current weights and bounds and the robot's limits."""
+        revision = self._revisions()  # before reading: a change while this runs lays out again
         reason = unfused_reason(self.compiled)
         if reason:
             raise UnfusedError(reason)
@@ -431,7 +428,7 @@ class FusedTask:
                 R_T[r, self._target(o.rows, int(d))] = -o.weights[i]
                 r += 1
         # the joint box: margins hi - q, q - lo (clamped at 0), capped by the locks' bands
-        hi, lo = self.robot.upper, self.robot.lower
+        lo, hi = self._limits = self.robot.limits  # one consistent pair for the layout and the checks
         joint = 6 * len(self.frames)
         floor, cap = self._floor, self._cap
         floor[:] = -INFINITY
@@ -447,6 +444,7 @@ class FusedTask:
                 R_T[k + n + j, self.one] = hi[j]
                 R_T[k + n + j, self.q_at + j] = -1.0
                 floor[j] = floor[n + j] = 0.0
+                cap[j] = cap[n + j] = UNBOUNDED  # a huge limit acts as one no step reaches
         for box in self.box_terms:
             if isinstance(box, JointLock):
                 kk = len(box.index)
@@ -506,8 +504,7 @@ class FusedTask:
         cart = np.array([c.frame != "joints" for c in self.row_terms for _ in range(c.m)], dtype=bool)
         self._nl_map[:] = R_J[k + 2 * n : k + 2 * n + m, :F6] * cart[:, None]
         self._nl_mask[:] = np.where(cart, 0.0, -np.inf)
-        self._signature = self._ids()
-        self._revision = revision()
+        self._revision = revision
 
     # -- per step --------------------------------------------------------------------------
     def load(self, q: Array, command: Array) -> bool:
@@ -515,10 +512,8 @@ class FusedTask:
 
         False if the kinematics are not finite (then nothing else is set), True otherwise.
         """
-        if revision() != self._revision:
-            self._revision = revision()
-            if self._ids() != self._signature:
-                self._relayout()
+        if self._revisions() != self._revision:
+            self._relayout()
         if self.compiled_loops:
             # owned contiguous copies: another array layout would make numba compile anew
             q_in, cmd_in = self._q_in, self._cmd_in
@@ -562,6 +557,15 @@ class FusedTask:
                 raise ValueError(f"norm constraint '{cone.term.name}': bound must be >= 0, got {cone.eps}")
         self._q = q
         return True
+
+    @property
+    def limits(self) -> tuple[Array, Array]:
+        """The robot's (lower, upper) joint limits this layout was made from."""
+        return self._limits
+
+    def data_finite(self) -> bool:
+        """True when every number of the loaded step's problem (B, V, H, f) is finite."""
+        return bool(self._data.dot(self._data_zero) == 0.0)  # NaN or inf anywhere makes it NaN
 
     def daqp_data(self) -> tuple[Array, Array, Array, Array, Array]:
         """(H, f, A, b_upper, b_lower) for DAQP: simple bounds on dq first, then the rows."""
@@ -686,9 +690,9 @@ class FusedTask:
                 if isinstance(term, JointLock):
                     h = float(term.bands[p])
                 elif upper:
-                    h = max(float(self.robot.upper[j] - q[j]), 0.0)
+                    h = max(float(self._limits[1][j] - q[j]), 0.0)
                 else:
-                    h = max(float(q[j] - self.robot.lower[j]), 0.0)
+                    h = max(float(q[j] - self._limits[0][j]), 0.0)
                 if abs(h - motion) <= tol:
                     out.append((rank, name))
         return out
@@ -705,7 +709,7 @@ class FusedTask:
 
     def nonlinear(self, q: Array, dq: Array) -> dict[str, float]:
         """Per hard constraint, how far FK at q + dq violates it (0 where it holds)."""
-        self.robot.chain.update(q + dq)
+        self.chain.update(q + dq)
         self.stack.place_poses(self._moved)
         D = _displacements(self.poses, self._moved)
         out = dict.fromkeys((c.name for c in self.compiled.constraints), 0.0)

@@ -29,3 +29,12 @@ MAX_MESSAGE_BYTES = 65536
 MAX_WEIGHT = 1e6
 """Largest objective importance (a file's weight or ``Controller.set_weights``); 1 is ``H``.
 Squared in the objective, larger weights overflow the solvers' data."""
+
+MAX_VALUE = 1e9
+"""Largest magnitude of a runtime value (a joint value, a command entry, a port coordinate;
+mm or rad): beyond it the solvers' data overflow or lose all precision, so such input is
+refused (``invalid-input``)."""
+
+UNBOUNDED = 1e6
+"""Joint limits and bounds act as at most this far (mm or rad) from where they bound: a limit
+of 1e20 is a limit 1e6 mm away, which no step reaches, and keeps the solvers' data well scaled."""

@@ -242,7 +242,7 @@ def test_weights_change_without_rebuild() -> None:
     assert abs(after.achieved[5] - 0.01) < abs(before.achieved[5] - 0.01)
     with pytest.raises(ccmc.InputError, match="objective 'gaez' does not exist"):
         c.set_weights("gaez", "H")
-    with pytest.raises(ccmc.InputError, match="needs 6 finite weights"):
+    with pytest.raises(ccmc.InputError, match="has 6 DOF, got 2 weights"):
         c.set_weights("gaze", [1, 2])
 
 

@@ -39,7 +39,7 @@ def held(res: ccmc.StepResult, status: str) -> None:
         (np.full(8, np.nan), CMD, "q must be finite"),
         ([0, 0, 0, 0, 0, 0, 0, np.inf], CMD, "not finite: theta8"),
         ("zeros", CMD, "q must be"),
-        (np.zeros(8), np.zeros(5), "command must be 6 numbers"),
+        (np.zeros(8), np.zeros(5), "command must have 6 entries"),
         (np.zeros(8), [np.nan, 0, 0, 0, 0, 0], "command must be finite"),
         (np.zeros(8), None, "command must be 6 numbers"),
     ],

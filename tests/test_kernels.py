@@ -659,7 +659,7 @@ def test_non_finite_kinematics_on_both_paths() -> None:
     a = Controller(r, t).step(q, cmd)
     b = Controller(r, t, fused=False).step(q, cmd)
     assert_same_status(a, b, "q = 1e308")
-    assert b.status == "singular" and "not finite" in b.message
+    assert b.status == "invalid-input" and "within ±1e+09" in b.message  # refused before any FK
 
 
 # -- 6. Relayout ------------------------------------------------------------------------------

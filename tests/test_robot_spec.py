@@ -345,7 +345,7 @@ JOINTS = "d1, d2, d3, theta4, theta5, d6, theta7, theta8"
     [
         ([0.0] * 7, f"q must have 8 entries ({JOINTS}), got shape (7,)"),
         (np.zeros((1, 8)), f"q must have 8 entries ({JOINTS}), got shape (1, 8)"),
-        ("abc", f"q must be 8 numbers ({JOINTS}), got 'abc'"),
+        ("abc", f"q must be 8 numbers ({JOINTS}), got 'abc' (text is not a number)"),
         ([0.0] * 7 + [math.nan], "q must be finite numbers; not finite: theta8"),
         ([math.inf] + [0.0] * 6 + [-math.inf], "q must be finite numbers; not finite: d1, theta8"),
     ],
@@ -358,10 +358,13 @@ def test_bad_q(plrcm: Robot, q: object, message: str) -> None:
     assert issubclass(InputError, CcmcError)
 
 
-def test_huge_but_finite_q_is_accepted(plrcm: Robot) -> None:
+def test_q_up_to_max_value_is_accepted_and_beyond_it_refused(plrcm: Robot) -> None:
     q = np.zeros(8)
-    q[:3] = 1e308, 1e308, -1e-300  # a sum or q . q would overflow; the finite check must not
-    assert plrcm.fk(q, "tool")[0, 3] == 1e308
+    q[:3] = 1e9, 1e9, -1e-300
+    assert plrcm.fk(q, "tool")[0, 3] == 1e9
+    q[:3] = 1e308, 1e308, -1e-300  # a sum or q . q would overflow; the check names the joints
+    with pytest.raises(InputError, match=r"^q must be within ±1e\+09 \(ccmc.limits\); too large: d1, d2$"):
+        plrcm.fk(q, "tool")
 
 
 def test_unknown_frame(plrcm: Robot) -> None:

@@ -89,7 +89,7 @@ def test_file_errors(tmp_path: Path, old: str, new: str, expected: str) -> None:
         ("  - frame: gaze\n", "  - frame: gazee\n", "task.yaml:4:5: objectives[0].frame: frame 'gazee' does not exist on robot 'plrcm' (did you mean 'gaze'?)"),
         ("[H, H, H, L, L, H]", "[H, H]", "task.yaml:5:5: objectives[0].weights: gaze has 6 DOF, got 2 weights"),
         ("[H, H, H, L, L, H]", "HHXLLH", "task.yaml:5:5: objectives[0].weights: weights 'HHXLLH': use letters H, M, L (e.g. 'HHHLLH') or numbers"),
-        ("[H, H, H, L, L, H]", "[H, H, H, L, L, -1]", "task.yaml:5:5: objectives[0].weights: weights must be finite and >= 0"),
+        ("[H, H, H, L, L, H]", "[H, H, H, L, L, -1]", "task.yaml:5:5: objectives[0].weights: weights must be finite numbers in [0, 1e+06] (H = 1), got ['H', 'H', 'H', 'L', 'L', -1.0]"),
         ("dofs: [x, y]", "dofs: [x, yy]", "task.yaml:11:5: constraints[0].dofs: unknown DOF 'yy' (did you mean 'y'?); choose from x, y, z, rx, ry, rz"),
         ("dofs: [x, y]", "dofs: [x, rx]", "task.yaml:12:5: constraints[0].bound: relative bound over translation and rotation DOF: say of: translation, rotation or all"),
         ("    frame: gaze\n    dofs", "    frame: joints\n    dofs", "task.yaml:11:5: constraints[0].dofs: unknown joint 'x'"),

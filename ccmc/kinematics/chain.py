@@ -27,6 +27,10 @@ from ccmc.kinematics.transforms import Array, elementary_basis
 
 Index = NDArray[np.intp]
 
+DENSE_GROUP_MATRIX = 1 << 16
+"""Chains whose group matrix has at most this many entries (dense) multiply it dense (faster
+for small chains); larger ones use its nonzeros only, so memory stays linear in the chain."""
+
 _EYE3 = np.eye(3)
 _EYE4 = np.eye(4)
 
@@ -111,6 +115,7 @@ class Chain:
         if joints != list(range(n_joints)):
             raise ValueError(f"every joint 0..{n_joints - 1} must appear exactly once in the chain")
         n = self.n = n_joints
+        self._parts = (list(elements), dict(mounts))
         self.mounts = dict(mounts)
         self.frame_names = tuple(mounts)
         ends = {m.segment for m in mounts.values() if m.segment >= 0}
@@ -122,32 +127,62 @@ class Chain:
         c = self._c = np.zeros(1 + 3 * n)
         c[0] = 1.0
         self._cos, self._sin, self._lin = c[1 : 1 + n], c[1 + n : 1 + 2 * n], c[1 + 2 * n :]
-        B = np.zeros((g, 16, 1 + 3 * n))
-        for k, members in enumerate(groups):
+        # the group matrix B (16 g x (1 + 3n), blocks in reverse group order) is stored by its
+        # rows' nonzeros (CSR), so that memory grows with the chain, not with its square; every
+        # row keeps its constant column, so that no row is empty
+        blocks: list[dict[int, Array]] = []
+        for members in groups:
             first = elements[members[0]]
             shift = np.eye(4)
             for i in members[1:]:
                 shift[:3, 3] += elements[i].before[:3, 3]  # pure translations: they commute
             M0 = first.before @ shift
             last = elements[members[-1]]
+            columns: dict[int, Array] = {}
             if last.kind[0] == "r":
                 A0, A1, A2 = elementary_basis(last.kind)
-                B[k, :, 0] = (M0 @ A0).ravel()
-                B[k, :, 1 + last.joint] = (M0 @ A1).ravel()
-                B[k, :, 1 + n + last.joint] = (M0 @ A2).ravel()
+                columns[0] = (M0 @ A0).ravel()
+                columns[1 + last.joint] = (M0 @ A1).ravel()
+                columns[1 + n + last.joint] = (M0 @ A2).ravel()
             else:
-                B[k, :, 0] = M0.ravel()
+                columns[0] = M0.ravel()
             for i in members:
                 e = elements[i]
                 if e.kind[0] == "t":
                     # d * first.before @ D with D[axis, 3] = 1: the before's axis column, as
                     # a translation (D @ rotation basis = D, so no products with cos, sin)
-                    B[k, np.arange(3) * 4 + 3, 1 + 2 * n + e.joint] = first.before[:3, "xyz".index(e.kind[1])]
+                    column = np.zeros(16)
+                    column[np.arange(3) * 4 + 3] = first.before[:3, "xyz".index(e.kind[1])]
+                    columns[1 + 2 * n + e.joint] = column
+            blocks.append(columns)
+        values: list[float] = []
+        cols: list[int] = []
+        ptr = [0]
+        for columns in reversed(blocks):
+            order = sorted(columns)
+            for r in range(16):
+                for col in order:
+                    v = float(columns[col][r])
+                    if v != 0.0 or col == 0:
+                        values.append(v)
+                        cols.append(col)
+                ptr.append(len(values))
+        self.group_values = np.array(values)
+        """The group matrix's entries, row by row (CSR with :attr:`group_columns`, :attr:`group_rows`)."""
+        self.group_columns = np.array(cols, dtype=np.intp)
+        self.group_rows = np.array(ptr, dtype=np.intp)
+        self._starts = self.group_rows[:-1].copy()
+        self._terms = np.zeros(len(values))
+        self._dense: Array | None = None
+        if 16 * g * len(c) <= DENSE_GROUP_MATRIX:  # small chains: one dense product is fastest
+            self._dense = np.zeros((16 * g, len(c)))
+            for r in range(16 * g):
+                at = slice(ptr[r], ptr[r + 1])
+                self._dense[r, self.group_columns[at]] = self.group_values[at]
         # buffer blocks: [G_{g-1} .. G_1, P_0 = G_0, P_1 .. P_{g-1}, pose slot], so that the
         # group transforms are one contiguous product output and P_0 needs no copy
         buf = self._buf = np.zeros((2 * g, 4, 4))
         self._flat = buf.reshape(-1)
-        self._B = B[::-1].reshape(g * 16, -1).copy()
         self._G_out = buf[:g].reshape(-1)
         P = buf[g - 1 : 2 * g - 1]
         self._pairs = [(P[k - 1], buf[g - 1 - k], P[k]) for k in range(1, g)]
@@ -220,6 +255,11 @@ class Chain:
             self._frames[name] = _Frame(P[k], offset, pose, pose[:3], x_index, z, flat_start(k))
             self._frame_group[name] = k
 
+    def copy(self) -> Chain:
+        """A chain with the same kinematics and buffers of its own (one per thread or controller)."""
+        elements, mounts = self._parts
+        return Chain(elements, mounts, self.n)
+
     def frame_group(self, frame: str) -> int:
         """The group ``frame`` is mounted on (-1: the base)."""
         return self._frame_group.get(frame, -1)
@@ -229,7 +269,12 @@ class Chain:
         np.cos(q, out=self._cos)
         np.sin(q, out=self._sin)
         self._lin[:] = q
-        self._B.dot(self._c, out=self._G_out)
+        if self._dense is not None:
+            self._dense.dot(self._c, out=self._G_out)
+        else:
+            self._c.take(self.group_columns, out=self._terms)
+            self._terms *= self.group_values
+            np.add.reduceat(self._terms, self._starts, out=self._G_out)
         for prev, G, out in self._pairs:
             prev.dot(G, out=out)
 

@@ -16,6 +16,7 @@ import cvxpy as cp
 import numpy as np
 
 from ccmc.kinematics.transforms import Array
+from ccmc.revision import Revision, Sealed
 from ccmc.terms.state import StepState
 
 
@@ -31,14 +32,29 @@ class Violation:
         return f"{self.row}: {self.detail or f'off by {self.amount:.3g}'}"
 
 
-class Term(ABC):
-    """A piece of the per-step problem; ``name`` identifies it in results and messages."""
+class Term(Sealed, ABC):
+    """A piece of the per-step problem; ``name`` identifies it in results and messages.
 
+    A compiled task seals its terms: what their rows are made of is then fixed, and what may
+    change at run time (weights, bounds, a port) is a validated attribute or setter that bumps
+    the task's ``revision`` (see :mod:`ccmc.revision`).
+    """
+
+    FIXED = frozenset(
+        {"name", "rows", "frame", "dofs", "n", "m", "row_map", "row_names", "units", "unit", "H", "h", "C",
+         "factor", "index", "bands", "scale", "margin", "port_rows", "revision"}
+    )  # fmt: skip
+    REBUILD = "compile the task anew (ccmc.Controller)"
     name: str
+    revision: Revision | None = None
 
     @abstractmethod
     def update(self, state: StepState) -> None:
         """Set this term's Parameter values for the step (no cvxpy objects are created)."""
+
+    def parameters(self) -> list[cp.Parameter]:
+        """The term's cvxpy Parameters: the per-step data its ``update`` sets."""
+        return [v for v in vars(self).values() if isinstance(v, cp.Parameter)]
 
 
 class ObjectiveTerm(Term):

@@ -7,12 +7,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
+from ccmc.limits import UNBOUNDED
+from ccmc.revision import Sealed
 from ccmc.terms.state import StepState
+from ccmc.values import frozen, real_vector
 
 
 @dataclass
-class FrameRows:
+class FrameRows(Sealed):
     """DOF ``dofs`` (indices) of ``frame``, with a target of kind command/carried/zero/constant.
 
     The error of these rows is ``e = J[dofs] dq - target[dofs]``.
@@ -24,9 +28,18 @@ class FrameRows:
     constant: Array | None = None  # full-length target for "constant"
     size: int = 6  # DOF of the frame: 6, or n for joint space
 
+    FIXED = frozenset({"frame", "dofs", "target_kind", "constant", "size"})
+    REBUILD = "compile the task anew"
+
     def __post_init__(self) -> None:
+        dofs = np.array(self.dofs, dtype=np.intp)
+        dofs.setflags(write=False)
+        self.dofs = dofs
+        if self.constant is not None:
+            self.constant = frozen(self.constant)
         self._zero = np.zeros(len(self.dofs))
         self._all = bool(np.array_equal(self.dofs, np.arange(self.size)))
+        self.seal()
 
     def jacobian(self, state: StepState) -> Array:
         J = state.jacobians[self.frame]
@@ -53,17 +66,29 @@ MAGNITUDES = ("translation", "rotation", "all")
 """What a relative bound scales with: |dx_d[x, y, z]|, |dx_d[rx, ry, rz]| or |dx_d|."""
 
 
-class Bound:
+class Bound(Sealed):
     """A bound vector ``constant + factor * |dx_d[of]|`` (one entry per row): a BoundFn whose
-    coefficients the controller's fast path reads directly. ``-bound`` negates both."""
+    coefficients the controller's fast path reads directly. ``-bound`` negates both.
+
+    Both are checked when the bound is made (real, finite; :class:`~ccmc.errors.InputError`
+    otherwise) and fixed after; a constant beyond ``ccmc.limits.UNBOUNDED`` acts as that far.
+    """
+
+    FIXED = frozenset({"constant", "factor", "of"})
+    REBUILD = "make a new bound"
 
     def __init__(self, constant: Array, factor: Array | None = None, of: str = "translation") -> None:
         if of not in MAGNITUDES:
-            raise ValueError(f"a relative bound scales with one of {', '.join(MAGNITUDES)}, not '{of}'")
-        self.constant = np.asarray(constant, dtype=float)
-        self.factor = np.zeros_like(self.constant) if factor is None else np.asarray(factor, dtype=float)
+            raise InputError(f"a relative bound scales with one of {', '.join(MAGNITUDES)}, not {of!r}")
+        size = np.size(constant) if isinstance(constant, np.ndarray | list | tuple) else 1
+        c = real_vector(np.ravel(constant) if isinstance(constant, np.ndarray) else constant, size, "a bound",
+                        limit=np.inf)  # fmt: skip
+        self.constant = frozen(np.clip(c, -UNBOUNDED, UNBOUNDED))
+        f = np.zeros(size) if factor is None else real_vector(factor, size, "a relative bound's factor", limit=np.inf)
+        self.factor = frozen(np.clip(f, -UNBOUNDED, UNBOUNDED))
         self.of = of
         self._relative = bool(np.any(self.factor != 0.0))
+        self.seal()
 
     def __call__(self, state: StepState) -> Array:
         if not self._relative:
@@ -77,6 +102,9 @@ class Bound:
             mag = float(np.linalg.norm(state.command))
         return self.constant + self.factor * mag
 
+    def __repr__(self) -> str:
+        return f"Bound(constant={self.constant.tolist()}, factor={self.factor.tolist()}, of={self.of!r})"
+
     def __neg__(self) -> Bound:
         return Bound(-self.constant, -self.factor, self.of)
 
@@ -89,6 +117,19 @@ def constant_bound(values: Array) -> Bound:
 def relative_bound(factor: float, of: str, k: int) -> Bound:
     """``factor * |dx_d[of]|`` for each of ``k`` rows."""
     return Bound(np.zeros(k), np.full(k, float(factor)), of)
+
+
+def checked_bound(fn: object, rows: int, what: str) -> BoundFn | None:
+    """``fn`` if it can bound ``rows`` rows: None (no bound), a :class:`Bound` of that size, or a
+    function of the step (checked when it runs: a non-finite value holds the robot)."""
+    if fn is None or (isinstance(fn, Bound) and fn.constant.shape == (rows,)):
+        return fn
+    if isinstance(fn, Bound):
+        raise InputError(f"{what} needs a bound of {rows} entries, got {len(fn.constant)}")
+    if callable(fn):
+        return fn
+    raise InputError(f"{what} must be a Bound (ccmc.terms.frame.constant_bound / relative_bound) or a function of "
+                     f"the step, got {fn!r:.80}")  # fmt: skip
 
 
 def negated(fn: BoundFn) -> BoundFn:

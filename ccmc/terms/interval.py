@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.revision import Watched
 from ccmc.terms.base import RowsConstraint
-from ccmc.terms.frame import BoundFn, FrameRows
+from ccmc.terms.frame import BoundFn, FrameRows, checked_bound
 from ccmc.terms.state import StepState
 
 
@@ -18,9 +19,22 @@ class IntervalConstraint(RowsConstraint):
     None is not built.
     """
 
-    # assigning these bumps ccmc.revision (the fast path lays them out again)
+    # assigning these is checked and bumps the task's revision (the fast path lays them out again)
     lower = Watched()
     upper = Watched()
+
+    def _check_lower(self, fn: object) -> BoundFn | None:
+        return self._check_side(fn, "lower")
+
+    def _check_upper(self, fn: object) -> BoundFn | None:
+        return self._check_side(fn, "upper")
+
+    def _check_side(self, fn: object, side: str) -> BoundFn | None:
+        if fn is None and side in self.__dict__.get("_sides", ()):
+            raise InputError(f"interval '{self.name}' has a {side} side; it cannot be removed at run time")
+        if fn is not None and "_sides" in self.__dict__ and side not in self._sides:
+            raise InputError(f"interval '{self.name}' has no {side} side to bound; compile the task with one")
+        return checked_bound(fn, len(self.rows.dofs), f"the {side} bound of '{self.name}'")
 
     def __init__(
         self,
@@ -34,8 +48,10 @@ class IntervalConstraint(RowsConstraint):
     ) -> None:
         k = len(rows.dofs)
         self.rows = rows
+        self.name = name
         self.lower, self.upper = lower, upper
         sides = [s for s, fn in (("upper", upper), ("lower", lower)) if fn is not None]
+        self._sides = tuple(sides)
         super().__init__(name, n, k * len(sides))
         self.row_names = [f"{name} {d} {s}" for s in sides for d in dof_names]
         self.units = [u for _ in sides for u in units]

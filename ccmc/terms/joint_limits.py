@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from ccmc.kinematics.transforms import Array
+from ccmc.limits import UNBOUNDED
 from ccmc.terms.base import RowsConstraint
 from ccmc.terms.state import StepState
+from ccmc.values import frozen
 
 
 class JointBox(RowsConstraint):
@@ -14,7 +16,9 @@ class JointBox(RowsConstraint):
     ``<name> <joint> upper|lower``; subclasses set the bounds each step."""
 
     def __init__(self, name: str, index: np.ndarray, joint_names: list[str], units: list[str], n: int) -> None:
-        self.index = np.asarray(index, dtype=np.intp)
+        idx = np.array(index, dtype=np.intp)
+        idx.setflags(write=False)
+        self.index = idx
         k = len(self.index)
         E = np.zeros((k, n))
         E[np.arange(k), self.index] = 1.0
@@ -50,10 +54,12 @@ class JointLimits(JointBox):
     def update(self, state: StepState) -> None:
         q, lo, hi = self._select(state)
         self.q = state.q
+        # clamped at 0 (a start outside stays or moves back in) and at UNBOUNDED (a huge limit
+        # acts as one no step reaches, so that the solvers' data stay well scaled)
         upper_margin = hi - q
-        np.maximum(upper_margin, 0.0, out=upper_margin)
+        np.clip(upper_margin, 0.0, UNBOUNDED, out=upper_margin)
         lower_margin = lo - q
-        np.minimum(lower_margin, 0.0, out=lower_margin)
+        np.clip(lower_margin, -UNBOUNDED, 0.0, out=lower_margin)
         self.upper_margin, self.lower_margin = upper_margin, lower_margin
         if self._limits_of is None or self._limits_of[0] is not hi or self._limits_of[1] is not lo:
             self.limits = np.concatenate((hi, lo))
@@ -108,7 +114,7 @@ class JointLock(JointBox):
         self, name: str, index: np.ndarray, bands: Array, joint_names: list[str], units: list[str], n: int
     ) -> None:
         super().__init__(name, index, joint_names, units, n)
-        self.bands = np.concatenate((bands, bands))
+        self.bands = frozen(np.concatenate((bands, bands)))
 
     def update(self, state: StepState) -> None:
         self.set_rows(None, self.bands)

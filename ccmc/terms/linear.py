@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from ccmc.kinematics.transforms import Array
 from ccmc.terms.base import RowsConstraint
 from ccmc.terms.frame import FrameRows
 from ccmc.terms.state import StepState
+from ccmc.values import frozen
 
 
 class LinearConstraint(RowsConstraint):
@@ -15,8 +14,8 @@ class LinearConstraint(RowsConstraint):
 
     def __init__(self, name: str, rows: FrameRows, n: int, H: Array, h: Array) -> None:
         self.rows = rows
-        self.H = np.asarray(H, dtype=float)
-        self.h = np.asarray(h, dtype=float)
+        self.H = frozen(H)
+        self.h = frozen(h)
         super().__init__(name, n, len(self.h))
         self.row_names = [f"{name} row {i + 1}" for i in range(len(self.h))]
         self.units = [""] * len(self.h)

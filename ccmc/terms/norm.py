@@ -5,18 +5,27 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 
+from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.revision import Watched
 from ccmc.terms.base import ConstraintTerm, Violation, _safe
-from ccmc.terms.frame import BoundFn, FrameRows
+from ccmc.terms.frame import Bound, BoundFn, FrameRows, checked_bound
 from ccmc.terms.state import StepState
 
 
 class NormConstraint(ConstraintTerm):
     """``||J_S dq - target_S||_2 <= eps``, solved as a cone by Clarabel (no polygon)."""
 
-    # assigning these bumps ccmc.revision (the fast path lays them out again)
+    # assigning it is checked and bumps the task's revision (the fast path lays it out again)
     bound = Watched()
+
+    def _check_bound(self, fn: object) -> BoundFn:
+        out = checked_bound(fn, 1, f"the bound of '{self.name}'")
+        if out is None:
+            raise InputError(f"norm constraint '{self.name}' needs a bound")
+        if isinstance(out, Bound) and (out.constant[0] < 0 or out.factor[0] < 0):
+            raise InputError(f"the bound of '{self.name}' must be >= 0, got {out!r}")
+        return out
 
     def __init__(self, name: str, rows: FrameRows, n: int, bound: BoundFn, unit: str) -> None:
         self.name = name

@@ -7,11 +7,14 @@ import math
 import cvxpy as cp
 import numpy as np
 
+from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
+from ccmc.limits import MAX_WEIGHT
 from ccmc.revision import Watched
 from ccmc.terms.base import ObjectiveTerm, _safe
 from ccmc.terms.frame import FrameRows
 from ccmc.terms.state import StepState
+from ccmc.values import frozen, real_vector
 
 
 class FrameObjective(ObjectiveTerm):
@@ -21,14 +24,16 @@ class FrameObjective(ObjectiveTerm):
     keeps the problem DPP and lets the weights change between steps without a rebuild.
     """
 
-    # assigning these bumps ccmc.revision (the fast path lays them out again)
+    # assigning it is checked and bumps the task's revision (the fast path lays it out again)
     weights = Watched()
+    """Effective weight per DOF (importance x scale), read-only; assign a new vector to change it."""
 
     def __init__(self, name: str, rows: FrameRows, weights: Array, n: int, scale: Array | None = None) -> None:
         self.name = name
         self.rows = rows
-        self.weights = np.asarray(weights, dtype=float).copy()
-        self.scale = np.ones(len(self.weights)) if scale is None else np.asarray(scale, dtype=float)
+        self._k = len(rows.dofs)
+        self.weights = weights
+        self.scale = frozen(np.ones(len(self.weights)) if scale is None else scale)
         """Dimensional scale per DOF (eq. 21); ``weights = importance * scale``."""
         k = len(rows.dofs)
         self._WJ = cp.Parameter((k, n), name=f"{_safe(name)}_WJ")
@@ -53,9 +58,16 @@ class FrameObjective(ObjectiveTerm):
         self._WJ.save_value(self.WJ_value)
         self._Wt.save_value(self.Wt_value)
 
+    def _check_weights(self, weights: object) -> Array:
+        w = real_vector(weights, self._k, f"the weights of objective '{self.name}'", limit=MAX_WEIGHT)
+        if w.min(initial=0.0) < 0.0:
+            raise InputError(f"the weights of objective '{self.name}' must be >= 0, got {w.tolist()}")
+        return frozen(w)
+
     def set_weights(self, weights: Array) -> None:
-        """New weights (importance x scale, one per DOF); take effect at the next update."""
-        self.weights = np.asarray(weights, dtype=float).copy()
+        """New weights (importance x scale, one per DOF, each in [0, ccmc.limits.MAX_WEIGHT]);
+        they take effect at the next step."""
+        self.weights = weights
 
     def residual(self, dq: Array) -> float:
         e = self._J @ dq - self._t

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ccmc.errors import InputError
 from ccmc.revision import Watched
 from ccmc.terms.base import RowsConstraint
-from ccmc.terms.frame import BoundFn, FrameRows
+from ccmc.terms.frame import BoundFn, FrameRows, checked_bound
 from ccmc.terms.state import StepState
+from ccmc.values import frozen
 
 
 class PolygonConstraint(RowsConstraint):
@@ -18,12 +20,19 @@ class PolygonConstraint(RowsConstraint):
     inside the circle, so the norm bound always holds.
     """
 
-    # assigning these bumps ccmc.revision (the fast path lays them out again)
+    # assigning it is checked and bumps the task's revision (the fast path lays it out again)
     bound = Watched()
+
+    def _check_bound(self, fn: object) -> BoundFn:
+        out = checked_bound(fn, 1, f"the bound of '{self.name}'")
+        if out is None:
+            raise InputError(f"polygon constraint '{self.name}' needs a bound")
+        return out
 
     def __init__(self, name: str, rows: FrameRows, n: int, bound: BoundFn, sides: int, fit: str, unit: str) -> None:
         theta = 2.0 * np.pi * np.arange(1, sides + 1) / sides
-        self.C = np.stack((np.cos(theta), np.sin(theta)), axis=1)  # (sides, 2)
+        self.name = name
+        self.C = frozen(np.stack((np.cos(theta), np.sin(theta)), axis=1))  # (sides, 2)
         self.factor = 1.0 if fit == "outer" else float(np.cos(np.pi / sides))
         self.rows = rows
         self.bound = bound

@@ -24,12 +24,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array, rotation_from_vector
+from ccmc.revision import Revision
 from ccmc.terms.base import Violation
-from ccmc.terms.frame import BoundFn, FrameRows
+from ccmc.terms.frame import BoundFn, FrameRows, checked_bound
 from ccmc.terms.norm import NormConstraint
 from ccmc.terms.polygon import PolygonConstraint
 from ccmc.terms.state import StepState
+from ccmc.values import frozen, real_vector
 
 DEFAULT_MARGIN = 0.05
 """Default margin as a fraction of eps: the linearization error of a step of ~1 mm / 0.01 rad
@@ -57,7 +60,9 @@ class PortRows(FrameRows):
 
     def __init__(self, frame: str, port_base: Array, n: int) -> None:
         super().__init__(frame, np.array([0, 1], dtype=np.intp), "zero", None, 2)
-        self.port = np.zeros(3)
+        self.revision: Revision | None = None
+        """The owning task's revision, bumped when the port moves (set by the term)."""
+        self.port = frozen(np.zeros(3))
         self.set_port(port_base)
         self._A = np.zeros((2, n))
         self._c = np.zeros(3)
@@ -69,13 +74,10 @@ class PortRows(FrameRows):
 
     def set_port(self, port_base: Array) -> None:
         """Move the port (base coordinates, mm); used from the next update on, no rebuild."""
-        p = np.asarray(port_base, dtype=float).reshape(-1)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            from ccmc.errors import InputError
-
-            raise InputError(f"the port must be 3 finite numbers [x, y, z] (mm, base), got {port_base!r}")
-        self.port[:] = p
+        self.port = frozen(real_vector(port_base, 3, "the port", detail=" [x, y, z] (mm, base coordinates)"))
         self._state = None
+        if self.revision is not None:
+            self.revision.bump()
 
     def _refresh(self, state: StepState) -> None:
         if state is self._state:
@@ -124,6 +126,7 @@ class _PortTerm:
 
     port_rows: PortRows
     bound: BoundFn
+    revision: Revision | None
 
     def _init_port(self, rows: PortRows, eps: BoundFn, margin: float | None) -> None:
         self.port_rows = rows
@@ -133,6 +136,10 @@ class _PortTerm:
 
     def set_bound(self, eps: BoundFn) -> None:
         """New eps (mm, as a bound function); the margin is taken off it."""
+        checked = checked_bound(eps, 1, f"the bound of '{self.name}'")  # type: ignore[attr-defined]
+        if checked is None:
+            raise InputError("an rcm constraint needs a bound")
+        eps = checked
         self.eps = eps
         self.eps_full = 0.0
         """This step's eps before the margin (mm)."""
@@ -159,6 +166,7 @@ class _PortTerm:
 
     def set_port(self, port_base: Array) -> None:
         """Move the port (base coordinates, mm): the time-varying fulcrum; no rebuild."""
+        self.port_rows.revision = self.revision
         self.port_rows.set_port(port_base)
 
     @property

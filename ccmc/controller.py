@@ -449,6 +449,10 @@ class Controller(Sealed):
         set of rows, then, for each of them, how far that row alone would have to give way:
         ``joint-limits d3 upper: needs 100.5 mm, limit 100 mm``. Largest conflict first.
         """
+        with self._lock:
+            return self._diagnose(max_rows)
+
+    def _diagnose(self, max_rows: int) -> list[str]:
         import cvxpy as cp
 
         elastic = self.compiled.elastic()

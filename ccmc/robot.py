@@ -23,8 +23,7 @@ BoolArray = NDArray[np.bool_]
 
 
 def _frozen_bools(values: Sequence[bool] | BoolArray) -> BoolArray:
-    out = np.array(values, dtype=bool)
-    out.setflags(write=False)
+    out: BoolArray = frozen(values, dtype=bool)
     return out
 
 

@@ -27,9 +27,12 @@ _REAL_SCALARS = frozenset({int, float, np.float64, np.float32, np.float16, np.in
                            np.uint64, np.uint32, np.uint16, np.uint8})  # fmt: skip
 
 
-def frozen(values: Any) -> Array:
-    """An owned float copy of ``values`` that cannot be written in place (writes raise)."""
-    out = np.array(values, dtype=float)
+def frozen(values: Any, dtype: Any = float) -> Any:
+    """A float (or ``dtype``) copy of ``values`` that cannot be written in place: a read-only
+    view of a read-only copy, so that writes raise and so does ``setflags(write=True)``."""
+    owner = np.array(values, dtype=dtype)
+    owner.setflags(write=False)
+    out = owner.view()
     out.setflags(write=False)
     return out
 

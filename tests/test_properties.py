@@ -16,11 +16,29 @@ zero, and a few that are not finite). Each step must either
 
 No exception may escape ``Controller.step``. Joint limits are checked over at least 10^4
 steps in total (``STEPS_PER_RUN * RUNS``); ``benchmarks/soak.py`` runs the same checks longer.
+
+The runs are also hostile to the controller's state and input:
+
+- between steps, runtime edits through the public API: new joint limits (tighter, looser,
+  1e20, and refused ones: NaN, crossed, 10**400, the wrong length), in-place writes into the
+  limit arrays (which must raise), new interval / norm / polygon bounds (finite, huge, NaN),
+  and weights (H/M/L, numbers, and refused ones: 1e300, NaN, -1, 10**400, 'X'). A refused edit
+  must raise ``InputError`` (or ``ValueError`` for a write into a read-only array) and change
+  nothing; an accepted one holds from the next step, and the independent check uses it;
+- commands and joint vectors as Python ints of any size, lists, and numpy arrays of every
+  dtype (integers, float16 to longdouble, object, and complex, bool, text, bytes, dates, which
+  must be ``invalid-input``), the check converting them on its own;
+- several threads stepping one controller, or separate controllers of one robot, at once
+  (a short thread switch interval, so that steps interleave), each thread checking its own
+  steps.
 """
 
 from __future__ import annotations
 
+import copy
 import math
+import sys
+import threading
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
@@ -225,12 +243,101 @@ def start_states(draw: st.DrawFn, robot: Robot) -> np.ndarray:
 def _command(draw: st.DrawFn) -> Any:
     size = draw(st.sampled_from(["small", "small", "small", "zero", "large", "not-finite"]))
     if size == "zero":
-        return np.zeros(6)
-    if size == "not-finite":
+        v = np.zeros(6)
+    elif size == "not-finite":
         return np.array([math.nan, 0, 0, 0, 0, 0]) if draw(st.booleans()) else [math.inf] * 6
-    v = np.array(draw(st.lists(st.floats(-1, 1, **finite), min_size=6, max_size=6)))
-    scale = (5.0, 0.05) if size == "small" else (500.0, 3.0)
-    return np.concatenate((v[:3] * scale[0], v[3:] * scale[1]))
+    else:
+        v = np.array(draw(st.lists(st.floats(-1, 1, **finite), min_size=6, max_size=6)))
+        scale = (5.0, 0.05) if size == "small" else (500.0, 3.0)
+        v = np.concatenate((v[:3] * scale[0], v[3:] * scale[1]))
+    return _dressed(draw, v)
+
+
+FORMS = (
+    ["float64"] * 12
+    + ["list", "ints", "huge-int", "beyond", "int8", "uint16", "int64", "float16", "float32", "longdouble", "object"]
+    + ["complex", "bool", "bool-in-list", "text", "bytes", "datetime", "2-d", "short", "none"]
+)
+"""How a command or joint vector is handed to ``step``: mostly float64, else every other form."""
+
+
+def _dressed(draw: st.DrawFn, v: np.ndarray) -> Any:
+    """``v`` in a random form a caller might use."""
+    form = draw(st.sampled_from(FORMS))
+    if form == "float64":
+        return v
+    if form == "list":
+        return v.tolist()
+    if form == "ints":
+        return [round(x) for x in v]
+    if form == "huge-int":
+        out: list[Any] = v.tolist()
+        out[draw(st.integers(0, len(v) - 1))] = draw(st.sampled_from([10**400, -(10**400), 2**1024, 10**20]))
+        return out
+    if form == "beyond":
+        w = v.copy()
+        w[draw(st.integers(0, len(v) - 1))] = draw(st.sampled_from([1e10, -1e300, 1.7e308]))
+        return w
+    if form in ("int8", "uint16", "int64"):
+        return np.clip(np.round(v), -100, 100).astype(form) if form != "uint16" else np.abs(np.round(v)).astype(form)
+    if form in ("float16", "float32", "longdouble"):
+        return v.astype(form)
+    if form == "object":
+        return np.array(v.tolist(), dtype=object)
+    if form == "complex":
+        return v.astype(complex) + 1j * draw(st.sampled_from([0.0, 1.0]))
+    if form == "bool":
+        return v != 0
+    if form == "bool-in-list":
+        out = v.tolist()
+        out[0] = True
+        return out
+    if form == "text":
+        return [str(x) for x in v]
+    if form == "bytes":
+        return [str(x).encode() for x in v]
+    if form == "datetime":
+        return np.zeros(len(v), dtype="datetime64[s]")
+    if form == "2-d":
+        return v[None, :]
+    if form == "short":
+        return v[:-1]
+    return None
+
+
+def as_real(value: Any, n: int) -> np.ndarray | None:
+    """The float64 vector the controller must read from ``value``, or None if it must refuse it
+    (``invalid-input``): this test's own reading of the rules in ccmc/values.py."""
+    if isinstance(value, np.ndarray):
+        if value.shape != (n,) or value.dtype.kind not in "iufO":
+            return None
+        if value.dtype.kind == "O":
+            if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value.tolist()):
+                return None
+            value = value.tolist()
+        else:
+            with np.errstate(over="ignore"):
+                out = value.astype(float)
+            return out if np.all(np.isfinite(out)) and np.all(np.abs(out) <= 1e9) else None
+    if not isinstance(value, list | tuple) or len(value) != n:
+        return None
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value):
+        return None
+    try:
+        out = np.array([float(x) for x in value])
+    except OverflowError:
+        return None
+    return out if np.all(np.isfinite(out)) and np.all(np.abs(out) <= 1e9) else None
+
+
+@dataclass
+class Edit:
+    """A runtime change before a step: ``kind`` is limits, in-place, bound or weights."""
+
+    kind: str
+    target: int
+    """The objective or constraint index (bound, weights), or the joint (in-place)."""
+    value: Any
 
 
 @dataclass
@@ -243,6 +350,14 @@ class Scenario:
     """Diagnose infeasible steps (slow re-solves); it changes the message, never dq."""
     reweigh: dict[int, tuple[int, Any]]
     """Before step k: set the weights of objective i (of those that apply) to w."""
+    edits: dict[int, Edit] = field(default_factory=dict)
+    """Before step k: a runtime edit (limits, an in-place write, a bound, hostile weights)."""
+    q_forms: list[Any] = field(default_factory=list)
+    """Per step, a draw for the form q is handed over in (see :func:`_dressed`)."""
+    threads: int = 1
+    """Threads stepping at once (no edits then), each running the commands from q0."""
+    shared: bool = True
+    """With threads: one controller for all of them, or one each (of one robot)."""
 
 
 @st.composite
@@ -256,13 +371,53 @@ def scenarios(draw: st.DrawFn, steps: int = STEPS_PER_RUN, cones: bool = True) -
                 group = TRANSLATION if c["dofs"][0] in TRANSLATION else ROTATION
                 dofs = [*c["dofs"], *(d for d in group if d not in c["dofs"])][:2]
                 c.update(kind="polygon", dofs=dofs, sides=8, fit="inner")
+    for i, c in enumerate(task_data["constraints"]):
+        c["name"] = f"c{i}"  # runtime edits find their terms by name
     q0 = draw(start_states(robot))
     commands = [_command(draw) for _ in range(steps)]
     reweigh = {}
     for _ in range(draw(st.integers(0, 2))):
         k, i = draw(st.integers(1, steps - 1)), draw(st.integers(0, len(task_data["objectives"]) - 1))
         reweigh[k] = (i, draw(st.one_of(st.sampled_from(["H", "M", "L"]), st.floats(0, 5, **finite))))
-    return Scenario(robot_data, task_data, q0, commands, draw(st.integers(0, 9)) == 0, reweigh)
+    threads = draw(st.sampled_from([1, 1, 1, 1, 2, 3]))
+    edits = {} if threads > 1 else {draw(st.integers(1, steps - 1)): _edit(draw, robot, task_data) for _ in range(3)}
+    q_forms = [draw(st.integers(0, 2**31)) for _ in range(steps)]
+    return Scenario(
+        robot_data, task_data, q0, commands, draw(st.integers(0, 9)) == 0, reweigh, edits, q_forms, threads,
+        draw(st.booleans()),
+    )  # fmt: skip
+
+
+def _edit(draw: st.DrawFn, robot: Robot, task: dict[str, Any]) -> Edit:
+    n = robot.n
+    kind = draw(st.sampled_from(["limits", "limits", "in-place", "bound", "bound", "weights"]))
+    if kind == "in-place":
+        return Edit(kind, draw(st.integers(0, n - 1)), draw(st.floats(-1, 1, **finite)))
+    if kind == "weights":
+        hostile = draw(st.sampled_from([1e300, math.nan, -1.0, 10**400, "X", [1.0], "HHX", True]))
+        return Edit(kind, draw(st.integers(0, len(task["objectives"]) - 1)), hostile)
+    if kind == "bound":
+        value = draw(st.sampled_from(["scale", "scale", "scale", "huge", "nan", "negative"]))
+        return Edit(kind, draw(st.integers(0, 9)), (value, draw(st.floats(0.0, 2.0, **finite))))
+    lo, hi = robot.lower.copy(), robot.upper.copy()
+    form = draw(st.sampled_from(["tighten", "loosen", "huge", "nan", "crossed", "huge-int", "short"]))
+    j = draw(st.integers(0, n - 1))
+    if form == "tighten":
+        mid = (lo[j] + hi[j]) / 2
+        lo[j], hi[j] = mid - (mid - lo[j]) * draw(st.floats(0, 1)), mid + (hi[j] - mid) * draw(st.floats(0, 1))
+    elif form == "loosen":
+        lo[j], hi[j] = lo[j] - draw(st.floats(0, 10)), hi[j] + draw(st.floats(0, 10))
+    elif form == "huge":
+        lo[j], hi[j] = -1e20, draw(st.sampled_from([hi[j], 1e20]))
+    elif form == "nan":
+        hi[j] = math.nan
+    elif form == "crossed":
+        lo[j], hi[j] = hi[j] + 1.0, lo[j]
+    elif form == "huge-int":
+        return Edit(kind, j, (lo.tolist(), [*hi.tolist()[:-1], 10**400]))
+    else:
+        return Edit(kind, j, (lo[:-1], hi))
+    return Edit(kind, j, (lo, hi))
 
 
 # -- the independent check of one step ------------------------------------------------------
@@ -408,28 +563,76 @@ def _limited_outside(robot: Robot, task: dict[str, Any], q: np.ndarray) -> bool:
 def run_and_check(scenario: Scenario, backend: str | None = None, tally: Tally = TALLY) -> None:
     """Build the controller and run the commands from q0; assert the property at every step."""
     robot = build_robot(RobotSpec.model_validate(scenario.robot))
-    task_data = scenario.task
+    task_data = copy.deepcopy(scenario.task)  # the check's own record of the bounds in force
     options: dict[str, Any] = {"diagnose_infeasible": scenario.diagnose}
     if backend is not None:
         options["backend"] = backend
     controller = ccmc.Controller(robot, TaskSpec.model_validate(task_data), **options)
+    if scenario.threads == 1:
+        _run(scenario, robot, task_data, controller, scenario.commands, tally)
+        return
+    controllers = [controller] + [
+        controller if scenario.shared else ccmc.Controller(robot, TaskSpec.model_validate(task_data), **options)
+        for _ in range(scenario.threads - 1)
+    ]
+    failures: list[BaseException] = []
+    lock = threading.Lock()
+
+    def one(i: int) -> None:
+        mine = Tally()
+        try:
+            shifted = scenario.commands[i:] + scenario.commands[:i]  # each thread its own order
+            _run(scenario, robot, task_data, controllers[i], shifted, mine)
+        except BaseException as exc:  # an assertion in a thread fails the test after the join
+            failures.append(exc)
+        with lock:
+            tally.steps += mine.steps
+            tally.moved += mine.moved
+            tally.statuses.update(mine.statuses)
+
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # interleave the threads' steps as finely as the interpreter can
+    try:
+        workers = [threading.Thread(target=one, args=(i,)) for i in range(scenario.threads)]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join()
+    finally:
+        sys.setswitchinterval(switch)
+    if failures:
+        raise failures[0]
+
+
+def _run(
+    scenario: Scenario,
+    robot: Robot,
+    task_data: dict[str, Any],
+    controller: ccmc.Controller,
+    commands: list[Any],
+    tally: Tally,
+) -> None:
     q = scenario.q0.copy()
-    for k, command in enumerate(scenario.commands):
+    for k, command in enumerate(commands):
         if k in scenario.reweigh:
             i, weights = scenario.reweigh[k]
             names = controller.objective_names
             controller.set_weights(names[i % len(names)], weights)
-        result = controller.step(q, command)  # an exception escaping here fails the test
+        if k in scenario.edits:
+            _apply(scenario.edits[k], robot, task_data, controller)
+        given_q = _dressed_q(q, scenario.q_forms[k] if k < len(scenario.q_forms) else 0)
+        result = controller.step(given_q, command)  # an exception escaping here fails the test
         where = f"step {k + 1}: status {result.status} ({result.message})"
         assert result.status in ccmc.STATUSES, where
         tally.steps += 1
         tally.statuses[result.status] += 1
-        cmd = np.asarray(command, dtype=float)
-        if not np.all(np.isfinite(cmd)):
-            assert result.status == "invalid-input", where
+        cmd = as_real(command, 6)
+        if cmd is None or as_real(given_q, robot.n) is None:
+            assert result.status == "invalid-input", f"{where}: q {given_q!r:.60}, command {command!r:.60}"
         if result.status not in ccmc.MOVING:
             assert result.dq.shape == (robot.n,) and np.all(result.dq == 0.0), f"{where}: held, but dq = {result.dq}"
             continue
+        assert cmd is not None
         dq = result.dq
         assert dq.shape == (robot.n,) and np.all(np.isfinite(dq)), where
         broken = _violations(robot, task_data, q, cmd, dq)
@@ -438,6 +641,89 @@ def run_and_check(scenario: Scenario, backend: str | None = None, tally: Tally =
         assert result.status == expected, f"{where}: expected status {expected}"
         tally.moved += 1
         q = q + dq
+
+
+def _dressed_q(q: np.ndarray, draw: int) -> Any:
+    """q mostly as it is, sometimes in another lossless form, rarely in a form to refuse."""
+    form = draw % 40
+    if form < 30:
+        return q
+    return [q.tolist(), np.array(q.tolist(), dtype=object), q.astype(np.longdouble), tuple(q.tolist()),
+            q.astype(complex), q.astype(str), [*q.tolist()[:-1], 10**400], q[:-1], None, q > 0][form - 30]  # fmt: skip
+
+
+def _apply(edit: Edit, robot: Robot, task: dict[str, Any], controller: ccmc.Controller) -> None:
+    """Make the edit through the public API; a refused one must change nothing."""
+    before = (robot.lower.copy(), robot.upper.copy())
+    if edit.kind == "in-place":
+        with pytest.raises(ValueError, match="read-only"):
+            robot.upper[edit.target] = edit.value
+        with pytest.raises(ValueError, match="read-only"):
+            robot.lower[edit.target] = edit.value
+    elif edit.kind == "limits":
+        lo, hi = edit.value
+        ok = as_real(lo, robot.n) is not None or (isinstance(lo, np.ndarray) and lo.shape == (robot.n,))
+        valid = (
+            ok
+            and isinstance(hi, np.ndarray | list)
+            and len(hi) == robot.n
+            and all(isinstance(x, float) and math.isfinite(x) for x in np.asarray(hi, dtype=object).tolist())
+            and np.all(np.asarray(lo, dtype=float) <= np.asarray(hi, dtype=float))
+        )
+        if valid:
+            robot.set_limits(lo, hi)
+            assert np.array_equal(robot.lower, lo) and np.array_equal(robot.upper, hi)
+        else:
+            with pytest.raises(ccmc.InputError):
+                robot.set_limits(lo, hi)
+    elif edit.kind == "weights":
+        names = controller.objective_names
+        with pytest.raises(ccmc.InputError):
+            controller.set_weights(names[edit.target % len(names)], edit.value)
+    elif edit.kind == "bound":
+        _apply_bound(edit, task, controller)
+    assert np.array_equal(robot.lower, before[0]) or edit.kind == "limits"
+    assert np.array_equal(robot.upper, before[1]) or edit.kind == "limits"
+
+
+def _apply_bound(edit: Edit, task: dict[str, Any], controller: ccmc.Controller) -> None:
+    """A new constant bound on an interval (both sides), norm or polygon constraint."""
+    from ccmc.terms.frame import constant_bound
+
+    specs = [c for c in task["constraints"] if c["kind"] in ("interval", "norm", "polygon")]
+    if not specs:
+        return
+    spec = specs[edit.target % len(specs)]
+    try:
+        term = controller.compiled.constraint(spec["name"])
+    except ccmc.InputError:  # its 'when' does not apply to this robot: not compiled
+        return
+    form, x = edit.value
+    value = {"scale": x, "huge": 1e20, "nan": math.nan, "negative": -1.0 - x}[form]
+    k = len(term.rows.dofs)
+    if form == "nan":
+        with pytest.raises(ccmc.InputError):
+            constant_bound(np.full(k, value))
+        return
+    if spec["kind"] == "interval":
+        sides = {"upper": term.upper is not None, "lower": term.lower is not None}
+        hi = np.full(k, abs(value))
+        if form == "negative" and sides["upper"] and sides["lower"]:  # crossed: infeasible, never wrong
+            hi = np.full(k, -abs(value))
+        term.upper = constant_bound(hi) if sides["upper"] else None
+        term.lower = constant_bound(-hi) if sides["lower"] else None
+        shown = np.minimum(hi, 1e6)  # a bound beyond ccmc.limits.UNBOUNDED acts as that far
+        for side, on in sides.items():
+            spec.pop("bound", None)
+            if on:
+                spec[side] = (shown if side == "upper" else -shown).tolist()
+        return
+    if form == "negative" and spec["kind"] == "norm":  # a norm's bound must be >= 0
+        with pytest.raises(ccmc.InputError):
+            term.bound = constant_bound(np.array([value]))
+        return
+    term.bound = constant_bound(np.array([value]))
+    spec["bound"] = min(value, 1e6)
 
 
 @settings(

@@ -32,9 +32,7 @@ class FrameRows(Sealed):
     REBUILD = "compile the task anew"
 
     def __post_init__(self) -> None:
-        dofs = np.array(self.dofs, dtype=np.intp)
-        dofs.setflags(write=False)
-        self.dofs = dofs
+        self.dofs = frozen(self.dofs, dtype=np.intp)
         if self.constant is not None:
             self.constant = frozen(self.constant)
         self._zero = np.zeros(len(self.dofs))

@@ -16,9 +16,7 @@ class JointBox(RowsConstraint):
     ``<name> <joint> upper|lower``; subclasses set the bounds each step."""
 
     def __init__(self, name: str, index: np.ndarray, joint_names: list[str], units: list[str], n: int) -> None:
-        idx = np.array(index, dtype=np.intp)
-        idx.setflags(write=False)
-        self.index = idx
+        self.index = frozen(index, dtype=np.intp)
         k = len(self.index)
         E = np.zeros((k, n))
         E[np.arange(k), self.index] = 1.0

@@ -79,6 +79,10 @@ def main() -> int:
     )
     print(f"moving steps checked: {tally.moved}; held steps (dq == 0 checked): {tally.steps - tally.moved}")
     print("statuses: " + ", ".join(f"{s} {n}" for s, n in tally.statuses.most_common()))
+    print(
+        f"runtime edits: {', '.join(f'{k} {n}' for k, n in tally.edits.most_common()) or 'none'}; "
+        f"steps in threaded runs: {tally.threaded}; steps with input to refuse: {tally.refused}"
+    )
     kinds = {k: sum(1 for f in findings if f[0] == k) for k in ("violation", "exception")}
     print(f"violations found: {kinds['violation']}; exceptions: {kinds['exception']}")
     for kind, text, scenario in findings[: args.show]:

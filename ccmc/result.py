@@ -18,7 +18,8 @@ STATUSES: dict[str, str] = {
     "outside-limits": "the start was outside joint limits; dq moves no joint further out and meets every "
     "other constraint",
     "infeasible": "the hard constraints cannot all be met; dq is zero and `blocking` names the conflicting rows",
-    "invalid-input": "q or the command has the wrong shape or is not finite; dq is zero",
+    "invalid-input": "q or the command is not real numbers of the right shape, finite and within 1e9, or the "
+    "step's problem data are not finite; dq is zero",
     "solver-error": "the solver failed or returned no finite solution; dq is zero",
     "unverified": "the solver's dq failed ccmc's own check of the hard constraints; dq is zero",
     "deadline": "the step took longer than the controller's time budget; dq is zero (hold position)",

@@ -428,6 +428,12 @@ class Tally:
     steps: int = 0
     moved: int = 0
     statuses: Counter[str] = field(default_factory=Counter)
+    edits: Counter[str] = field(default_factory=Counter)
+    """Runtime edits made, by kind."""
+    threaded: int = 0
+    """Steps taken in runs with several threads."""
+    refused: int = 0
+    """Steps whose q or command had to be refused (a form or value that is not real input)."""
 
 
 TALLY = Tally()
@@ -589,6 +595,8 @@ def run_and_check(scenario: Scenario, backend: str | None = None, tally: Tally =
             tally.steps += mine.steps
             tally.moved += mine.moved
             tally.statuses.update(mine.statuses)
+            tally.threaded += mine.steps
+            tally.refused += mine.refused
 
     switch = sys.getswitchinterval()
     sys.setswitchinterval(1e-6)  # interleave the threads' steps as finely as the interpreter can
@@ -620,6 +628,7 @@ def _run(
             controller.set_weights(names[i % len(names)], weights)
         if k in scenario.edits:
             _apply(scenario.edits[k], robot, task_data, controller)
+            tally.edits[scenario.edits[k].kind] += 1
         given_q = _dressed_q(q, scenario.q_forms[k] if k < len(scenario.q_forms) else 0)
         result = controller.step(given_q, command)  # an exception escaping here fails the test
         where = f"step {k + 1}: status {result.status} ({result.message})"
@@ -628,6 +637,7 @@ def _run(
         tally.statuses[result.status] += 1
         cmd = as_real(command, 6)
         if cmd is None or as_real(given_q, robot.n) is None:
+            tally.refused += 1
             assert result.status == "invalid-input", f"{where}: q {given_q!r:.60}, command {command!r:.60}"
         if result.status not in ccmc.MOVING:
             assert result.dq.shape == (robot.n,) and np.all(result.dq == 0.0), f"{where}: held, but dq = {result.dq}"

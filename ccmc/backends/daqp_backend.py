@@ -212,8 +212,10 @@ class DaqpBackend(Backend):
             if model is None:
                 model = self._daqp.Model()
                 flag, _ = model.setup(H, f, A, upper, lower)
-                if flag < 0 and flag != _INFEASIBLE:
-                    return SolveOutcome("error", None, f"daqp setup failed (exit flag {flag})")
+                if flag == _INFEASIBLE:
+                    return SolveOutcome("infeasible", None, "infeasible")
+                if flag < 0:  # the model is not kept: the next step sets a new one up
+                    return SolveOutcome("error", None, f"daqp could not set the problem up ({_flag(flag)})")
                 settings = model.settings
                 settings.update(self.settings)
                 model.settings = settings
@@ -236,4 +238,15 @@ class DaqpBackend(Backend):
             self._model = None
             return SolveOutcome("infeasible", None, "infeasible")
         self._model = None
-        return SolveOutcome("error", None, f"daqp exit flag {flag}")
+        return SolveOutcome("error", None, f"daqp: {_flag(flag)}")
+
+
+_EXIT_FLAGS = {
+    -2: "cycling", -3: "unbounded", -4: "iteration limit", -5: "the objective is not convex",
+    -6: "overdetermined initial active set",
+}  # fmt: skip
+
+
+def _flag(flag: int) -> str:
+    """DAQP's exit flag in words."""
+    return f"exit flag {flag}: {_EXIT_FLAGS.get(flag, 'unknown')}"

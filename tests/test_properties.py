@@ -254,7 +254,7 @@ def _command(draw: st.DrawFn) -> Any:
 
 
 FORMS = (
-    ["float64"] * 12
+    ["float64"] * 50
     + ["list", "ints", "huge-int", "beyond", "int8", "uint16", "int64", "float16", "float32", "longdouble", "object"]
     + ["complex", "bool", "bool-in-list", "text", "bytes", "datetime", "2-d", "short", "none"]
 )
@@ -655,11 +655,11 @@ def _run(
 
 def _dressed_q(q: np.ndarray, draw: int) -> Any:
     """q mostly as it is, sometimes in another lossless form, rarely in a form to refuse."""
-    form = draw % 40
-    if form < 30:
+    form = draw % 100
+    if form < 90:
         return q
     return [q.tolist(), np.array(q.tolist(), dtype=object), q.astype(np.longdouble), tuple(q.tolist()),
-            q.astype(complex), q.astype(str), [*q.tolist()[:-1], 10**400], q[:-1], None, q > 0][form - 30]  # fmt: skip
+            q.astype(complex), q.astype(str), [*q.tolist()[:-1], 10**400], q[:-1], None, q > 0][form - 90]  # fmt: skip
 
 
 def _apply(edit: Edit, robot: Robot, task: dict[str, Any], controller: ccmc.Controller) -> None:

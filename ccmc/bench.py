@@ -51,8 +51,7 @@ class BenchCell:
     solve_median: float = 0.0
     statuses: dict[str, int] = field(default_factory=dict)
     path: str = ""
-    """How the steps ran: ``compiled`` (the fast path in numba's loops), ``numpy`` (the fast
-    path without numba) or ``per-term`` (each term sets its Parameters: the reference path)."""
+    """How the step's data and checks ran: ``compiled`` (numba's loops) or ``numpy``."""
     shortcut: float = 0.0
     """Share of the timed steps answered without the backend's full solve: daqp's warm-started
     active set, clarabel's polish of its quick solve (both checked against the KKT conditions)."""
@@ -161,9 +160,7 @@ def bench_cell(
 
 
 def _path(controller: Controller) -> str:
-    if controller.fused is None:
-        return "per-term"
-    return "compiled" if controller.fused.compiled_loops else "numpy"
+    return "compiled" if controller.problem.compiled_loops else "numpy"
 
 
 def _shortcuts(controller: Controller) -> int:

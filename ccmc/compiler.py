@@ -1,9 +1,13 @@
-"""Compile a task with a robot into one parametrized cvxpy problem (eq. 18-20), once.
+"""Compile a task with a robot into its terms and one parametrized cvxpy problem (eq. 18-20), once.
 
-The problem is built when the task or robot changes (the paper's RC_RECOMPUTE) and its
-Parameters are refreshed every control step (RC_UPDATE). The spec is resolved here:
-frames and DOF names checked against the robot, weights to numbers (eq. 21), targets and
-bounds to per-step functions, ``when`` against the robot's redundancy.
+Every entry of the task is resolved against the robot by the builder its spec kind registered
+(:mod:`ccmc.terms.registry`; frames and DOF names checked, weights to numbers (eq. 21), targets
+and bounds, ``when`` against the robot's redundancy), and becomes a term. The cvxpy problem is
+generated from the terms' blocks alone, with one set of Parameters per term: the objective
+``sum_squares(M dq + r)``, the rows ``G dq <= h``, the cones ``||J dq - t|| <= eps``. Their
+values are the rows of the step's stacked problem (:meth:`CompiledTask.set_parameters`): the
+problem is built when the task or robot changes (the paper's RC_RECOMPUTE), its Parameters are
+set every step it is solved (RC_UPDATE).
 """
 
 from __future__ import annotations
@@ -15,309 +19,108 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from ccmc import compiler_section6 as section6
-from ccmc.errors import CompileError, InputError, SpecError, SpecIssue, did_you_mean
-from ccmc.kinematics.transforms import Array
-from ccmc.limits import MAX_WEIGHT
+from ccmc import terms as _terms  # noqa: F401  (registers the shipped kinds' builders)
+from ccmc.errors import CompileError, InputError, unknown_name
+from ccmc.resolve import Resolver
 from ccmc.revision import Revision
 from ccmc.robot import Robot
-from ccmc.spec.loader import format_path
-from ccmc.spec.quantity import parse_quantity
-from ccmc.spec.task import (
-    CARTESIAN_DOFS,
-    DIMENSION_SCALE,
-    Dofs,
-    IntervalSpec,
-    JointLimitsSpec,
-    LinearSpec,
-    NormSpec,
-    ObjectiveSpec,
-    PolygonSpec,
-    RcmSpec,
-    Relative,
-    TaskSpec,
-    UprightObjectiveSpec,
-    UprightSpec,
-)
+from ccmc.spec.task import TaskSpec
 from ccmc.task import Task
-from ccmc.terms import (
-    ConstraintTerm,
-    FrameObjective,
-    FrameRows,
-    IntervalConstraint,
-    JointLimits,
-    JointLock,
-    LinearConstraint,
-    NormConstraint,
-    PolygonConstraint,
-    StepState,
-)
-from ccmc.terms.frame import BoundFn, constant_bound, negated, relative_bound
-from ccmc.values import importance
+from ccmc.terms.base import Constraint, Objective, Term
+from ccmc.terms.joint_limits import JointLock
+from ccmc.terms.registry import BUILDERS, TASK_CHECKS
+from ccmc.terms.rows import Block, FrameRows
 
 PathKey = tuple[str | int, ...]
 
 OBJECTIVE_SCALE = 1e6
-"""The compiled objective is the weighted least-squares cost times this constant: the same
-minimizer, but costs of Table I's size (weights ~ pi/180 and 0.1 pi/180: ~1e-6 per step, and
-far less with tuned-down weights) are then well above the solvers' regularization (Clarabel's
-static 1e-8) and absolute tolerances, so interior-point answers agree with an exact
-active-set solve to ~1e-8 at default tolerances instead of drifting by up to millimetres in
-nearly free joint directions."""
+"""The cvxpy objective is ``OBJECTIVE_SCALE * sum of squared weighted residuals``. Scaling
+the objective does not change the minimizer, but costs of Table I's size (weights ~ pi/180 and
+0.1 pi/180: ~1e-6 per step, and far less with tuned-down weights) are then well above the
+solvers' regularization (Clarabel's static 1e-8) and absolute tolerances, so interior-point
+answers agree with an exact active-set solve to ~1e-8 at default tolerances instead of
+drifting by up to millimetres in nearly free joint directions."""
+
+
+@dataclass
+class TermProblem:
+    """A term's part of the cvxpy problem: its Parameters (``B`` None when the rows are constant)."""
+
+    term: Term
+    stack: str
+    B: cp.Parameter | None
+    V: cp.Parameter
+    eps: cp.Parameter | None
+    rows: Any
+    """``B`` as built into the problem: the Parameter, or the constant rows."""
 
 
 @dataclass
 class CompiledTask:
-    """A task compiled for one robot: the variable dq, the terms, the cvxpy problem."""
+    """A task compiled for one robot: the terms, the variable dq and the cvxpy problem."""
 
     robot: Robot
     task: Task
     dq: cp.Variable
-    objectives: list[FrameObjective]
-    constraints: list[ConstraintTerm]
+    objectives: list[Objective]
+    constraints: list[Constraint]
     problem: cp.Problem
+    parts: list[TermProblem]
     frames: tuple[str, ...]
     command_frame: str
-    joint_limits: list[JointLimits] = field(default_factory=list)
-    _elastic: ElasticProblem | None = None
     revision: Revision = field(default_factory=Revision)
     """Counts changes of the terms' weights and bounds (each term bumps it when one is assigned)."""
+    _elastic: Any = None
 
     def __post_init__(self) -> None:
-        for term in (*self.objectives, *self.constraints):
+        for term in self.terms:
             term.revision = self.revision
             term.seal()
+        self._slices: tuple[int, list[Any]] | None = None
 
-    def update(self, state: StepState) -> None:
-        """Set every Parameter for this step (no cvxpy object is created)."""
-        for term in self.objectives:
-            term.update(state)
-        for con in self.constraints:
-            con.update(state)
+    @property
+    def terms(self) -> list[Term]:
+        """Objectives, then constraints: the order of the stacked problem's layout."""
+        return [*self.objectives, *self.constraints]
 
-    def objective(self, name: str) -> FrameObjective:
+    def objective(self, name: str) -> Objective:
         for term in self.objectives:
             if term.name == name:
                 return term
-        from ccmc.errors import InputError, unknown_name
-
         raise InputError(unknown_name("objective", name, [t.name for t in self.objectives]))
 
-    def constraint(self, name: str) -> ConstraintTerm:
+    def constraint(self, name: str) -> Constraint:
         """The constraint term ``name`` (e.g. to move an rcm port: ``.set_port([x, y, z])``)."""
         for con in self.constraints:
             if con.name == name:
                 return con
-        from ccmc.errors import InputError, unknown_name
-
         raise InputError(unknown_name("constraint", name, [c.name for c in self.constraints]))
 
-    def elastic(self) -> ElasticProblem:
-        """The elastic copy: every hard-constraint row gets a capped slack; minimize their sum.
+    def cone_terms(self) -> list[str]:
+        """Names of the constraints whose rows are a second-order cone."""
+        return [p.term.name for p in self.parts if p.stack == "cone"]
 
-        It shares the Parameters of the main problem, so it needs no update of its own; it
-        is built on the first infeasible step, once.
-        """
+    def set_parameters(self, problem: Any) -> None:
+        """Every Parameter from the loaded stacked problem's rows (:class:`~ccmc.problem.StepProblem`)."""
+        if self._slices is None or self._slices[0] != id(problem):
+            self._slices = (id(problem), [problem.rows_of(p.term) for p in self.parts])
+        B, V = problem.B, problem.V
+        for part, rows in zip(self.parts, self._slices[1], strict=True):
+            # save_value: the .value setter's checks cost ~80 us a call; shapes are fixed at build
+            if part.B is not None:
+                part.B.save_value(B[rows.b])
+            part.V.save_value(V[rows.v])
+            if part.eps is not None:
+                part.eps.save_value(V[rows.eps])
+
+    def elastic(self) -> Any:
+        """The elastic copy of the hard constraints (:class:`~ccmc.diagnose.ElasticProblem`),
+        built on the first infeasible step, once."""
         if self._elastic is None:
+            from ccmc.diagnose import ElasticProblem
+
             self._elastic = ElasticProblem(self)
         return self._elastic
-
-
-ELASTIC_FREE = 1e6
-"""Cap of a slack that is free to grow (mm or rad): far beyond any step a robot could take."""
-
-
-class ElasticProblem:
-    """The hard constraints with one slack per row, ``0 <= s <= cap`` (cap a Parameter).
-
-    With every cap free, the minimum total slack names a set of rows that conflict; with one
-    row's cap free and the rest zero, it tells how far that row alone would have to move.
-    """
-
-    def __init__(self, compiled: CompiledTask) -> None:
-        cons: list[cp.Constraint] = []
-        total: Any = 0
-        self.rows: list[tuple[ConstraintTerm, cp.Variable, cp.Parameter, list[str]]] = []
-        for con in compiled.constraints:
-            c, slack, names = con.build_elastic(compiled.dq)
-            cap = cp.Parameter(len(names), nonneg=True, name=f"cap_{len(self.rows)}")
-            cap.value = np.full(len(names), ELASTIC_FREE)
-            cons += [*c, slack <= cap]
-            total = total + cp.sum(slack)
-            self.rows.append((con, slack, cap, names))
-        regular = sum((t.build(compiled.dq) for t in compiled.objectives), start=cp.Constant(0.0))
-        self.problem = cp.Problem(cp.Minimize(total + 1e-6 * regular), cons)
-        self.dq = compiled.dq
-
-    def caps(self, only: tuple[int, int] | None = None, hard: list[tuple[int, int]] | None = None) -> None:
-        """Free every slack but those in ``hard`` (``only=None``), or free just row ``only``.
-
-        Rows are ``(term index, row index)`` pairs.
-        """
-        for k, (_, _, cap, names) in enumerate(self.rows):
-            value = np.full(len(names), ELASTIC_FREE if only is None else 0.0)
-            if only is not None and only[0] == k:
-                value[only[1]] = ELASTIC_FREE
-            for hk, hi in hard or ():
-                if hk == k:
-                    value[hi] = 0.0
-            cap.value = value
-
-
-class _Resolver:
-    """Turns spec fields into numbers, collecting located errors."""
-
-    def __init__(self, robot: Robot, task: Task) -> None:
-        self.robot = robot
-        self.task = task
-        self.issues: list[SpecIssue] = []
-
-    def error(self, path: PathKey, message: str) -> None:
-        if self.task.source is not None:
-            self.issues.append(self.task.source.issue(path, message))
-        else:
-            self.issues.append(SpecIssue("<task>", 0, 0, format_path(path), message))
-
-    def frame(self, frame: str, path: PathKey) -> bool:
-        if frame == "joints" or frame in self.robot.frames:
-            return True
-        choices = [*self.robot.frames, "joints"]
-        self.error(
-            path,
-            f"frame '{frame}' does not exist on robot '{self.robot.name}'{did_you_mean(frame, choices)}; "
-            f"frames: {', '.join(choices)}",
-        )
-        return False
-
-    def dof_names(self, frame: str) -> tuple[str, ...]:
-        return self.robot.joint_names if frame == "joints" else CARTESIAN_DOFS
-
-    def units(self, frame: str) -> list[str]:
-        if frame == "joints":
-            return ["mm" if p else "rad" for p in self.robot.prismatic]
-        return ["mm", "mm", "mm", "rad", "rad", "rad"]
-
-    def dofs(self, dofs: Dofs, frame: str, path: PathKey) -> tuple[np.ndarray, list[str]] | None:
-        names = self.dof_names(frame)
-        if dofs is None:
-            return np.arange(len(names)), list(names)
-        given = dofs.replace(",", " ").split() if isinstance(dofs, str) else list(dofs)
-        if not given:
-            self.error(path, "dofs is empty; list e.g. [x, y]")
-            return None
-        index = []
-        for d in given:
-            if d not in names:
-                what = "joint" if frame == "joints" else "DOF"
-                self.error(path, f"unknown {what} '{d}'{did_you_mean(d, names)}; choose from {', '.join(names)}")
-                return None
-            if names.index(d) in index:
-                self.error(path, f"DOF '{d}' is listed twice")
-                return None
-            index.append(names.index(d))
-        return np.array(index, dtype=np.intp), given
-
-    def weights(self, spec: ObjectiveSpec, path: PathKey) -> Array | None:
-        try:
-            value = importance(spec.weights, len(self.dof_names(spec.frame)), spec.frame)
-        except InputError as exc:
-            self.error((*path, "weights"), str(exc))
-            return None
-        scale = self.scale(spec.frame, spec.scale, (*path, "scale"))
-        if scale is None:
-            return None
-        if np.any(value * scale > MAX_WEIGHT):
-            self.error((*path, "scale"), f"importance x scale must be at most {MAX_WEIGHT:g}; use a smaller scale")
-            return None
-        return value * scale
-
-    def scale(self, frame: str, scale: float | list[float] | None, path: PathKey) -> Array | None:
-        k = len(self.dof_names(frame))
-        if scale is None:
-            if frame == "joints":
-                return np.where(self.robot.prismatic, DIMENSION_SCALE, 1.0)
-            return np.array([DIMENSION_SCALE] * 3 + [1.0] * 3)
-        arr = np.full(k, float(scale)) if isinstance(scale, int | float) else np.asarray(scale, dtype=float)
-        if arr.shape != (k,) or not np.all((arr >= 0) & (arr <= MAX_WEIGHT)):
-            self.error(path, f"scale must be one number or {k} numbers in [0, {MAX_WEIGHT:g}]")
-            return None
-        return arr
-
-    def target(self, spec: Any, path: PathKey, size: int) -> tuple[str, Array | None] | None:
-        target = spec.target
-        frame = spec.frame
-        command = self.task.spec.command
-        if target is None:
-            return ("command" if frame == command else "zero"), None
-        if isinstance(target, list):
-            if len(target) != size:
-                self.error((*path, "target"), f"a constant target for {frame} needs {size} numbers, got {len(target)}")
-                return None
-            return "constant", np.asarray(target, dtype=float)
-        if frame == "joints" and target != "zero":
-            self.error(
-                (*path, "target"),
-                f"target '{target}' needs a Cartesian frame; joint-space targets are zero or a constant",
-            )
-            return None
-        if target == "carried" and frame == command:
-            return "command", None
-        return target, None
-
-    def bound(self, bound: Any, frame: str, dof_index: Array, path: PathKey) -> BoundFn | None:
-        try:
-            return self._bound(bound, frame, dof_index, path)
-        except InputError as exc:  # a value the Bound refuses
-            self.error(path, str(exc))
-            return None
-
-    def _bound(self, bound: Any, frame: str, dof_index: Array, path: PathKey) -> BoundFn | None:
-        units = [self.units(frame)[i] for i in dof_index]
-        k = len(dof_index)
-        if isinstance(bound, Relative):
-            if frame == "joints":
-                self.error(path, "a relative bound needs a Cartesian frame (it scales with |dx_d|)")
-                return None
-            of = bound.of
-            if of is None:
-                kinds = {u for u in units}
-                if len(kinds) > 1:
-                    self.error(
-                        path, "relative bound over translation and rotation DOF: say of: translation, rotation or all"
-                    )
-                    return None
-                of = "translation" if kinds == {"mm"} else "rotation"
-            return relative_bound(bound.relative, of, k)
-        if isinstance(bound, list):
-            if len(bound) != k:
-                self.error(path, f"{len(bound)} bounds for {k} DOF")
-                return None
-            values = []
-            for i, (b, u) in enumerate(zip(bound, units, strict=True)):
-                if isinstance(b, Relative):
-                    self.error((*path, i), "relative bounds cannot be mixed into a list; use one relative bound")
-                    return None
-                v = self._number(b, u, (*path, i))
-                if v is None:
-                    return None
-                values.append(v)
-            return constant_bound(np.array(values))
-        if isinstance(bound, str) and len(set(units)) > 1:
-            self.error(path, "a bound with a unit covers DOF of one kind; split translation and rotation")
-            return None
-        v = self._number(bound, units[0], path)
-        return None if v is None else constant_bound(np.full(k, v))
-
-    def _number(self, value: float | str, unit: str, path: PathKey) -> float | None:
-        try:
-            return parse_quantity(value, "length" if unit == "mm" else "angle")
-        except ValueError as exc:
-            self.error(path, str(exc))
-            return None
-
-    def raise_if_any(self) -> None:
-        if self.issues:
-            raise SpecError(self.issues)
 
 
 def _applies(when: str, robot: Robot) -> bool:
@@ -333,133 +136,36 @@ def _unique(name: str, taken: set[str]) -> str:
 
 
 def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
-    """Build the cvxpy problem of ``task`` for ``robot`` (once). Raises SpecError/CompileError."""
+    """Build the terms and the cvxpy problem of ``task`` for ``robot`` (once).
+
+    Raises :class:`~ccmc.errors.SpecError` (every problem, located) or :class:`CompileError`.
+    """
     if isinstance(task, TaskSpec):
         task = Task.from_spec(task)
     spec = task.spec
-    res = _Resolver(robot, task)
-    n = robot.n
+    res = Resolver(robot, task.source, spec.command)
     if spec.command == "joints":
         res.error(("command",), "the command frame must be a Cartesian frame, not joints")
     else:
         res.frame(spec.command, ("command",))
     if not spec.objectives:
         res.error(("objectives",), "a task needs at least one objective, e.g. {frame: joints, weights: L}")
-    frames: set[str] = {spec.command}
     names: set[str] = set()
-    objectives: list[FrameObjective] = []
-    constraints: list[ConstraintTerm] = []
-    joint_limits: list[JointLimits] = []
-
-    for i, ospec in enumerate(spec.objectives):
-        path: PathKey = ("objectives", i)
-        if isinstance(ospec, UprightObjectiveSpec):  # Section VI (ccmc/compiler_section6.py)
-            make_objective = section6.upright_objective(res, ospec, path)
-            if make_objective is not None and _applies(ospec.when, robot):
-                frames.add(ospec.frame)
-                objectives.append(make_objective(_unique(ospec.name or "upright", names)))
-            continue
-        if not res.frame(ospec.frame, (*path, "frame")):
-            continue
-        size = len(res.dof_names(ospec.frame))
-        w = res.weights(ospec, path)
-        target = res.target(ospec, path, size)
-        if w is None or target is None or not _applies(ospec.when, robot):
-            continue
-        frames.add(ospec.frame)
-        rows = FrameRows(ospec.frame, np.arange(size), target[0], target[1], size)
-        name = _unique(ospec.name or ospec.frame, names)
-        scale = res.scale(ospec.frame, ospec.scale, (*path, "scale"))
-        objectives.append(FrameObjective(name, rows, w, n, scale))
-
-    for i, cspec in enumerate(spec.constraints):
-        path = ("constraints", i)
-        if isinstance(cspec, UprightSpec | RcmSpec):  # Section VI (ccmc/compiler_section6.py)
-            make_constraint = section6.constraint(res, cspec, path)
-            if make_constraint is not None and _applies(cspec.when, robot):
-                frames.add(cspec.frame)
-                constraints.append(make_constraint(_unique(cspec.name or f"{cspec.kind} {cspec.frame}", names)))
-            continue
-        if isinstance(cspec, JointLimitsSpec):
-            if cspec.joints == "all":
-                index = np.arange(n)
-            else:
-                bad = [j for j in cspec.joints if j not in robot.joint_names]
-                if bad:
-                    hint = did_you_mean(bad[0], robot.joint_names)
-                    res.error(
-                        (*path, "joints"), f"unknown joint '{bad[0]}'{hint}; joints: {', '.join(robot.joint_names)}"
-                    )
-                    continue
-                index = np.array([robot.joint_names.index(j) for j in cspec.joints], dtype=np.intp)
-            if _applies(cspec.when, robot):
-                name = _unique(cspec.name or "joint-limits", names)
-                jl = JointLimits(name, index, list(robot.joint_names), res.units("joints"), n)
-                constraints.append(jl)
-                joint_limits.append(jl)
-            continue
-        if not res.frame(cspec.frame, (*path, "frame")):
-            continue
-        size = len(res.dof_names(cspec.frame))
-        picked = res.dofs(cspec.dofs, cspec.frame, (*path, "dofs"))
-        target = res.target(cspec, path, size)
-        if picked is None or target is None:
-            continue
-        dof_index, dof_names = picked
-        rows = FrameRows(cspec.frame, dof_index, target[0], target[1], size)
-        default = f"{cspec.kind} {cspec.frame}"
-        units = [res.units(cspec.frame)[j] for j in dof_index]
-        term: ConstraintTerm | None = None
-        if isinstance(cspec, IntervalSpec):
-            if cspec.bound is not None:
-                hi = res.bound(cspec.bound, cspec.frame, dof_index, (*path, "bound"))
-                if hi is None:
-                    continue
-                lo: BoundFn | None = negated(hi)
-                up: BoundFn | None = hi
-            else:
-                lo = up = None
-                if cspec.lower is not None:
-                    lo = res.bound(cspec.lower, cspec.frame, dof_index, (*path, "lower"))
-                if cspec.upper is not None:
-                    up = res.bound(cspec.upper, cspec.frame, dof_index, (*path, "upper"))
-                if (cspec.lower is not None and lo is None) or (cspec.upper is not None and up is None):
-                    continue
-            if _applies(cspec.when, robot):
-                term = IntervalConstraint(_unique(cspec.name or default, names), rows, dof_names, units, n, lo, up)
-        elif isinstance(cspec, NormSpec | PolygonSpec):
-            bfn = res.bound(cspec.bound, cspec.frame, dof_index[:1], (*path, "bound"))
-            if len(set(units)) > 1:
-                res.error((*path, "dofs"), f"a {cspec.kind} bound covers DOF of one kind (all mm or all rad)")
+    built: dict[str, list[Term]] = {"objectives": [], "constraints": []}
+    for section in ("objectives", "constraints"):
+        for i, entry in enumerate(getattr(spec, section)):
+            path: PathKey = (section, i)
+            builder = BUILDERS.get(type(entry))
+            if builder is None:
+                res.error(path, f"no builder is registered for {type(entry).__name__} (ccmc.terms.registry.builds)")
                 continue
-            if isinstance(cspec, PolygonSpec) and len(dof_index) != 2:
-                res.error(
-                    (*path, "dofs"),
-                    f"a polygon (eq. 4) approximates a 2-D norm: give exactly 2 DOF, got {len(dof_index)}",
-                )
-                continue
-            if bfn is None or not _applies(cspec.when, robot):
-                continue
-            cname = _unique(cspec.name or default, names)
-            if isinstance(cspec, NormSpec):
-                term = NormConstraint(cname, rows, n, bfn, units[0])
-            else:
-                term = PolygonConstraint(cname, rows, n, bfn, cspec.sides, cspec.fit, units[0])
-        elif isinstance(cspec, LinearSpec):
-            H = np.asarray(cspec.H, dtype=float)
-            if H.size and H.shape[1] != len(dof_index):
-                res.error((*path, "H"), f"H has {H.shape[1]} columns but {len(dof_index)} DOF are selected")
-                continue
-            if not H.size:
-                res.error((*path, "H"), "H is empty")
-                continue
-            if _applies(cspec.when, robot):
-                term = LinearConstraint(_unique(cspec.name or default, names), rows, n, H, np.asarray(cspec.h))
-        if term is not None:
-            frames.add(cspec.frame)
-            constraints.append(term)
-
-    section6.check_passive(res, constraints)
+            made = builder(res, entry, path)
+            if made is not None and _applies(entry.when, robot):
+                built[section].append(made.make(_unique(entry.name or made.name, names)))
+    objectives: list[Objective] = [t for t in built["objectives"] if isinstance(t, Objective)]
+    constraints: list[Constraint] = [t for t in built["constraints"] if isinstance(t, Constraint)]
+    for check in TASK_CHECKS:
+        check(res, [*objectives, *constraints])
     if spec.objectives and not objectives and not res.issues:
         kind = "redundant" if robot.redundant else "deficient"
         res.error(
@@ -468,27 +174,27 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
             "give at least one objective `when: always` or `when: " + kind + "`",
         )
     res.raise_if_any()
+    n = robot.n
     if robot.lock:
         index = np.array([robot.joint_names.index(j) for j in robot.lock], dtype=np.intp)
         bands = np.array(list(robot.lock.values()))
         constraints.append(JointLock("lock", index, bands, list(robot.joint_names), res.units("joints"), n))
-
     dq = cp.Variable(n, name="dq")
-    costs = []
-    for obj in objectives:
-        expr = obj.build(dq)
-        _check_dpp(expr, obj.name)
-        costs.append(expr)
+    costs: list[cp.Expression] = []
     cons: list[cp.Constraint] = []
-    for con in constraints:
-        built = con.build(dq)
-        for c in built:
-            _check_dpp(c, con.name)
-        cons += built
+    parts: list[TermProblem] = []
+    for term in [*objectives, *constraints]:
+        part, expr = _term_problem(term, term.block(robot.limits), dq, n)
+        _check_dpp(expr, term.name)
+        parts.append(part)
+        if part.stack == "objective":
+            costs.append(expr)
+        else:
+            cons.append(expr)
     problem = cp.Problem(cp.Minimize(OBJECTIVE_SCALE * cp.sum(cp.hstack(costs))), cons)
     if not problem.is_dcp(dpp=True):  # type: ignore[call-arg]
         raise CompileError("the compiled problem is not DPP; report this as a ccmc bug")
-    cartesian = tuple(f for f in sorted(frames) if f != "joints")
+    frames = {spec.command, *(t.rows.frame for t in [*objectives, *constraints])}
     return CompiledTask(
         robot=robot,
         task=task,
@@ -496,10 +202,36 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
         objectives=objectives,
         constraints=constraints,
         problem=problem,
-        frames=cartesian,
+        parts=parts,
+        frames=tuple(f for f in sorted(frames) if f != "joints"),
         command_frame=spec.command,
-        joint_limits=joint_limits,
     )
+
+
+def constant_rows(blk: Block, n: int) -> Any:
+    """A box block's rows ``C E`` (E selects the joints): constant, or None for rows that change."""
+    src = blk.source
+    if not blk.box or not isinstance(src, FrameRows):
+        return None
+    E = np.zeros((src.size, n))
+    E[np.arange(src.size), src.dofs] = 1.0
+    return np.asarray(blk.C) @ E
+
+
+def _term_problem(term: Term, blk: Block, dq: cp.Variable, n: int) -> tuple[TermProblem, Any]:
+    """The term's Parameters and its cost or constraint, from its block."""
+    safe = "".join(c if c.isalnum() else "_" for c in term.name)
+    count = blk.count
+    constant = constant_rows(blk, n)
+    B = None if constant is not None else cp.Parameter((count, n), name=f"{safe}_B")
+    rows = constant if constant is not None else B
+    V = cp.Parameter(count, name=f"{safe}_V")
+    if blk.stack == "objective":
+        return TermProblem(term, "objective", B, V, None, rows), cp.sum_squares(rows @ dq + V)
+    if blk.stack == "cone":
+        eps = cp.Parameter(name=f"{safe}_eps")
+        return TermProblem(term, "cone", B, V, eps, rows), cp.norm(rows @ dq - V, 2) <= eps
+    return TermProblem(term, "inequality", B, V, None, rows), rows @ dq <= V
 
 
 def _check_dpp(obj: Any, name: str) -> None:

@@ -1,46 +1,40 @@
-"""The exact-or-nothing controller: one constrained least-squares solve per step (Section IV)."""
+"""The exact-or-nothing controller: one constrained least-squares solve per step (Section IV).
+
+One pipeline for every task and backend: the step's stacked problem is loaded
+(:class:`~ccmc.problem.StepProblem`: FK of every task frame, every term's rows), solved by the
+backend, and the backend's dq is checked by ccmc itself (:mod:`ccmc.checker`), independently
+of the solver. Either the step meets every hard constraint and dq is returned, or dq is zero
+and the status says why.
+"""
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import time
-import warnings
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy.linalg.lapack import dgesdd as _gesdd
 
-from ccmc import kernels
 from ccmc.backends import DEFAULT_BACKEND, make_backend
-from ccmc.backends.base import CLARABEL_SETTINGS, SolveOutcome
+from ccmc.backends.base import Backend, SolveOutcome
+from ccmc.checker import Checked, active_names, check, violations
 from ccmc.compiler import CompiledTask, compile_task
 from ccmc.errors import InputError, SolverError
-from ccmc.fused import FusedTask, UnfusedError, unfused_reason
-from ccmc.kinematics.transforms import Array, pose_displacement
+from ccmc.kinematics.transforms import Array
+from ccmc.problem import StepProblem
 from ccmc.result import Status, StepResult
 from ccmc.revision import Sealed
 from ccmc.robot import Robot
 from ccmc.spec.task import TaskSpec, Weights
 from ccmc.task import Task
-from ccmc.terms import NormConstraint, RowsConstraint, StepState
+from ccmc.terms.base import Violation
 from ccmc.values import importance, real_number, real_vector
 
-
-def singular_values(A: Array) -> Array:
-    """Singular values of a small matrix, largest first (LAPACK's dgesdd without the numpy layers)."""
-    s, info = _gesdd(A, compute_uv=0)[1::2]
-    if info != 0:
-        return np.asarray(np.linalg.svd(A, compute_uv=False), dtype=float)
-    return np.asarray(s, dtype=float)
-
-
 _UNVERIFIABLE = (
-    "the solver's dq is too large to verify the hard constraints to 1e-6 in floating point "
-    "(a direction no objective or bound limits: add a joint objective or joint limits)"
+    "the solver's dq is too large to verify the hard constraints to 1e-6 in floating point, or beyond "
+    "1e9 (a direction no objective or bound limits: add a joint objective or joint limits)"
 )
-
-_NON_FINITE_DATA = "the step's problem data are not finite (a bound, weight or limit); hold position"
 
 VERIFY_TOL = 1e-6
 """Hard constraints are checked on the executed dq to this absolute tolerance (mm / rad)."""
@@ -56,9 +50,14 @@ class Controller(Sealed):
     A controller may be used from several threads: its steps and setters take turns (a lock
     around each; a step never sees a half-made change). Several controllers of one robot
     each have their own kinematics buffers and run side by side.
+
+    ``compiled_loops=False`` runs the step's data and checks in numpy even with numba
+    installed (the same arithmetic; for tests and comparisons). ``fallback``: the backend that
+    solves the same stacked problem when ``backend`` fails on a step (its dq is checked all the
+    same); None holds such a step as ``solver-error``.
     """
 
-    FIXED = frozenset({"robot", "compiled", "task"})
+    FIXED = frozenset({"robot", "compiled", "task", "problem"})
     REBUILD = "build a new controller"
 
     def __init__(
@@ -72,56 +71,36 @@ class Controller(Sealed):
         singular_tol: float | None = 1e-9,
         nonlinear_check: bool = True,
         diagnose_infeasible: bool = True,
-        fused: bool = True,
         compiled_loops: bool = True,
+        fallback: str | None = "cvxpy",
         **backend_options: Any,
     ) -> None:
         self._lock = threading.RLock()
         self.robot = robot
-        self._chain = robot.chain.copy()  # kinematics buffers of this controller's own
         self.compiled: CompiledTask = compile_task(robot, task)
         self.task = self.compiled.task
         self.compile_count = 1
-        self.backend = make_backend(backend, self.compiled, **backend_options)
+        self.backend: Backend = make_backend(backend, self.compiled, **backend_options)
         self.raise_errors = raise_errors
-        self._zero = np.zeros(robot.n)
-        self._frames = self.compiled.frames
-        self._eye = np.eye(robot.n)
         self.deadline = deadline
         self.singular_tol = singular_tol
         self.nonlinear_check = nonlinear_check
         self.diagnose_infeasible = diagnose_infeasible
-        self._free = np.flatnonzero(~robot.locked)
-        dofs: dict[str, set[int]] = {}
-        for con in self.compiled.constraints:
-            rows = getattr(con, "rows", None)
-            if con.frame != "joints" and rows is not None:
-                # rows that are not DOF of the frame (rcm, upright) are checked by FK, not by rank
-                frame_dofs = rows.dofs if getattr(rows, "frame_dofs", True) else rows.dofs[:0]
-                dofs.setdefault(con.frame, set()).update(int(d) for d in frame_dofs)
-        # rank is checked where it can be full: constrained rows no more than free joints
-        self._constrained_dofs = {
-            f: np.array(sorted(d)) for f, d in dofs.items() if 0 < len(d) <= len(self._free)
-        }
-        self._constraint_frames = tuple(sorted(dofs))
-        # flat indices of the constrained rows x free columns in a frame's (6, n) Jacobian
-        self._rank_index = {
-            f: (d[:, None] * robot.n + self._free[None, :]) for f, d in self._constrained_dofs.items()
-        }
-        self._linear_terms = [c for c in self.compiled.constraints if isinstance(c, RowsConstraint | NormConstraint)]
-        """The constraints whose rows the unverifiable-dq check reads (per-term path)."""
-        self._last: tuple[Array, Array] | None = None
+        compiled = self.compiled
+        self._revision = (compiled.revision.count, robot.revision.count)
+        self.problem = StepProblem(
+            compiled.terms, robot.chain.copy(), compiled.frames, compiled.command_frame, robot.limits,
+            robot.locked, compiled_loops,
+        )  # fmt: skip
+        """The step's stacked problem (its own kinematics buffers): what the backend solves."""
+        self._zero = np.zeros(robot.n)
+        self.fallback: Backend | None = (
+            None if fallback is None or fallback == backend else make_backend(fallback, self.compiled)
+        )
+        """The backend that solves a step the backend failed on (None: hold it)."""
         self.fallbacks = 0
-        """Fast-path steps whose solve failed and were solved by the per-term form instead."""
-        self.fused: FusedTask | None = None
-        """The fast path's stacked data, when the task and backend take it (``fused=False``: never)."""
-        self.unfused_reason = "" if fused else "fused=False"
-        if fused:
-            self.unfused_reason = unfused_reason(self.compiled) or (
-                "" if self.backend.fuses else f"backend '{self.backend.name}' has no fused form"
-            )
-            if not self.unfused_reason:
-                self.fused = FusedTask(self.compiled, compiled_loops, robot.chain.copy())
+        """Steps whose backend failed and that the cvxpy reference solved instead."""
+        self._loaded: tuple[Array, Array] | None = None
         self.seal()
 
     # -- settings that may change between steps -------------------------------------------
@@ -146,14 +125,15 @@ class Controller(Sealed):
     def singular_tol(self, value: float | None) -> None:
         self._singular_tol = None if value is None else real_number(value, "singular_tol", low=0.0, high=1.0)
 
-    # -- weights (Section IV-A-3: changed between steps without a rebuild) -----------------
     @property
     def objective_names(self) -> list[str]:
         return [o.name for o in self.compiled.objectives]
 
     def set_weights(self, objective: str, weights: Weights) -> None:
-        """Set an objective's importance per DOF (H/M/L or numbers); the dimensional scale stays."""
-        term = self.compiled.objective(objective)
+        """Set an objective's importance per DOF (H/M/L or numbers); the dimensional scale stays.
+
+        Section IV-A-3: weights change between steps without a rebuild."""
+        term: Any = self.compiled.objective(objective)
         value = importance(weights, len(term.weights), f"objective '{objective}'")
         with self._lock:
             term.set_weights(value * term.scale)
@@ -176,105 +156,89 @@ class Controller(Sealed):
                 text = str(exc) if isinstance(exc, InputError) else f"unreadable input: {type(exc).__name__}"
                 return self._hold("invalid-input", text, t0)
             try:
-                if self.fused is not None and self.backend.fuses:
-                    try:
-                        return self._step_fused(self.fused, qv, cmd, t0)
-                    except UnfusedError as exc:  # a term changed to one without a fused form: per-term from now on
-                        self.fused = None
-                        self.unfused_reason = str(exc)
                 return self._step(qv, cmd, t0)
             except Exception as exc:  # a fault inside the loop never moves the robot
                 if self.raise_errors:
                     raise
                 return self._hold("solver-error", f"{type(exc).__name__}: {exc}", t0)
 
-    def state(self, q: Array, command: Array) -> StepState:
-        """Kinematics of every frame the task uses, from one FK pass."""
-        lower, upper = self.robot.limits  # one consistent pair for the whole step
-        chain = self._chain
-        chain.update(q)
-        poses: dict[str, Array] = {}
-        jacobians: dict[str, Array] = {"joints": self._eye}
-        for f in self._frames:
-            jacobians[f] = chain.frame_jacobian(f)
-            poses[f] = chain.frame_pose(f)
-        return StepState(
-            q=q,
-            command=command,
-            command_frame=self.compiled.command_frame,
-            poses=poses,
-            jacobians=jacobians,
-            lower=lower,
-            upper=upper,
-        )
+    def _load(self, q: Array, cmd: Array) -> str:
+        """The step's problem at (q, cmd), laid out again first if a term or the limits changed.
+        Returns why it cannot be used ('' if it can)."""
+        p = self.problem
+        revision = (self.compiled.revision.count, self.robot.revision.count)
+        if revision != self._revision:
+            self._revision = revision  # before reading: a change while this runs lays out again
+            p.relayout(self.robot.limits)
+        self._loaded = None
+        if not p.load(q, cmd):
+            return self._non_finite_kinematics()
+        self._loaded = (q, cmd)
+        return ""
 
     def _step(self, q: Array, cmd: Array, t0: float) -> StepResult:
-        state = self.state(q, cmd)
-        broken = self._non_finite(state)
+        p = self.problem
+        broken = self._load(q, cmd)
         if broken:
             return self._hold("singular", broken, t0)
-        self.compiled.update(state)
-        broken = self._non_finite_data()
-        if broken:
-            return self._hold("invalid-input", broken, t0)
-        outside = [j for jl in self.compiled.joint_limits for j in jl.outside(state)]
+        if not p.data_finite():
+            return self._hold("invalid-input", self._non_finite_data(), t0)
         ts = time.perf_counter()
-        outcome = self.backend.solve()
+        outcome = self.backend.solve(p)
+        if outcome.status == "error" and self.fallback is not None:
+            self.fallbacks += 1
+            outcome = self.fallback.solve(p)
         solve_time = time.perf_counter() - ts
-        held = self._unsolved(outcome, t0, solve_time)
-        if held is not None:
-            return held
         dq = outcome.dq
+        if outcome.status != "optimal" or self.deadline is not None or dq is None:
+            held = self._unsolved(outcome, q, t0, solve_time)
+            if held is not None:
+                return held
         assert dq is not None
-        for jl in self.compiled.joint_limits:
-            dq = jl.clip(dq)
-        rows = [c.G_value if isinstance(c, RowsConstraint) else c.J_value for c in self._linear_terms]
-        gmax = max((float(np.abs(G).max()) for G in rows if G.size), default=0.0)
-        if kernels.unverifiable(gmax, float(np.abs(dq).sum()), self.robot.n, VERIFY_TOL):
+        checked = check(p, q, dq, VERIFY_TOL, self.nonlinear_check, self.singular_tol)
+        if checked is None:
+            text = "the solver returned a non-finite or wrongly shaped dq"
+            return self._hold("solver-error", text, t0, solve_time=solve_time)
+        if checked.unverifiable:
             return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)
-        violations = [v for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]
-        if violations:
-            text = "; ".join(str(v) for v in violations)
+        if checked.violated:
+            found = "; ".join(str(v) for v in violations(p, q, checked.dq, VERIFY_TOL))
+            text = found or "a row misses its bound by more than 1e-6"
             return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
-        nonlinear = self.nonlinear_residual(state, dq) if self.nonlinear_check else {}
-        singular = self._singular(state.jacobians.__getitem__, nonlinear)
-        if singular:
-            return self._hold("singular", singular, t0, solve_time=solve_time)
-        status: Status = "outside-limits" if outside else "ok"
-        message = f"started outside joint limits ({', '.join(outside)}); no joint moves further out" if outside else ""
-        achieved = state.jacobians[state.command_frame] @ dq
-        return StepResult(
-            dq=dq,
+        if checked.singular is not None:
+            return self._hold("singular", checked.singular, t0, solve_time=solve_time)
+        return self._result(checked, q, solve_time, t0)
+
+    def _result(self, checked: Checked, q: Array, solve_time: float, t0: float) -> StepResult:
+        p = self.problem
+        status: Status = "ok"
+        message = ""
+        if p.outside:
+            lo, hi = p.limits
+            out = np.flatnonzero(p._limited & ((q < lo) | (q > hi)))
+            status = "outside-limits"
+            names = ", ".join(self.robot.joint_names[j] for j in out)
+            message = f"started outside joint limits ({names}); no joint moves further out"
+        return StepResult.of_step(
+            dq=checked.dq,
             status=status,
             message=message,
-            achieved=achieved,
-            residuals={o.name: o.residual(dq) for o in self.compiled.objectives},
-            active=tuple(r for con in self.compiled.constraints for r in con.active(dq, VERIFY_TOL)),
-            nonlinear=nonlinear,
+            achieved=checked.achieved,
+            residuals=checked.residuals,
+            active=active_names(p, checked, VERIFY_TOL),
+            nonlinear=checked.nonlinear,
             solve_time=solve_time,
             step_time=time.perf_counter() - t0,
         )
 
-    def _unsolved(
-        self,
-        outcome: SolveOutcome,
-        t0: float,
-        solve_time: float,
-        before_diagnosis: Callable[[], object] | None = None,
-        finite: bool = True,
-    ) -> StepResult | None:
-        """The held result of a late step or a solve without a usable dq (None: dq is usable).
-
-        ``finite``: also check that dq is finite (the fast path's checks do it themselves).
-        """
+    def _unsolved(self, outcome: SolveOutcome, q: Array, t0: float, solve_time: float) -> StepResult | None:
+        """The held result of a late step or a solve without a usable dq (None: dq is usable)."""
         if self.deadline is not None and time.perf_counter() - t0 > self.deadline:
             late = (time.perf_counter() - t0) * 1e3
             text = f"step took {late:.3f} ms, budget {self.deadline * 1e3:.3f} ms; hold position"
             return self._hold("deadline", text, t0, solve_time=solve_time)
         if outcome.status == "infeasible":
-            if before_diagnosis is not None:
-                before_diagnosis()
-            blocking = self.diagnose() if self.diagnose_infeasible else []
+            blocking = self._diagnose(6, q) if self.diagnose_infeasible else []
             msg = "no motion meets every hard constraint"
             if blocking:
                 msg += "; blocking: " + "; ".join(blocking)
@@ -284,219 +248,81 @@ class Controller(Sealed):
                 raise SolverError(outcome.detail)
             text = outcome.detail or "the solver returned no solution"
             return self._hold("solver-error", text, t0, solve_time=solve_time)
-        dq = outcome.dq
-        if dq.shape != (self.robot.n,) or (finite and not np.isfinite(dq).all()):
-            text = "the solver returned a non-finite or wrongly shaped dq"
-            return self._hold("solver-error", text, t0, solve_time=solve_time)
         return None
 
-    def _step_fused(self, fz: FusedTask, q: Array, cmd: Array, t0: float) -> StepResult:
-        """:meth:`_step` on the fast path's stacked arrays: the same checks and statuses.
-
-        Rare outcomes (infeasible, unverified, outside limits, a broken nonlinear check) also
-        set the terms' Parameters, so that their messages and the diagnosis read this step.
-        """
-        self._last = None
-        if not fz.load(q, cmd):
-            return self._hold("singular", self._non_finite(self.state(q, cmd)), t0)
-        self._last = (q, cmd)
-        if not fz.data_finite():
-            self._terms_state(fz, q, cmd)
-            return self._hold("invalid-input", self._non_finite_data() or _NON_FINITE_DATA, t0)
-        ts = time.perf_counter()
-        outcome = self.backend.solve_fused(fz)
-        if outcome.status == "error":
-            # the per-term form (the reference's data) decides where the fast form fails
-            self._terms_state(fz, q, cmd)
-            outcome = self.backend.solve()
-            self.fallbacks += 1
-        solve_time = time.perf_counter() - ts
-        dq = outcome.dq
-        if outcome.status != "optimal" or self.deadline is not None or dq is None or dq.shape != self._zero.shape:
-            held = self._unsolved(outcome, t0, solve_time, lambda: self._terms_state(fz, q, cmd), finite=False)
-            if held is not None:
-                return held
-        assert dq is not None
-        checked = fz.after(dq, VERIFY_TOL, self.nonlinear_check, self.singular_tol)
-        if checked is None:
-            text = "the solver returned a non-finite or wrongly shaped dq"
-            return self._hold("solver-error", text, t0, solve_time=solve_time)
-        dq = checked.dq
-        if checked.unverifiable:
-            return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)
-        if checked.violated:
-            self._terms_state(fz, q, cmd)
-            found = [str(v) for con in self.compiled.constraints for v in con.violations(dq, VERIFY_TOL)]
-            text = "; ".join(found) or "a row misses its bound by more than 1e-6"
-            return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
-        nonlinear = checked.nonlinear
-        if checked.singular is not None or (
-            (checked.active_rows is None or fz.cones)  # the compiled test covers row terms' frames
-            and self.singular_tol is not None
-            and nonlinear
-            and max(nonlinear.values()) > VERIFY_TOL
-        ):
-            singular = self._singular(lambda f: fz.J[fz.frame_rows(f)], nonlinear)
-            if singular:
-                return self._hold("singular", singular, t0, solve_time=solve_time)
-        message = ""
-        status: Status = "ok"
-        if fz.outside:
-            state = self._terms_state(fz, q, cmd)
-            outside = [j for jl in self.compiled.joint_limits for j in jl.outside(state)]
-            status = "outside-limits"
-            message = f"started outside joint limits ({', '.join(outside)}); no joint moves further out"
-        return StepResult.of_step(
-            dq,
-            status,
-            message,
-            checked.achieved,
-            checked.residuals,
-            fz.active(checked.slack, dq, VERIFY_TOL, checked.active_rows),
-            nonlinear,
-            solve_time,
-            time.perf_counter() - t0,
-        )
-
-    def sync_terms(self) -> None:
-        """Set the terms' Parameters to the last step's values.
-
-        The fast path computes a step from its stacked arrays and leaves the terms' own
-        values (``term.h_value``, the cvxpy Parameters) as they were; the per-term path sets
-        them every step. Call this to read them (the step log's fingerprint does).
-        """
-        with self._lock:
-            if self.fused is not None and self._last is not None:
-                # the reference kinematics (Chain), so that the values match the per-term path's bits
-                self.compiled.update(self.state(*self._last))
-                self._last = None
-
-    def _terms_state(self, fz: FusedTask, q: Array, cmd: Array) -> StepState:
-        """This step's StepState from the fast path's buffers, with every term updated from it."""
-        J = fz.J
-        lower, upper = fz.limits
-        state = StepState(
-            q=q,
-            command=cmd,
-            command_frame=self.compiled.command_frame,
-            poses={f: fz.poses[i].copy() for i, f in enumerate(fz.frames)},
-            jacobians={"joints": self._eye, **{f: J[6 * i : 6 * i + 6].copy() for i, f in enumerate(fz.frames)}},
-            lower=lower,
-            upper=upper,
-        )
-        self.compiled.update(state)
-        return state
+    def _non_finite_kinematics(self) -> str:
+        p = self.problem
+        for i, f in enumerate(p.frames):
+            if not (np.isfinite(p.poses[i]).all() and np.isfinite(p.J[p.layout.frame_rows(f)]).all()):
+                return f"kinematics of frame '{f}' are not finite at this q"
+        return "the kinematics are not finite at this q"
 
     def _non_finite_data(self) -> str:
-        """Which term's problem data for this step are not finite ('' if all are)."""
-        for term in (*self.compiled.objectives, *self.compiled.constraints):
-            for p in term.parameters():
-                value = p.value
-                if value is not None and not np.isfinite(value).all():
-                    return f"the problem data of '{term.name}' are not finite this step ({p.name()}); hold position"
-        return ""
+        p = self.problem
+        for rows in p.layout.rows:
+            parts = [p.B[rows.b], p.V[rows.v]] + ([p.V[rows.eps : rows.eps + 1]] if rows.eps >= 0 else [])
+            if not all(np.isfinite(x).all() for x in parts):
+                return f"the problem data of '{rows.term.name}' are not finite this step; hold position"
+        return "the step's problem data are not finite (a bound, weight or limit); hold position"
 
-    def _non_finite(self, state: StepState) -> str:
-        """Why the kinematics at this q cannot be used ('' if they can)."""
-        for f in self._frames:
-            if not (np.all(np.isfinite(state.jacobians[f])) and np.all(np.isfinite(state.poses[f]))):
-                return f"kinematics of frame '{f}' are not finite at this q"
-        return ""
-
-    def _singular(self, jacobian: Callable[[str], Array], nonlinear: dict[str, float]) -> str:
-        """Why the step's hard constraints cannot be verified ('' if they can).
-
-        A frame whose constrained rows lose rank on the free joints is singular: the linear
-        model misses motion there. That matters when the actual motion (FK after q + dq)
-        breaks a hard constraint of the frame: then the linearized check says nothing and the
-        robot does not move. A singular frame whose constraints hold (a mechanical RCM, say)
-        is fine. ``jacobian(frame)`` gives the frame's body Jacobian at this step.
-        """
-        if self.singular_tol is None or not nonlinear:
-            return ""
-        broken = {con.frame: con.name for con in self.compiled.constraints if nonlinear.get(con.name, 0.0) > VERIFY_TOL}
-        for f, name in broken.items():
-            index = self._rank_index.get(f)
-            if index is None:
-                continue
-            sv = singular_values(jacobian(f).take(index))
-            if sv[-1] <= self.singular_tol * max(1.0, float(sv[0])):
-                return (
-                    f"frame '{f}' is singular for its constrained DOF (smallest singular value {sv[-1]:.3g}) "
-                    f"and the actual motion breaks '{name}' by {nonlinear[name]:.3g}: the hard constraints "
-                    "cannot be verified"
-                )
-        return ""
-
-    def nonlinear_residual(self, state: StepState, dq: Array) -> dict[str, float]:
-        """Per hard constraint: how far the motion q + dq actually violates it (FK, not J dq).
-
-        The linearization error of the step, in the constraint's units (mm / rad); 0 where
-        the constraint holds. Large values say the steps are too large for the linear model.
-        """
-        chain = self._chain
-        chain.update(state.q + dq)
-        moved = {f: pose_displacement(state.poses[f], chain.frame_pose(f)) for f in self._constraint_frames}
-        return {
-            con.name: (con.nonlinear_violation(moved[con.frame]) if con.frame in moved else 0.0)
-            for con in self.compiled.constraints
-        }
-
+    # -- what else a caller may ask of the last step ----------------------------------------
     def diagnose(self, max_rows: int = 6) -> list[str]:
-        """For the current (infeasible) step: the hard-constraint rows that conflict, with amounts.
+        """For the last loaded (infeasible) step: the hard-constraint rows that conflict, with
+        amounts, largest conflict first: ``joint-limits d3 upper: needs 100.5 mm, limit 100 mm``.
 
         Re-solves an elastic copy (a slack per row, minimize their sum) to find a conflicting
-        set of rows, then, for each of them, how far that row alone would have to give way:
-        ``joint-limits d3 upper: needs 100.5 mm, limit 100 mm``. Largest conflict first.
+        set of rows, then, for each of them, how far that row alone would have to give way.
         """
         with self._lock:
-            return self._diagnose(max_rows)
+            if self._loaded is None:
+                return []
+            return self._diagnose(max_rows, self._loaded[0])
 
-    def _diagnose(self, max_rows: int) -> list[str]:
-        import cvxpy as cp
+    def _diagnose(self, max_rows: int, q: Array) -> list[str]:
+        from ccmc.diagnose import diagnose
 
-        elastic = self.compiled.elastic()
+        return diagnose(self.compiled, self.problem, q, max_rows)
 
-        def solve() -> bool:
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    elastic.problem.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
-            except (cp.SolverError, ValueError, ArithmeticError):
-                return False
-            return elastic.problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and elastic.dq.value is not None
+    def violations(self, q: Any, command: Any, dq: Any, joints: bool = True) -> list[Violation]:
+        """The hard-constraint rows ``dq`` would violate at (q, command), in words, beyond 1e-6
+        (``joints=False``: joint limits and locks left out): to audit another controller's steps."""
+        with self._lock:
+            qv = self.robot.check_q(q)
+            cmd = real_vector(command, 6, "command")
+            d = real_vector(dq, self.robot.n, "dq")
+            broken = self._load(qv, cmd)
+            if broken:
+                raise InputError(broken)
+            found = violations(self.problem, qv, d, VERIFY_TOL)
+            if joints:
+                return found
+            boxes = {name for rows in self.problem.layout.box for name in self.problem.layout.blocks[rows.index].names}
+            return [v for v in found if v.row not in boxes]
 
-        # elastic filter: rows that need slack join the conflict set and become hard, until
-        # the elastic problem itself is infeasible; the set then holds a conflict of the rows
-        hard: list[tuple[int, int]] = []
-        conflict: list[tuple[float, int, int]] = []
-        for _ in range(max_rows):
-            elastic.caps(None, hard=hard)
-            if not solve():
-                break
-            found = []
-            for k, (_, slack, _, _) in enumerate(elastic.rows):
-                values = np.atleast_1d(np.asarray(slack.value, dtype=float))
-                found += [(float(values[i]), k, int(i)) for i in np.flatnonzero(values > 1e-7)]
-            if not found:
-                break
-            found.sort(key=lambda item: -item[0])
-            conflict += found
-            hard += [(k, i) for _, k, i in found]
-        out = []
-        for _, k, i in conflict[:max_rows]:
-            con, slack, _, names = elastic.rows[k]
-            elastic.caps((k, i))
-            if solve():
-                alone = float(np.atleast_1d(np.asarray(slack.value, dtype=float))[i])
-                dq = np.asarray(elastic.dq.value, dtype=float)
-                out.append(f"{names[i]}: {con.describe_slack(i, alone, dq)}")
-            else:
-                out.append(f"{names[i]}: in conflict (relaxing it alone is not enough)")
-        elastic.caps(None)
-        if len(conflict) > max_rows:
-            out.append(f"... and {len(conflict) - max_rows} more rows")
-        return out
+    def load(self, q: Any, command: Any) -> StepProblem:
+        """The stacked problem of a step at (q, command), loaded, with the cvxpy problem's
+        Parameters set from it: to look at (or solve) what a step would solve. InputError for
+        bad input or kinematics that are not finite."""
+        with self._lock:
+            qv = self.robot.check_q(q)
+            cmd = real_vector(command, 6, "command", detail=" [x, y, z, rx, ry, rz] (mm, rad)")
+            broken = self._load(qv, cmd)
+            if broken:
+                raise InputError(broken)
+            self.compiled.set_parameters(self.problem)
+            return self.problem
+
+    def sync_terms(self) -> None:
+        """Set the cvxpy problem's Parameters to the last loaded step's data (the fast backends
+        do not; the cvxpy backend and the diagnosis do it themselves)."""
+        with self._lock:
+            if self._loaded is not None:
+                self.compiled.set_parameters(self.problem)
+
+    def fingerprint(self) -> str:
+        """SHA-256 of the last loaded step's problem data (B, V, H, f): what the solver saw."""
+        with self._lock:
+            return hashlib.sha256(np.ascontiguousarray(self.problem.fingerprint_data()).tobytes()).hexdigest()
 
     def _hold(
         self,

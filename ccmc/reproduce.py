@@ -31,7 +31,6 @@ from ccmc.robot import Robot
 from ccmc.robot_file import load_robot
 from ccmc.simulate import Trajectory, make_controller, simulate
 from ccmc.task import Task, load_task
-from ccmc.terms import JointLimits
 
 TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")
 REDUNDANT_ROBOT, DEFICIENT_ROBOT = "plrcm", "plrcm-distal"
@@ -110,16 +109,12 @@ def audit(run: Trajectory) -> Audit:
         side, limit = ("lower", robot.lower[jw]) if below[kw, jw] else ("upper", robot.upper[jw])
         worst_joint = f"{robot.joint_names[jw]} reaches {run.q[kw, jw]:.4g} at step {kw + 1} ({side} limit {limit:g})"
     checker = Controller(robot, run.task)
-    others = [c for c in checker.compiled.constraints if not isinstance(c, JointLimits)]
     bad_steps = 0
     worst_amount, worst_constraint = 0.0, ""
     for k, res in enumerate(run.results):
         if not res.moved:
             continue
-        state = checker.state(run.q_before(k), run.commands[k])
-        for con in others:
-            con.update(state)
-        found = [v for con in others for v in con.violations(res.dq, tol)]
+        found = checker.violations(run.q_before(k), run.commands[k], res.dq, joints=False)
         if found:
             bad_steps += 1
             top = max(found, key=lambda v: v.amount)

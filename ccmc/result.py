@@ -57,6 +57,7 @@ class StepResult:
     @classmethod
     def of_step(
         cls,
+        *,
         dq: Array,
         status: Status,
         message: str,

@@ -7,8 +7,8 @@ approached at ``speed``) and extra ``constraints``; it ends after ``steps`` step
 weighted residual below a value), whichever comes first.
 
 Stages that add no constraints share one compiled problem: entering a stage sets weights
-(``Controller.set_weights``) and bound functions, whose values reach the cvxpy Parameters
-at the next update; nothing is rebuilt. A stage with its own constraints has a second
+(``Controller.set_weights``) and bounds (:meth:`~ccmc.terms.base.Constraint.apply_bound`), which
+take effect at the next step; nothing is rebuilt. A stage with its own constraints has a second
 problem, compiled once when the :class:`StagedController` is built.
 """
 
@@ -22,16 +22,16 @@ import numpy as np
 
 from ccmc.backends import DEFAULT_BACKEND
 from ccmc.controller import Controller
-from ccmc.errors import InputError, SpecError, SpecIssue
+from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
+from ccmc.resolve import Resolver
 from ccmc.result import StepResult
 from ccmc.robot import Robot
-from ccmc.spec.loader import Source, format_path
-from ccmc.spec.quantity import parse_quantity
-from ccmc.spec.task import Relative, StageSpec, TaskSpec
+from ccmc.spec.loader import Source
+from ccmc.spec.task import StageSpec, TaskSpec
 from ccmc.task import Task, load_task
-from ccmc.terms import ConstraintTerm, IntervalConstraint, NormConstraint, PolygonConstraint
-from ccmc.terms.frame import BoundFn, constant_bound, negated, relative_bound
+from ccmc.terms.base import Constraint
+from ccmc.terms.bound import Bound
 
 PathKey = tuple[str | int, ...]
 
@@ -74,7 +74,7 @@ class _Stage:
     spec: StageSpec
     controller: Controller
     weights: dict[str, Any]
-    bounds: dict[str, BoundFn]
+    bounds: dict[str, Bound]
     command: Array | None
     goal: Array | None
     speed: float
@@ -98,10 +98,10 @@ class StagedController:
         self.robot = robot
         self.task = task
         spec = task.spec
-        self._issues: list[SpecIssue] = []
+        self._res = Resolver(robot, task.source, spec.command)
         if not spec.stages:
             self._error(("stages",), "the task has no stages; add e.g. stages: [{name: approach, steps: 50}]")
-            raise SpecError(self._issues)
+            self._raise_if_any()
         names = [s.name for s in spec.stages]
         for i, name in enumerate(names):
             if names.index(name) != i:
@@ -124,14 +124,10 @@ class StagedController:
 
     # -- resolving the stage specs (once) ---------------------------------------------------
     def _error(self, path: PathKey, message: str) -> None:
-        if self.task.source is not None:
-            self._issues.append(self.task.source.issue(path, message))
-        else:
-            self._issues.append(SpecIssue("<task>", 0, 0, format_path(path), message))
+        self._res.error(path, message)
 
     def _raise_if_any(self) -> None:
-        if self._issues:
-            raise SpecError(self._issues)
+        self._res.raise_if_any()
 
     def _stage_controller(self, i: int, stage: StageSpec, backend: str, options: dict[str, Any]) -> Controller:
         spec = self.task.spec
@@ -159,24 +155,24 @@ class StagedController:
         for name in stage.weights:
             if name not in objectives:
                 self._error((*path, "weights", name), _unknown("objective", name, objectives))
-        bounds: dict[str, BoundFn] = {}
+        bounds: dict[str, Bound] = {}
         terms = {c.name: c for c in controller.compiled.constraints}
         for name, value in stage.bounds.items():
             where = (*path, "bounds", name)
             if name not in terms:
                 self._error(where, _unknown("constraint", name, terms))
                 continue
-            fn = self._bound_fn(terms[name], value, where)
-            if fn is not None:
-                bounds[name] = fn
+            bound = self._bound(terms[name], value, where)
+            if bound is not None:
+                bounds[name] = bound
         goal = speed = distance = None
         if stage.goal is not None:
             goal = np.asarray(stage.goal.position, dtype=float)
-            speed = self._length(stage.goal.speed, (*path, "goal", "speed"))
+            speed = self._res.number(stage.goal.speed, "mm", (*path, "goal", "speed"))
             if speed is not None and speed <= 0:
                 self._error((*path, "goal", "speed"), f"speed must be > 0 mm per step, got {speed:g}")
         if stage.until is not None and stage.until.distance is not None:
-            distance = self._length(stage.until.distance, (*path, "until", "distance"))
+            distance = self._res.number(stage.until.distance, "mm", (*path, "until", "distance"))
         if stage.until is not None and stage.until.residual is not None and stage.until.residual not in objectives:
             self._error((*path, "until", "residual"), _unknown("objective", stage.until.residual, objectives))
         command = None if stage.command is None else np.asarray(stage.command, dtype=float)
@@ -184,60 +180,26 @@ class StagedController:
             command = np.asarray(self.task.spec.protocol.command, dtype=float)
         return _Stage(stage, controller, dict(stage.weights), bounds, command, goal, speed or 0.0, distance)
 
-    def _length(self, value: float | str, path: PathKey) -> float | None:
-        try:
-            return parse_quantity(value, "length")
-        except ValueError as exc:
-            self._error(path, str(exc))
+    def _bound(self, term: Constraint, value: Any, path: PathKey) -> Bound | None:
+        """The stage's bound for ``term``, in the term's units (the task's bound resolver)."""
+        slot = term.bound_slot()
+        if slot is None:
+            self._error(path, f"constraint '{term.name}' has no bound a stage can set")
             return None
-
-    def _bound_fn(self, term: ConstraintTerm, value: Any, path: PathKey) -> BoundFn | None:
-        """The stage's bound for ``term`` as a per-step function, in the term's units."""
-        if isinstance(term, IntervalConstraint):
-            k = len(term.rows.dofs)
-            units = term.units[:k]
-        elif isinstance(term, NormConstraint):
-            k, units = 1, [term.unit]
-        elif isinstance(term, PolygonConstraint):
-            k, units = 1, term.units[:1]
-        else:
-            self._error(path, f"constraint '{term.name}' ({type(term).__name__}) has no bound a stage can set")
+        bound = self._res.bound(value, list(slot.units), path, relative=slot.relative)
+        if bound is None:
             return None
-        if isinstance(value, Relative):
-            if hasattr(term, "port_rows"):
-                self._error(path, "an rcm bound is a distance in mm, not relative to the command")
-                return None
-            of = value.of or ("translation" if set(units) == {"mm"} else "rotation" if set(units) == {"rad"} else None)
-            if of is None:
-                self._error(path, "relative bound over mm and rad DOF: say of: translation, rotation or all")
-                return None
-            return relative_bound(value.relative, of, k)
-        if isinstance(value, str) and len(set(units)) > 1:
-            self._error(path, "a bound with a unit covers DOF of one kind; this constraint mixes mm and rad")
+        low = float(bound.constant.min())
+        if low < 0 or float(bound.factor.min()) < 0 or (slot.strict and low == 0):
+            self._error(path, f"bound must be {'> 0' if slot.strict else '>= 0'}, got {low:g}")
             return None
-        try:
-            number = parse_quantity(value, "length" if units[0] == "mm" else "angle")
-        except ValueError as exc:
-            self._error(path, str(exc))
-            return None
-        if number < 0 or (hasattr(term, "port_rows") and number == 0):
-            self._error(path, f"bound must be {'> 0' if hasattr(term, 'port_rows') else '>= 0'}, got {number:g}")
-            return None
-        return constant_bound(np.full(k, number))
+        return bound
 
     # -- switching ------------------------------------------------------------------------
     @staticmethod
-    def _snapshot(controller: Controller) -> tuple[dict[str, Array], dict[str, tuple[Any, ...]]]:
+    def _snapshot(controller: Controller) -> tuple[dict[str, Array], dict[str, Any]]:
         weights = {o.name: o.weights.copy() for o in controller.compiled.objectives}
-        bounds: dict[str, tuple[Any, ...]] = {}
-        for c in controller.compiled.constraints:
-            if hasattr(c, "port_rows"):
-                bounds[c.name] = (c.eps,)  # type: ignore[attr-defined]
-            elif isinstance(c, IntervalConstraint):
-                bounds[c.name] = (c.lower, c.upper)
-            elif isinstance(c, NormConstraint | PolygonConstraint):
-                bounds[c.name] = (c.bound,)
-        return weights, bounds
+        return weights, {c.name: c.saved_bounds() for c in controller.compiled.constraints}
 
     def _enter(self, index: int) -> None:
         """Make stage ``index`` current: its controller's weights and bounds set, nothing rebuilt."""
@@ -250,16 +212,11 @@ class StagedController:
         for obj in controller.compiled.objectives:
             obj.set_weights(weights[obj.name])
         for c in controller.compiled.constraints:
-            if c.name in bounds:
-                _set_bound(c, *bounds[c.name])
+            c.restore_bounds(bounds[c.name])
         for name, w in stage.weights.items():
             controller.set_weights(name, w)
-        for name, fn in stage.bounds.items():
-            term = controller.compiled.constraint(name)
-            if isinstance(term, IntervalConstraint):
-                _set_bound(term, None if term.lower is None else negated(fn), None if term.upper is None else fn)
-            else:
-                _set_bound(term, fn)
+        for name, bound in stage.bounds.items():
+            controller.compiled.constraint(name).apply_bound(bound)
 
     def _ended(self, stage: _Stage, q: Array) -> bool:
         spec = stage.spec
@@ -352,15 +309,6 @@ class StagedController:
             q = q + s.result.dq
             run.q.append(q.copy())
         return run
-
-
-def _set_bound(term: ConstraintTerm, *fns: Any) -> None:
-    if hasattr(term, "set_bound"):
-        term.set_bound(fns[0])
-    elif isinstance(term, IntervalConstraint):
-        term.lower, term.upper = fns
-    elif isinstance(term, NormConstraint | PolygonConstraint):
-        term.bound = fns[0]
 
 
 def _unknown(kind: str, name: str, choices: Any) -> str:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import reprlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -37,9 +38,19 @@ def frozen(values: Any, dtype: Any = float) -> Any:
     return out
 
 
+_REPR = reprlib.Repr()
+_REPR.maxlist = _REPR.maxtuple = 8
+_REPR.maxstring = _REPR.maxother = 60
+_REPR.maxlong = 40
+
+
 def _shown(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
+    """A short text of ``value`` for a message, bounded in time and length whatever it is."""
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # a __repr__ that raises
+        return f"a {type(value).__name__}"
+    return text if len(text) <= 100 else text[:97] + "..."
 
 
 def _as_float_array(value: Any, what: str) -> Array:

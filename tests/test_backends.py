@@ -12,13 +12,10 @@ import importlib.util
 from functools import cache
 from pathlib import Path
 
-import cvxpy as cp
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 from ccmc.backends import BACKENDS, DEFAULT_BACKEND, make_backend
-from ccmc.backends.canonical import CanonicalMap
 from ccmc.compiler import compile_task
 from ccmc.controller import Controller
 from ccmc.errors import CcmcError, InputError
@@ -100,7 +97,7 @@ def test_daqp_refuses_a_norm_constraint_and_says_what_to_use() -> None:
     with pytest.raises(CcmcError) as info:
         Controller(robot("plrcm"), task, backend="daqp")
     message = str(info.value)
-    assert "'beam'" in message and "kind: norm" in message
+    assert "'beam'" in message and "second-order cone" in message
     assert "polygon" in message and "clarabel" in message
 
 
@@ -124,30 +121,13 @@ def test_unknown_solver_option_is_an_input_error() -> None:
         make_backend("daqp", compiled, tolerance=1e-9)
 
 
-@pytest.mark.parametrize("task_name", ["translate-gaze", "zoom-gaze", "aim-laser", "aim-laser-polygon"])
-def test_canonical_map_reproduces_cvxpy_problem_data(task_name: str) -> None:
-    compiled = compile_task(robot("plrcm"), load_task(ROOT / "tasks" / f"{task_name}.yaml"))
-    mapping = CanonicalMap(compiled)
-    rng = np.random.default_rng(5)
-    for _ in range(3):
-        for p in compiled.problem.parameters():
-            p.value = rng.uniform(0.1, 2.0, p.shape) if p.shape else rng.uniform(0.1, 2.0)
-        data, _, _ = compiled.problem.get_problem_data(cp.CLARABEL)
-        P, q, A, b = mapping.matrices()
-        np.testing.assert_array_equal(P.toarray(), sp.triu(data["P"]).toarray())
-        np.testing.assert_array_equal(q, data["c"])
-        np.testing.assert_array_equal(A.toarray(), data["A"].toarray())
-        np.testing.assert_array_equal(b, data["b"])
-        assert A.nnz == mapping.A_pattern.nnz  # explicit zeros kept: a fixed pattern
-
-
 def test_clarabel_updates_one_solver_in_place() -> None:
     qs, _, _ = reference_run("translate-gaze", "plrcm")
     task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
     ctrl = Controller(robot("plrcm"), task, backend="clarabel")
     for q in qs[:10]:
         ctrl.step(q, [1, 0, 0, 0, 0, 0])
-    assert ctrl.backend.rebuilds == 1  # type: ignore[attr-defined]
+    assert ctrl.backend.rebuilds <= 2  # type: ignore[attr-defined]  # the quick and the exact solver, once
     assert ctrl.backend.iterations > 0  # type: ignore[attr-defined]
 
 
@@ -162,22 +142,34 @@ def test_daqp_result_is_not_overwritten_by_the_next_step() -> None:
     np.testing.assert_array_equal(first.dq, kept)
 
 
-def test_clarabel_per_term_path_solves_exactly_as_the_reference() -> None:
-    # same canonical data, same settings: the same dq to the last bit on a Section V run
-    qs, dqs, _ = reference_run("zoom-gaze", "plrcm")
-    task = load_task(ROOT / "tasks" / "zoom-gaze.yaml")
-    ctrl = Controller(robot("plrcm"), task, backend="clarabel", fused=False)
-    for q, dq_ref in list(zip(qs, dqs, strict=True))[:30]:
-        np.testing.assert_array_equal(ctrl.step(q, [0, 0, 1, 0, 0, 0]).dq, dq_ref)
+SECTION_VI = [
+    ("translate-gaze-upright", "plrcm"), ("rotate-view-upright", "plrcm-distal"), ("pivot-gaze-upright", "plrcm"),
+    ("rcm-translate-gaze", "panda-laparoscope"), ("rcm-rotate-view", "panda-laparoscope"),
+    ("rcm-zoom-gaze", "passive-wrist"),
+]  # fmt: skip
 
 
-def test_clarabel_fast_settings_still_agree() -> None:
-    from ccmc.backends.clarabel_backend import FAST_SETTINGS
+@pytest.mark.parametrize(("task_name", "robot_name"), SECTION_VI)
+def test_section_vi_tasks_agree_with_the_reference(task_name: str, robot_name: str) -> None:
+    """The upright and rcm kinds (rows written each step) on the default backend, as the cvxpy reference."""
+    compare(task_name, robot_name, "clarabel")
 
-    qs, dqs, statuses = reference_run("rotate-view", "plrcm")
-    task = load_task(ROOT / "tasks" / "rotate-view.yaml")
-    ctrl = Controller(robot("plrcm"), task, backend="clarabel", **FAST_SETTINGS)
-    for q, dq_ref, status in zip(qs, dqs, statuses, strict=True):
-        result = ctrl.step(q, [0, 0, 0, 0, 0, 0.01])
-        assert result.status == status
-        assert float(np.max(np.abs(result.dq - dq_ref))) <= TOL * max(1.0, float(np.linalg.norm(dq_ref)))
+
+@NEEDS_DAQP
+def test_daqp_takes_the_rcm_polygon_form() -> None:
+    """An rcm constraint in its polygon form is QP rows: daqp solves it, as the reference does."""
+    from ccmc.spec.task import TaskSpec
+
+    task = load_task(ROOT / "tasks" / "rcm-translate-gaze.yaml")
+    spec = task.spec.model_copy(deep=True)
+    for c in spec.constraints:
+        if getattr(c, "kind", "") == "rcm":
+            object.__setattr__(c, "form", "polygon")
+    ref = Controller(robot("panda-laparoscope"), TaskSpec.model_validate(spec.model_dump()), backend="cvxpy")
+    fast = Controller(robot("panda-laparoscope"), TaskSpec.model_validate(spec.model_dump()), backend="daqp")
+    q = robot("panda-laparoscope").home.copy()
+    for _ in range(30):
+        a, b = ref.step(q, [1, 0, 0, 0, 0, 0]), fast.step(q, [1, 0, 0, 0, 0, 0])
+        assert a.status == b.status == "ok", (a.message, b.message)
+        np.testing.assert_allclose(b.dq, a.dq, atol=TOL)
+        q = q + a.dq

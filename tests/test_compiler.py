@@ -23,7 +23,7 @@ def plrcm() -> ccmc.Robot:
 
 
 def problem_data(controller: ccmc.Controller, q: np.ndarray, cmd: np.ndarray) -> dict[str, np.ndarray]:
-    controller.compiled.update(controller.state(q, cmd))
+    controller.load(q, cmd)  # the step's problem, with the cvxpy Parameters set from it
     data, _, _ = controller.compiled.problem.get_problem_data(cp.CLARABEL)
     A = data["A"].toarray()
     rows = np.hstack((A, data["b"][:, None]))

@@ -64,7 +64,7 @@ class Scripted(Backend):
     def __init__(self, outcome: SolveOutcome | Exception) -> None:
         self.outcome = outcome
 
-    def solve(self) -> SolveOutcome:
+    def solve(self, problem: object = None) -> SolveOutcome:
         if isinstance(self.outcome, Exception):
             raise self.outcome
         return self.outcome
@@ -84,6 +84,7 @@ class Scripted(Backend):
 )
 def test_solver_faults(controller: ccmc.Controller, outcome, status: str, text: str) -> None:
     controller.backend = Scripted(outcome)
+    controller.fallback = None  # no second solver: the step holds
     res = controller.step(np.zeros(8), CMD)
     held(res, status)
     assert text in res.message
@@ -104,6 +105,7 @@ def test_solver_dq_beyond_joint_limit_is_clipped_exactly(plrcm: ccmc.Robot) -> N
         dq[0] = plrcm.upper[0] - q[0] + 1e-10  # interior-point answers land within ~1e-10 of a bound
         dq[3] = plrcm.lower[3] - q[3] - 1e-10
         c.backend = Scripted(SolveOutcome("optimal", dq))
+        c.fallback = None
         res = c.step(q, CMD)
         assert res.moved, res.message
         assert np.all(q + res.dq <= plrcm.upper) and np.all(q + res.dq >= plrcm.lower)

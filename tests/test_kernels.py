@@ -1,8 +1,8 @@
-"""The compiled loops of the fast path (ccmc/kernels.py, numba) against its numpy form.
+"""The compiled loops (ccmc/kernels.py, numba) against the numpy form of the same arithmetic.
 
-``FusedTask(compiled, compiled_loops=True)`` runs :func:`ccmc.kernels.load` and
-:func:`ccmc.kernels.post`; ``compiled_loops=False`` computes the same step data and checks
-with numpy (the reference here). Both must agree to rounding: the loaded problem data, the
+``StepProblem(..., compiled_loops=True)`` runs :func:`ccmc.kernels.load` and
+:func:`ccmc.kernels.post` (through :func:`ccmc.checker.check`); ``compiled_loops=False``
+computes the same step data and checks with numpy (the reference here). Both must agree to rounding: the loaded problem data, the
 checks of a solver's dq (clip, slack, active rows, residuals, nonlinear check), the
 singular-value test, the polish of the direct Clarabel form, faults in the kernels' inputs,
 and the relayout after changes between steps (weights, joint limits, bounds).
@@ -19,20 +19,22 @@ import pytest
 from shipped import protocol, random_command, random_q, robot, task
 
 from ccmc import Controller, Robot, StepResult, compile_task, kernels, load_robot, new_task
-from ccmc.backends import make_backend
+from ccmc.backends import kkt, make_backend
 from ccmc.backends.base import Backend, SolveOutcome
 from ccmc.backends.clarabel_direct import DirectForm
+from ccmc.checker import Checked, active_names, check
 from ccmc.compiler import CompiledTask
 from ccmc.controller import VERIFY_TOL
-from ccmc.fused import INFINITY, Checked, FusedTask, unfused_reason
+from ccmc.layout import INFINITY
+from ccmc.problem import StepProblem
 from ccmc.spec.task import TaskSpec
 from ccmc.terms import IntervalConstraint
-from ccmc.terms.frame import constant_bound
+from ccmc.terms.bound import constant_bound
 
 pytest.importorskip(
     "numba",
     reason="ccmc.kernels needs numba for its compiled loops (pip install 'ccmc[fast]'); "
-    "without it the fast path runs only its numpy form, which tests/test_fused.py covers",
+    "without it the step runs only its numpy form, which tests/test_problem.py covers",
 )
 
 try:
@@ -57,7 +59,7 @@ CHECK_TOL = 1e-9
 """Agreement of the checks after the solve (slack, residuals, nonlinear, achieved), absolute
 on values of order 1 (relative to max(1, |value|))."""
 LOADED = ("poses", "J", "T", "B", "V", "H", "f", "G", "h", "upper", "lower")
-"""The arrays :meth:`FusedTask.load` fills (views into the buffers the kernels write)."""
+"""The arrays :meth:`StepProblem.load` fills (views into the buffers the kernels write)."""
 
 PLANAR = (
     "name: planar\nredundant: true\njoints:\n  a: {lower: -3, upper: 3}\n  b: {lower: -3, upper: 3}\n"
@@ -71,16 +73,22 @@ PLANAR = (
 
 @cache
 def compiled_task(task_name: str, robot_name: str) -> CompiledTask:
-    """The compiled task, shared by tests that only build FusedTasks from it (they change nothing)."""
+    """The compiled task, shared by tests that only build problems from it (they change nothing)."""
     return compile_task(robot(robot_name), task(task_name))
 
 
-def fused_pair(compiled: CompiledTask) -> tuple[FusedTask, FusedTask]:
-    """(compiled loops, numpy) FusedTasks of one compiled task."""
-    assert unfused_reason(compiled) == "", unfused_reason(compiled)
-    fast = FusedTask(compiled, compiled_loops=True)
-    ref = FusedTask(compiled, compiled_loops=False)
-    assert fast.compiled_loops, "numba is installed, yet the FusedTask does not run the compiled loops"
+def problem_of(compiled: CompiledTask, compiled_loops: bool) -> StepProblem:
+    r = compiled.robot
+    return StepProblem(
+        compiled.terms, r.chain.copy(), compiled.frames, compiled.command_frame, r.limits, r.locked, compiled_loops
+    )
+
+
+def loops_pair(compiled: CompiledTask) -> tuple[StepProblem, StepProblem]:
+    """(compiled loops, numpy) problems of one compiled task."""
+    fast = problem_of(compiled, True)
+    ref = problem_of(compiled, False)
+    assert fast.compiled_loops, "numba is installed, yet the problem does not run the compiled loops"
     assert not ref.compiled_loops
     return fast, ref
 
@@ -104,7 +112,7 @@ def assert_close_abs(actual: float, expected: float, what: str, tol: float = CHE
     assert abs(actual - expected) <= tol * max(1.0, abs(expected)), f"{what}: compiled {actual!r}, numpy {expected!r}"
 
 
-def assert_same_load(fast: FusedTask, ref: FusedTask, where: str) -> None:
+def assert_same_load(fast: StepProblem, ref: StepProblem, where: str) -> None:
     for name in LOADED:
         assert_rel(getattr(fast, name), getattr(ref, name), f"{where}: {name}")
     assert fast.outside == ref.outside, f"{where}: outside {fast.outside} (compiled), {ref.outside} (numpy)"
@@ -124,6 +132,9 @@ def assert_same_checks(a: Checked, b: Checked, where: str) -> None:
     err = float(np.max(np.abs(a.slack[bounded] - b.slack[bounded]), initial=0.0))
     assert err <= CHECK_TOL * scale, f"{where}: slack differs by {err:.3g}"
     assert_rel(a.slack[~bounded], b.slack[~bounded], f"{where}: slack of unbounded rows")
+    assert a.unverifiable == b.unverifiable, f"{where}: unverifiable {a.unverifiable} vs {b.unverifiable}"
+    if a.unverifiable:
+        return
     assert a.violated == b.violated, f"{where}: violated {a.violated} (compiled), {b.violated} (numpy)"
     assert a.residuals.keys() == b.residuals.keys(), f"{where}: residual names differ"
     for name, value in b.residuals.items():
@@ -151,7 +162,7 @@ def test_load_equals_numpy(task_name: str, robot_name: str) -> None:
     """kernels.load (FK, poses, body Jacobians, T, B, V, box, H, f) equals the numpy load
     at 10 random states and at a start outside the joint limits."""
     r = robot(robot_name)
-    fast, ref = fused_pair(compiled_task(task_name, robot_name))
+    fast, ref = loops_pair(compiled_task(task_name, robot_name))
     rng = np.random.default_rng(101 + 7 * TASKS.index(task_name) + 61 * ROBOTS.index(robot_name))
     for k in range(10):
         q, cmd = random_q(r, rng), random_command(rng)
@@ -172,9 +183,9 @@ def test_load_equals_numpy(task_name: str, robot_name: str) -> None:
 # -- 2. kernels.post (after) -------------------------------------------------------------------
 
 
-def solver_dq(backend: Backend, fz: FusedTask) -> np.ndarray | None:
+def solver_dq(backend: Backend, fz: StepProblem) -> np.ndarray | None:
     """The backend's raw dq for the loaded step (None if it has none)."""
-    outcome = backend.solve_fused(fz)
+    outcome = backend.solve(fz)
     return outcome.dq if outcome.status == "optimal" else None
 
 
@@ -186,7 +197,7 @@ def test_after_equals_numpy(task_name: str, robot_name: str) -> None:
     (from the kernel's active_rows and without them)."""
     r = robot(robot_name)
     compiled = compiled_task(task_name, robot_name)
-    fast, ref = fused_pair(compiled)
+    fast, ref = loops_pair(compiled)
     backend = make_backend("clarabel" if task_name == "aim-laser" or not HAVE_DAQP else "daqp", compiled)
     rng = np.random.default_rng(202 + 5 * TASKS.index(task_name) + 41 * ROBOTS.index(robot_name))
     named = 0
@@ -202,19 +213,23 @@ def test_after_equals_numpy(task_name: str, robot_name: str) -> None:
         assert k > 0 or dq is not None, f"{task_name} on {robot_name}: no solver answer at the protocol's start"
         for label, dq in dqs.items():
             where = f"{task_name} on {robot_name}, state #{k}, {label} dq"
-            a = fast.after(dq, VERIFY_TOL, True, 1e-9)
-            b = ref.after(dq, VERIFY_TOL, True, 1e-9)
+            a = check(fast, q, dq, VERIFY_TOL, True, 1e-9)
+            b = check(ref, q, dq, VERIFY_TOL, True, 1e-9)
+            assert a is not None and b is not None
             assert_same_checks(a, b, where)
+            if a.unverifiable:
+                continue
             assert np.all(q + a.dq <= r.upper) and np.all(q + a.dq >= r.lower), f"{where}: q + dq leaves the limits"
             assert np.all(a.dq <= fast.upper) and np.all(a.dq >= fast.lower), f"{where}: dq leaves the box"
-            names = fast.active(a.slack, a.dq, VERIFY_TOL, a.active_rows)
-            assert names == fast.active(a.slack, a.dq, VERIFY_TOL), f"{where}: active from the kernel's rows differ"
-            assert names == ref.active(b.slack, b.dq, VERIFY_TOL), f"{where}: active {names} vs numpy"
-            assert sorted(a.active_rows or []) == np.flatnonzero(np.abs(b.slack) <= VERIFY_TOL).tolist()
+            names = active_names(fast, a, VERIFY_TOL)
+            assert names == active_names(ref, b, VERIFY_TOL), f"{where}: active {names} vs numpy"
+            n = r.n
+            assert sorted(a.active_rows or []) == np.flatnonzero(np.abs(b.slack[2 * n :]) <= VERIFY_TOL).tolist()
             named += len(names)
         # without the nonlinear check: no FK of q + dq on either path
-        a = fast.after(dqs["small"], VERIFY_TOL, False, 1e-9)
-        b = ref.after(dqs["small"], VERIFY_TOL, False, 1e-9)
+        a = check(fast, q, dqs["small"], VERIFY_TOL, False, 1e-9)
+        b = check(ref, q, dqs["small"], VERIFY_TOL, False, 1e-9)
+        assert a is not None and b is not None
         assert a.nonlinear == b.nonlinear == {}
         np.testing.assert_array_equal(a.dq, b.dq)
     assert named > 0, "no active row on any dq: the active-row comparison is vacuous"
@@ -300,54 +315,54 @@ PLANAR_STEPS = (
 
 def assert_same_status(fast: StepResult, ref: StepResult, where: str) -> None:
     assert fast.status == ref.status, (
-        f"{where}: fused {fast.status} ({fast.message}), per-term {ref.status} ({ref.message})"
+        f"{where}: compiled {fast.status} ({fast.message}), numpy {ref.status} ({ref.message})"
     )
-    assert fast.message == ref.message, f"{where}: fused message {fast.message!r}, per-term {ref.message!r}"
+    assert fast.message == ref.message, f"{where}: compiled message {fast.message!r}, numpy {ref.message!r}"
     if not ref.moved:
         assert not np.any(fast.dq)
 
 
 @pytest.mark.parametrize("backend", [pytest.param("daqp", marks=NEEDS_DAQP), "clarabel"])
-def test_singular_frame_fused_equals_per_term(tmp_path: Path, backend: str) -> None:
+def test_singular_frame_compiled_equals_numpy(tmp_path: Path, backend: str) -> None:
     """The stretched planar arm: the kernel's singular-value test finds the frame, and the
     fused controller holds with the same status and message as the per-term one."""
     r = planar_robot(tmp_path)
     t = planar_task("interval")
     fast = Controller(r, t, backend=backend)
-    ref = Controller(r, t, backend=backend, fused=False)
-    assert fast.fused is not None and fast.fused.compiled_loops, fast.unfused_reason
+    ref = Controller(r, t, backend=backend, compiled_loops=False)
+    assert fast.problem.compiled_loops
     for i, (q, cmd, status) in enumerate(PLANAR_STEPS):
         a, b = fast.step(q, cmd), ref.step(q, cmd)
         assert_same_status(a, b, f"step {i}")
-        assert b.status == status, f"step {i}: per-term {b.status} ({b.message})"
+        assert b.status == status, f"step {i}: numpy {b.status} ({b.message})"
     assert "frame 'tip' is singular" in fast.step(*PLANAR_STEPS[0][:2]).message
     # the kernel itself: a motion along y at the stretched pose breaks the x bound by FK
-    fz = fast.fused
+    fz = fast.problem
     assert fz.load(np.zeros(2), np.array([0.0, 5.0, 0, 0, 0, 0]))
     dq = np.array([0.0, 0.05])
-    checked = fz.after(dq, VERIFY_TOL, True, 1e-9)
-    assert checked.singular == "tip"
+    checked = check(fz, np.zeros(2), dq, VERIFY_TOL, True, 1e-9)
+    assert checked is not None and checked.singular is not None and "frame 'tip'" in checked.singular
     assert checked.nonlinear["interval tip"] > VERIFY_TOL
-    sv = np.linalg.svd(fz.J[fz.frame_rows("tip")][:2], compute_uv=False)
-    smin, smax = fz._sv
-    assert abs(smax - sv[0]) <= 1e-10 * sv[0] and abs(smin - sv[-1]) <= 1e-12 * sv[0], (fz._sv, sv)
+    sv = np.linalg.svd(fz.J[fz.layout.frame_rows("tip")][:2], compute_uv=False)
+    smin, smax = fz._fv["sv"]
+    assert abs(smax - sv[0]) <= 1e-10 * sv[0] and abs(smin - sv[-1]) <= 1e-12 * sv[0], (fz._fv["sv"], sv)
     # no singular test asked for: none reported, the nonlinear check the same as numpy's
-    unchecked = fz.after(dq, VERIFY_TOL, True, None)
-    assert unchecked.singular is None
+    unchecked = check(fz, np.zeros(2), dq, VERIFY_TOL, True, None)
+    assert unchecked is not None and unchecked.singular is None
     assert unchecked.nonlinear["interval tip"] == pytest.approx(checked.nonlinear["interval tip"], abs=CHECK_TOL)
 
 
-def test_singular_frame_with_a_norm_constraint_fused_equals_per_term(tmp_path: Path) -> None:
+def test_singular_frame_with_a_norm_constraint_compiled_equals_numpy(tmp_path: Path) -> None:
     """The same planar arm with a norm (cone) bound on the tip's x, y: the actual motion
     breaks it by FK at a singular frame, so the step cannot be verified on either path."""
     r = planar_robot(tmp_path)
     t = planar_task("norm")
     fast = Controller(r, t, backend="clarabel")
-    ref = Controller(r, t, backend="clarabel", fused=False)
-    assert fast.fused is not None and fast.fused.compiled_loops and fast.fused.cones, fast.unfused_reason
+    ref = Controller(r, t, backend="clarabel", compiled_loops=False)
+    assert fast.problem.compiled_loops and fast.problem.cones
     for i, (q, cmd, status) in enumerate(PLANAR_STEPS):
         a, b = fast.step(q, cmd), ref.step(q, cmd)
-        assert b.status == status, f"step {i}: per-term {b.status} ({b.message})"
+        assert b.status == status, f"step {i}: numpy {b.status} ({b.message})"
         assert_same_status(a, b, f"step {i}")
 
 
@@ -356,7 +371,7 @@ def test_singular_tol_none_moves_on_both_paths(tmp_path: Path) -> None:
     r = planar_robot(tmp_path)
     t = planar_task("interval")
     fast = Controller(r, t, singular_tol=None)
-    ref = Controller(r, t, singular_tol=None, fused=False)
+    ref = Controller(r, t, singular_tol=None, compiled_loops=False)
     q, cmd, _ = PLANAR_STEPS[0]
     a, b = fast.step(q, cmd), ref.step(q, cmd)
     assert_same_status(a, b, "singular_tol=None")
@@ -371,8 +386,8 @@ def test_broken_nonlinear_check_at_a_regular_frame_moves_on_both_paths() -> None
     r = robot("plrcm")
     t = task("translate-gaze")
     fast = Controller(r, t)
-    ref = Controller(r, t, fused=False)
-    assert fast.fused is not None and fast.fused.compiled_loops
+    ref = Controller(r, t, compiled_loops=False)
+    assert fast.problem.compiled_loops
     q = np.zeros(r.n)
     cmd = np.array([40.0, 0, 0, 0, 0, 0])
     a, b = fast.step(q, cmd), ref.step(q, cmd)
@@ -381,10 +396,10 @@ def test_broken_nonlinear_check_at_a_regular_frame_moves_on_both_paths() -> None
     assert a.nonlinear["interval gaze"] > 1e-3
     for name, value in b.nonlinear.items():
         assert a.nonlinear[name] == pytest.approx(value, abs=1e-6), name
-    fz = fast.fused
+    fz = fast.problem
     assert fz.load(q, cmd)
-    checked = fz.after(a.dq, VERIFY_TOL, True, 1e-9)
-    assert checked.singular is None
+    checked = check(fz, q, a.dq, VERIFY_TOL, True, 1e-9)
+    assert checked is not None and checked.singular is None
 
 
 @pytest.mark.parametrize("backend", [pytest.param("daqp", marks=NEEDS_DAQP), "clarabel"])
@@ -395,8 +410,8 @@ def test_singular_frame_whose_constraints_hold_moves_on_both_paths(backend: str)
     t = task("aim-laser-polygon")
     cmd, steps = protocol(t)
     fast = Controller(r, t, backend=backend)
-    ref = Controller(r, t, backend=backend, fused=False)
-    assert fast.fused is not None and fast.fused.compiled_loops
+    ref = Controller(r, t, backend=backend, compiled_loops=False)
+    assert fast.problem.compiled_loops
     q = np.zeros(r.n)
     for i in range(steps):
         a, b = fast.step(q, cmd), ref.step(q, cmd)
@@ -420,7 +435,7 @@ def test_polished_clarabel_steps_equal_daqp_on_section_v_runs(task_name: str, ro
     fast = Controller(r, t, backend="clarabel")
     exact = Controller(r, t, backend="daqp")
     for c in (fast, exact):
-        assert c.fused is not None and c.fused.compiled_loops, c.unfused_reason
+        assert c.problem.compiled_loops
     q = np.zeros(r.n)
     moving = 0
     for i in range(steps):
@@ -454,7 +469,7 @@ def test_direct_form_refresh_and_polish_equal_numpy(task_name: str, robot_name: 
 
     r = robot(robot_name)
     compiled = compiled_task(task_name, robot_name)
-    fast, ref = fused_pair(compiled)
+    fast, ref = loops_pair(compiled)
     form_c, form_n = DirectForm(fast), DirectForm(ref)
     settings = ClarabelBackend(compiled).quick_settings
     daqp_backend = make_backend("daqp", compiled)
@@ -476,7 +491,7 @@ def test_direct_form_refresh_and_polish_equal_numpy(task_name: str, robot_name: 
             continue
         x_c = form_c.polish(solution.z, solution.s)
         x_n = form_n.polish(solution.z, solution.s)
-        outcome = daqp_backend.solve_fused(ref)
+        outcome = daqp_backend.solve(ref)
         assert outcome.status == "optimal" and outcome.dq is not None
         scale = max(1.0, float(np.linalg.norm(outcome.dq)))
         if x_n is not None:  # the numpy polish certified the guess: the kernel (which also corrects it) does too
@@ -491,11 +506,11 @@ def test_direct_form_refresh_and_polish_equal_numpy(task_name: str, robot_name: 
 def _polish(
     G: np.ndarray, b: np.ndarray, z: list[float], s: list[float], q: np.ndarray, rows: np.ndarray | None = None
 ) -> tuple[bool, np.ndarray]:
-    """kernels.polish on min 1/2 |x|^2 + q'x s.t. rows x <= b (rows[:m] = G)."""
+    """kkt.polish on min 1/2 |x|^2 + q'x s.t. rows x <= b (rows[:m] = G)."""
     n = len(q)
     rows = np.zeros((len(G), n)) if rows is None else rows
     x = np.full(n, -7.0)
-    ok = kernels.polish(np.eye(n), q, rows, G, b, np.array(z, dtype=float), np.array(s, dtype=float), 1.0, x)
+    ok = kkt.polish(np.eye(n), q, rows, G, b, np.array(z, dtype=float), np.array(s, dtype=float), 1.0, x)
     return bool(ok), x
 
 
@@ -584,53 +599,51 @@ BAD_DQ = ("all-nan", "one-nan", "plus-inf", "minus-inf")
 @pytest.mark.parametrize("kind", BAD_DQ)
 def test_after_refuses_a_non_finite_dq_on_both_paths(kind: str) -> None:
     r = robot("plrcm")
-    fast, ref = fused_pair(compiled_task("translate-gaze", "plrcm"))
+    fast, ref = loops_pair(compiled_task("translate-gaze", "plrcm"))
     q = np.zeros(r.n)
     cmd = np.array([1.0, 0, 0, 0, 0, 0])
     assert fast.load(q, cmd) and ref.load(q, cmd)
     dq = _bad_dq(kind, r.n)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no numpy warning either
-        a = fast.after(dq, VERIFY_TOL, True, 1e-9)
-        b = ref.after(dq, VERIFY_TOL, True, 1e-9)
+        a = check(fast, q, dq, VERIFY_TOL, True, 1e-9)
+        b = check(ref, q, dq, VERIFY_TOL, True, 1e-9)
     # None: the controller holds (solver-error); clipping an infinite dq would make it finite
     assert a is None and b is None
     # and the kernel still works on the next dq
     dq = 0.01 * np.arange(r.n)
-    assert_same_checks(fast.after(dq, VERIFY_TOL, True, 1e-9), ref.after(dq, VERIFY_TOL, True, 1e-9), "next dq")
+    a, b = check(fast, q, dq, VERIFY_TOL, True, 1e-9), check(ref, q, dq, VERIFY_TOL, True, 1e-9)
+    assert a is not None and b is not None
+    assert_same_checks(a, b, "next dq")
 
 
-class ScriptedFused(Backend):
-    """A backend, fused too, that returns what the test wants (tests/test_faults.py's Scripted)."""
+class Scripted(Backend):
+    """A backend that returns what the test wants (tests/test_faults.py's Scripted)."""
 
     name = "scripted"
-    fuses = True
 
     def __init__(self, outcome: SolveOutcome) -> None:
         self.outcome = outcome
 
-    def solve(self) -> SolveOutcome:
-        return self.outcome
-
-    def solve_fused(self, fused: object) -> SolveOutcome:
+    def solve(self, problem: object = None) -> SolveOutcome:
         return self.outcome
 
 
-@pytest.mark.parametrize("fused", [True, False], ids=["fused", "per-term"])
+@pytest.mark.parametrize("loops", [True, False], ids=["compiled", "numpy"])
 @pytest.mark.parametrize("kind", BAD_DQ)
-def test_controller_holds_on_a_non_finite_solver_dq(kind: str, fused: bool) -> None:
+def test_controller_holds_on_a_non_finite_solver_dq(kind: str, loops: bool) -> None:
     """A backend returning a non-finite dq: solver-error and no motion, on both paths."""
     r = robot("plrcm")
-    c = Controller(r, task("translate-gaze"), fused=fused)
-    assert (c.fused is not None and c.fused.compiled_loops) == fused
-    c.backend = ScriptedFused(SolveOutcome("optimal", _bad_dq(kind, r.n)))
+    c = Controller(r, task("translate-gaze"), compiled_loops=loops)
+    assert c.problem.compiled_loops == loops
+    c.backend = Scripted(SolveOutcome("optimal", _bad_dq(kind, r.n)))
     res = c.step(np.zeros(r.n), [1.0, 0, 0, 0, 0, 0])
     assert res.status == "solver-error", f"{kind}: {res.status} ({res.message}), dq {res.dq}"
     assert "non-finite" in res.message
     assert not res.moved and not np.any(res.dq)
 
 
-def test_fused_controller_does_not_move_on_an_infinite_solver_dq() -> None:
+def test_controller_does_not_move_on_an_infinite_solver_dq() -> None:
     """Joint objective and limits only: an infinite dq clipped into the joint box meets every
     constraint, so only the finiteness check can stop it."""
     r = robot("plrcm")
@@ -638,8 +651,8 @@ def test_fused_controller_does_not_move_on_an_infinite_solver_dq() -> None:
     t.add_objective("joints", weights="L")
     t.add_constraint("joint-limits")
     c = Controller(r, t)
-    assert c.fused is not None and c.fused.compiled_loops
-    c.backend = ScriptedFused(SolveOutcome("optimal", _bad_dq("plus-inf", r.n)))
+    assert c.problem.compiled_loops
+    c.backend = Scripted(SolveOutcome("optimal", _bad_dq("plus-inf", r.n)))
     res = c.step(np.zeros(r.n), [1.0, 0, 0, 0, 0, 0])
     assert not res.moved, f"the robot moves by {res.dq} (status {res.status}) on a dq of [inf, 0, ...]"
     assert res.status == "solver-error"
@@ -650,14 +663,14 @@ def test_non_finite_kinematics_on_both_paths() -> None:
     """q = 1e308 on every joint: the FK overflows; kernels.load says so and the fused
     controller holds with the per-term one's status and message."""
     r = robot("plrcm")
-    fast, ref = fused_pair(compiled_task("translate-gaze", "plrcm"))
+    fast, ref = loops_pair(compiled_task("translate-gaze", "plrcm"))
     q = np.full(r.n, 1e308)
     cmd = np.array([1.0, 0, 0, 0, 0, 0])
     assert fast.load(q, cmd) is False
     assert ref.load(q, cmd) is False
     t = task("translate-gaze")
     a = Controller(r, t).step(q, cmd)
-    b = Controller(r, t, fused=False).step(q, cmd)
+    b = Controller(r, t, compiled_loops=False).step(q, cmd)
     assert_same_status(a, b, "q = 1e308")
     assert b.status == "invalid-input" and "within ±1e+09" in b.message  # refused before any FK
 
@@ -665,18 +678,22 @@ def test_non_finite_kinematics_on_both_paths() -> None:
 # -- 6. Relayout ------------------------------------------------------------------------------
 
 
-def assert_relayout(fast: FusedTask, ref: FusedTask, q: np.ndarray, cmd: np.ndarray, where: str) -> None:
-    """After a change: the compiled load still writes into the same buffers and equals the
-    numpy load and a FusedTask built anew from the changed task."""
+def assert_relayout(
+    fast: StepProblem, ref: StepProblem, q: np.ndarray, cmd: np.ndarray, where: str, compiled: CompiledTask
+) -> None:
+    """After a change (and the relayout the controller does): the compiled load still writes
+    into the same buffers and equals the numpy load and a problem built anew."""
     F64, I64 = fast._F64, fast._I64
+    for p in (fast, ref):
+        p.relayout(compiled.robot.limits)
     assert fast.load(q, cmd) and ref.load(q, cmd)
     assert fast._F64 is F64 and fast._I64 is I64, f"{where}: the kernels' buffers were replaced"
     for name in ("R_J", "R_T", "B", "V", "H"):
         assert np.shares_memory(getattr(fast, name), F64), f"{where}: {name} is no view of the kernels' buffer"
     assert_same_load(fast, ref, where)
-    fresh = FusedTask(fast.compiled, compiled_loops=True)
+    fresh = problem_of(compiled, True)
     assert fresh.load(q, cmd)
-    assert_same_load(fast, fresh, f"{where} (vs a new FusedTask)")
+    assert_same_load(fast, fresh, f"{where} (vs a new problem)")
 
 
 @pytest.mark.parametrize(
@@ -687,16 +704,16 @@ def test_set_weights_relayout(task_name: str, objective: str, weights: object) -
     r = robot("plrcm")
     t = task(task_name)
     ctrl = Controller(r, t)
-    fast, ref = fused_pair(ctrl.compiled)
+    fast, ref = loops_pair(ctrl.compiled)
     rng = np.random.default_rng(606)
     q, cmd = random_q(r, rng), random_command(rng)
     assert fast.load(q, cmd) and ref.load(q, cmd)
     H0 = fast.H.copy()
     ctrl.set_weights(objective, weights)  # type: ignore[arg-type]
-    assert_relayout(fast, ref, q, cmd, f"{task_name} after set_weights({objective!r}, {weights!r})")
+    assert_relayout(fast, ref, q, cmd, f"{task_name} after set_weights({objective!r}, {weights!r})", ctrl.compiled)
     assert float(np.max(np.abs(fast.H - H0))) > 1e-6 * float(np.max(np.abs(H0))), "the weights did not change H"
-    # the controller's own FusedTask steps as the per-term controller with the same weights
-    per_term = Controller(r, t, fused=False)
+    # the controller steps as the cvxpy reference with the same weights
+    per_term = Controller(r, t, backend="cvxpy")
     per_term.set_weights(objective, weights)  # type: ignore[arg-type]
     a, b = ctrl.step(q, cmd), per_term.step(q, cmd)
     assert_same_status(a, b, "after set_weights")
@@ -709,7 +726,7 @@ def test_new_joint_limits_relayout(side: str) -> None:
     (hi_q / lo_q) and the clip itself follow on both paths."""
     r = load_robot(ROOT / "robots" / "plrcm.yaml")  # its own robot: the limits change
     compiled = compile_task(r, task("translate-gaze"))
-    fast, ref = fused_pair(compiled)
+    fast, ref = loops_pair(compiled)
     q = np.zeros(r.n)
     cmd = np.array([1.0, 0, 0, 0, 0, 0])
     assert fast.load(q, cmd) and ref.load(q, cmd)
@@ -722,15 +739,15 @@ def test_new_joint_limits_relayout(side: str) -> None:
         limits = r.lower.copy()
         limits[j] = q[j] - 0.25
         r.lower = limits
-    assert_relayout(fast, ref, q, cmd, f"new {side} limit")
+    assert_relayout(fast, ref, q, cmd, f"new {side} limit", compiled)
     margin = fast.upper[j] if side == "upper" else -fast.lower[j]
     assert margin == pytest.approx(0.25, abs=1e-12)
     buf = fast._hi_q if side == "upper" else fast._lo_q
     assert buf[j] == limits[j]
     dq = np.zeros(r.n)
     dq[j] = 10.0 if side == "upper" else -10.0
-    a = fast.after(dq, VERIFY_TOL, True, 1e-9)
-    b = ref.after(dq, VERIFY_TOL, True, 1e-9)
+    a, b = check(fast, q, dq, VERIFY_TOL, True, 1e-9), check(ref, q, dq, VERIFY_TOL, True, 1e-9)
+    assert a is not None and b is not None
     np.testing.assert_array_equal(a.dq, b.dq)
     assert r.lower[j] <= q[j] + a.dq[j] <= r.upper[j]
     assert abs(a.dq[j]) == pytest.approx(0.25, abs=1e-12)
@@ -740,7 +757,7 @@ def test_replaced_bound_relayout() -> None:
     """An interval constraint's bound replaced between steps (a stage's new bound)."""
     r = robot("plrcm")
     compiled = compile_task(r, task("translate-gaze"))
-    fast, ref = fused_pair(compiled)
+    fast, ref = loops_pair(compiled)
     q = np.zeros(r.n)
     cmd = np.array([1.0, 0, 0, 0, 0, 0])
     assert fast.load(q, cmd) and ref.load(q, cmd)
@@ -749,6 +766,6 @@ def test_replaced_bound_relayout() -> None:
     assert isinstance(term, IntervalConstraint)
     term.upper = constant_bound(np.full(3, 1e-5))
     term.lower = -term.upper
-    assert_relayout(fast, ref, q, cmd, "new interval bound")
+    assert_relayout(fast, ref, q, cmd, "new interval bound", compiled)
     assert not np.allclose(fast.h, h0), "the bound did not change h"
     assert np.any(np.isclose(fast.h, 1e-5, rtol=0, atol=1e-15))

@@ -698,7 +698,7 @@ def _apply(edit: Edit, robot: Robot, task: dict[str, Any], controller: ccmc.Cont
 
 def _apply_bound(edit: Edit, task: dict[str, Any], controller: ccmc.Controller) -> None:
     """A new constant bound on an interval (both sides), norm or polygon constraint."""
-    from ccmc.terms.frame import constant_bound
+    from ccmc.terms.bound import constant_bound
 
     specs = [c for c in task["constraints"] if c["kind"] in ("interval", "norm", "polygon")]
     if not specs:

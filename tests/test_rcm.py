@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from ccmc import Controller, Robot, SpecError, TaskSpec, compile_task, load_robot, load_task
-from ccmc.terms import RcmCone, RcmPolygon, StepState
+from ccmc.problem import StepView
+from ccmc.terms import RcmConstraint
 from ccmc.terms.rcm import PortRows, port_distance, port_offset
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,11 +42,11 @@ def test_linearization_matches_finite_differences(panda: Robot) -> None:
     for _ in range(5):
         q = panda.home + rng.uniform(-0.3, 0.3, panda.n)
         port = rng.uniform(-50, 50, 3)
-        rows = PortRows("tool", port, panda.n)
-        T, J = panda.fk_jacobian(q, "tool")
-        state = StepState(q, np.zeros(6), "tool", {"tool": T}, {"tool": J, "joints": np.eye(panda.n)}, panda.lower, panda.upper)
-        A = rows.jacobian(state) / rows.scale
-        np.testing.assert_allclose(rows.target(state) / rows.scale, port_offset(T, port), atol=1e-9)
+        rows = PortRows("tool", port)
+        T = panda.fk(q, "tool")
+        A, t = np.zeros((2, panda.n)), np.zeros(2)
+        rows.write(StepView.at(panda, q, np.zeros(6), "tool"), A, t)
+        np.testing.assert_allclose(t, port_offset(T, port), atol=1e-9)
         numeric = np.array(
             [(port_offset(panda.fk(q + h * e, "tool"), port) - port_offset(panda.fk(q - h * e, "tool"), port)) / (2 * h)
              for e in np.eye(panda.n)]
@@ -62,7 +63,7 @@ def test_view_tasks_keep_the_shaft_in_the_port(panda: Robot, task: str, form: st
     assert t.spec.protocol is not None
     controller = Controller(panda, t)
     term = controller.compiled.constraint("port")
-    assert isinstance(term, RcmCone if form == "cone" else RcmPolygon)
+    assert isinstance(term, RcmConstraint) and term.form == form
     q = panda.home.copy()
     distances = []
     for _ in range(t.spec.protocol.steps):
@@ -146,6 +147,6 @@ def test_spec_errors(panda: Robot, fields: dict[str, object], message: str) -> N
 def test_port_frame_and_margin(panda: Robot) -> None:
     compiled = compile_task(panda, _spec(port="port", margin="0.1 mm"))
     term = compiled.constraint("rcm tool")
-    assert isinstance(term, RcmCone)
+    assert isinstance(term, RcmConstraint) and term.form == "cone"
     np.testing.assert_allclose(term.port, [0, 0, 0], atol=1e-9)
     assert term.margin == pytest.approx(0.1)

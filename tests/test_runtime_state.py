@@ -22,16 +22,17 @@ from shipped import ROOT
 
 import ccmc
 from ccmc import Controller, Robot
-from ccmc.terms.frame import Bound, constant_bound
+from ccmc.terms.bound import Bound, constant_bound
 
 PATHS: dict[str, dict[str, Any]] = {
-    "fused": {},
-    "fused-numpy": {"compiled_loops": False},
-    "per-term": {"fused": False},
+    "default": {},
+    "numpy": {"compiled_loops": False},
+    "cvxpy": {"backend": "cvxpy"},
     "daqp": {"backend": "daqp"},
-    "daqp-per-term": {"backend": "daqp", "fused": False},
+    "daqp-numpy": {"backend": "daqp", "compiled_loops": False},
 }
-"""Every path and backend a step can take (the cvxpy backend is in its own, shorter test)."""
+"""Every path and backend a step can take: the default backend with and without the compiled
+loops, the cvxpy reference, daqp with and without them."""
 
 
 def fresh(name: str = "plrcm") -> Robot:
@@ -144,7 +145,7 @@ def test_concurrent_steps_on_the_cvxpy_backend() -> None:
     )
 
 
-@pytest.mark.parametrize("path", ["fused", "per-term", "daqp"])
+@pytest.mark.parametrize("path", ["default", "cvxpy", "daqp"])
 def test_separate_controllers_of_one_robot_in_threads(path: str) -> None:
     """Controllers share the robot, not its kinematics buffers (nor Robot.fk's)."""
     robot = fresh()
@@ -166,7 +167,7 @@ def test_separate_controllers_of_one_robot_in_threads(path: str) -> None:
     )
 
 
-@pytest.mark.parametrize("path", ["fused", "per-term", "daqp"])
+@pytest.mark.parametrize("path", ["default", "cvxpy", "daqp"])
 def test_limits_changed_by_another_thread_are_never_mixed(path: str) -> None:
     """While one thread switches d1's limits between two sets, every moving step of the
     others meets one of the sets whole (a step takes the limits of its start, never half)."""
@@ -276,7 +277,7 @@ def test_a_tightened_limit_is_used_on_every_path_at_the_next_step() -> None:
 
 def test_huge_limits_do_not_change_the_answer() -> None:
     """A limit of 1e20 acts as one 1e6 mm away (ccmc.limits.UNBOUNDED): the same dq as 1e3."""
-    for options in [*PATHS.values(), {"backend": "cvxpy"}]:
+    for options in PATHS.values():
         answers = []
         for big in (1e3, 1e20):
             robot = fresh()
@@ -427,7 +428,7 @@ def hostile_values(n: int) -> list[Any]:
     ]
 
 
-@pytest.mark.parametrize("path", ["fused", "per-term", "daqp"])
+@pytest.mark.parametrize("path", ["default", "cvxpy", "daqp"])
 def test_step_returns_a_result_for_every_value(path: str) -> None:
     c = translate_gaze(fresh(), **PATHS[path])
     with warnings.catch_warnings():

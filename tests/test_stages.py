@@ -57,7 +57,8 @@ def test_coarse_then_fine_switches_at_the_threshold(plrcm: Robot) -> None:
     # one compiled problem throughout: switching set values only
     assert len(sc.controllers) == 1 and sc.controller.compile_count == 1
     assert sc.controller.compiled.problem is problem
-    assert beam.eps_value == pytest.approx(0.05)  # align's bound (approach had 1 mm)
+    assert beam.bound.constant[0] == pytest.approx(0.05)  # type: ignore[attr-defined]  # align's (approach: 1 mm)
+    assert float(sc.controller.problem.cones[0].eps) == pytest.approx(0.05)  # ... and in the last step's data
     weights = sc.controller.compiled.objective("gaze").weights
     assert weights[5] == pytest.approx(1.0)  # align weighs roll H (approach: L)
 
@@ -66,8 +67,8 @@ def test_bounds_and_weights_change_on_entry(plrcm: Robot) -> None:
     sc = StagedController(plrcm, ROOT / "tasks" / "aim-laser-staged.yaml")
     beam = sc.controller.compiled.constraint("beam")
     sc.step(plrcm.home)
-    sc.controller.sync_terms()  # the fast path leaves the terms' own values to this call
-    assert isinstance(beam, NormConstraint) and beam.eps_value == pytest.approx(1.0)
+    assert isinstance(beam, NormConstraint) and beam.bound.constant[0] == pytest.approx(1.0)  # type: ignore[union-attr]
+    assert float(sc.controller.problem.cones[0].eps) == pytest.approx(1.0)
     assert sc.controller.compiled.objective("gaze").weights[5] == pytest.approx(0.1)
 
 
@@ -88,7 +89,7 @@ stages:
     assert [s.stage_step for s in run.steps] == [1, 2, 3, 1, 2, 1]
     assert [tuple(s.command[:3]) for s in run.steps] == [(1, 0, 0)] * 3 + [(0, 1, 0)] * 2 + [(0, 0, 1)]
     rot = sc.controller.compiled.constraint("rot")
-    assert rot.upper is not None and rot.upper(None)[0] == pytest.approx(0.001)  # type: ignore[attr-defined, arg-type]
+    assert rot.upper is not None and rot.upper.constant[0] == pytest.approx(0.001)  # type: ignore[attr-defined]
     finished = sc.step(run.q[-1])
     assert finished.finished and not finished.result.dq.any()
 

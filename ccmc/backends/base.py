@@ -1,4 +1,4 @@
-"""What a backend does: solve the compiled problem at the current Parameter values."""
+"""What a backend does: solve one step's stacked problem, and what it answers."""
 
 from __future__ import annotations
 
@@ -41,20 +41,15 @@ class SolveOutcome:
 
 
 class Backend(ABC):
-    """Solves a :class:`~ccmc.compiler.CompiledTask` whose Parameters are already set.
+    """Solves one step's stacked problem (:class:`~ccmc.problem.StepProblem`, loaded).
 
-    A backend with ``fuses = True`` also solves the controller's fast path,
-    :meth:`solve_fused` on a loaded :class:`~ccmc.fused.FusedTask` (no Parameters involved).
+    A backend holds only what is specific to its solver: how the stacked problem becomes the
+    solver's data, and what the solver's answer means. ``cones``: it takes second-order cones.
     """
 
     name: str
-    fuses: bool = False
-    """True when :meth:`solve_fused` is implemented."""
-
-    def solve_fused(self, fused: Any) -> SolveOutcome:
-        """Solve the fast path's stacked data as loaded; never raises for solver trouble."""
-        raise NotImplementedError(f"backend '{self.name}' has no fused form")
+    cones: bool = True
 
     @abstractmethod
-    def solve(self) -> SolveOutcome:
-        """Solve at the current Parameter values; never raises for solver trouble."""
+    def solve(self, problem: Any) -> SolveOutcome:
+        """Solve the loaded problem; never raises for solver trouble (an ``error`` outcome)."""

@@ -1,14 +1,9 @@
-"""The default backend: Clarabel, with no cvxpy call per step, on either step path.
+"""The default backend: Clarabel on the step's stacked problem, with no cvxpy call per step.
 
-Per-term path (:meth:`ClarabelBackend.solve`): cvxpy compiles the task once (the problem
-structure stays cvxpy's); every step this backend evaluates cvxpy's parameter-to-data map in
-numpy (:class:`~ccmc.backends.canonical.CanonicalMap`), writes the new values into the same
-Clarabel solver in place (``DefaultSolver.update``, same sparsity) and solves: the reference's
-data and tolerances, bit for bit. Handles every task ccmc compiles (QPs and second-order cones).
-
-Fast path (:meth:`ClarabelBackend.solve_fused`): the stacked data of
-:class:`~ccmc.fused.FusedTask` in the direct form of :mod:`ccmc.backends.clarabel_direct`, a
-quick solve and an exact polish.
+The stacked data of :class:`~ccmc.problem.StepProblem` in the direct form of
+:mod:`ccmc.backends.clarabel_direct` (n variables, no auxiliary ones): a quick solve and an
+exact polish of its active set, or an exact solve. One persistent Clarabel solver of each
+kind, updated in place. Handles every task ccmc compiles (QPs and second-order cones).
 """
 
 from __future__ import annotations
@@ -19,18 +14,10 @@ import clarabel
 import numpy as np
 
 from ccmc.backends.base import CLARABEL_SETTINGS, Backend, SolveOutcome
-from ccmc.backends.canonical import CanonicalMap
 from ccmc.backends.clarabel_direct import DirectForm
 from ccmc.compiler import CompiledTask
 from ccmc.errors import InputError
-from ccmc.fused import FusedTask
-
-FAST_SETTINGS: dict[str, bool] = {"iterative_refinement_enable": False}
-"""Opt-in, ``Controller(robot, task, backend="clarabel", **FAST_SETTINGS)``: no iterative
-refinement of the KKT solves, about 40% of Clarabel's time on Table I's problems. dq stays
-within 4e-8 of the reference's on every step of the Section V runs, but within only 9.6e-7 on
-passive-wrist x rcm-translate-gaze, so it is not the default (which solves exactly as the
-reference does: the same dq to the last bit on those runs)."""
+from ccmc.problem import StepProblem
 
 _SOLVED = {"Solved", "AlmostSolved"}
 """Clarabel statuses cvxpy reports as optimal / optimal_inaccurate (the reference moves on both)."""
@@ -67,103 +54,42 @@ def _settings(values: dict[str, Any]) -> Any:
     return settings
 
 
-def _cones(mapping: CanonicalMap) -> list[Any]:
-    d = mapping.dims
-    cones: list[Any] = []
-    if d.zero:
-        cones.append(clarabel.ZeroConeT(d.zero))
-    if d.nonneg:
-        cones.append(clarabel.NonnegativeConeT(d.nonneg))
-    cones += [clarabel.SecondOrderConeT(k) for k in d.soc]
-    return cones
-
-
 class ClarabelBackend(Backend):
-    """Clarabel on cvxpy's canonical data, updated in place each step.
+    """Clarabel on the stacked problem in the direct form, updated in place each step.
 
-    ``options`` are Clarabel settings (``DefaultSettings`` attribute names); by default the
-    reference backend's :data:`~ccmc.backends.base.CLARABEL_SETTINGS` (the same tolerances;
-    :data:`FAST_SETTINGS` trades some accuracy for time). Presolve is off: Clarabel allows
-    in-place updates only then.
-    If the installed Clarabel refuses an update, the solver is rebuilt from the new data.
+    ``options`` are Clarabel settings (``DefaultSettings`` attribute names), applied over
+    :data:`DIRECT_SETTINGS` (and :data:`QUICK_SETTINGS` for the quick solve). Presolve is off:
+    Clarabel allows in-place updates only then.
     """
 
     name = "clarabel"
-    fuses = True
 
     def __init__(self, compiled: CompiledTask, *, polish: bool = True, **options: Any) -> None:
         self.compiled = compiled
-        self._map: CanonicalMap | None = None
-        self.cones: list[Any] = []
-        self.settings = _settings({**CLARABEL_SETTINGS, **options})
         self.direct_settings = _settings({**DIRECT_SETTINGS, **options})
-        """Settings of the fast path's direct form (:data:`DIRECT_SETTINGS`, then ``options``)."""
-        self._solver: Any = None
+        """Settings of the exact solve (:data:`DIRECT_SETTINGS`, then ``options``)."""
+        self.quick_settings = _settings({**QUICK_SETTINGS, **options})
         self.rebuilds = 0
-        """How many times the solver object was built (1 when in-place updates work)."""
+        """How many times a solver object was built (2 when in-place updates work)."""
         self.iterations = 0
         """Interior-point iterations of the last solve."""
         self._direct: DirectForm | None = None
         self._quick: Any = None
         self._exact: Any = None
-        self.quick_settings = _settings({**QUICK_SETTINGS, **options})
         self.polish = polish
-        """Fast path without cones: quick solve, then the exact polish (``polish=False``: exact solve only)."""
+        """Without cones: quick solve, then the exact polish (``polish=False``: exact solve only)."""
         self.polished = 0
-        """Fast-path steps answered by the polish (the others by the exact solve)."""
+        """Steps answered by the polish (the others by the exact solve)."""
 
-    @property
-    def map(self) -> CanonicalMap:
-        """cvxpy's parameter-to-data map of the task (taken at the first per-term solve)."""
-        if self._map is None:
-            self._map = CanonicalMap(self.compiled)
-            self.cones = _cones(self._map)
-        return self._map
-
-    def _build(self) -> None:
-        P, q, A, b = self.map.matrices()
-        self._solver = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings)
-        self.rebuilds += 1
-
-    def _update(self) -> None:
-        m = self.map
-        P, q, A, b = m.evaluate()
-        # lists: Clarabel's Python binding reads a list several times faster than an ndarray
-        kwargs: dict[str, Any] = {}
-        if m.q_varies:
-            kwargs["q"] = q.tolist()
-        if m.A_varies:
-            kwargs["A"] = A.tolist()
-        if m.b_varies:
-            kwargs["b"] = b.tolist()
-        if m.P_varies:
-            kwargs["P"] = P.tolist()
-        try:
-            self._solver.update(**kwargs)
-        except Exception:  # an older Clarabel without in-place updates, or one that refuses this one
-            self._build()
-
-    def solve(self) -> SolveOutcome:
-        try:
-            if self._solver is None:
-                self._build()
-            else:
-                self._update()
-            solution = self._solver.solve()
-        except Exception as exc:  # Clarabel raises its own (Rust panic) types
-            self._solver = None
-            return SolveOutcome("error", None, f"clarabel: {type(exc).__name__}: {exc}")
-        return self._outcome(solution, self.map.dq_slice)
-
-    def solve_fused(self, fused: FusedTask) -> SolveOutcome:
-        """The fast path's stacked problem in :class:`~ccmc.backends.clarabel_direct.DirectForm`
-        (n variables, no auxiliary ones).
+    def solve(self, problem: StepProblem) -> SolveOutcome:
+        """The stacked problem in :class:`~ccmc.backends.clarabel_direct.DirectForm`.
 
         Without cones: a quick solve (:data:`QUICK_SETTINGS`), then the exact polish on its
         active set (:meth:`DirectForm.polish`); when the polish does not certify the optimum,
         or the quick solve is not Solved, the exact solve (:data:`DIRECT_SETTINGS`) decides.
         With cones: the exact solve. Each is one persistent Clarabel solver updated in place.
         """
+        fused = problem
         try:
             form = self._direct
             if form is None or form.fused is not fused:
@@ -182,7 +108,7 @@ class ClarabelBackend(Backend):
                     x = form.polish(solution.z, solution.s)
                     if x is not None:
                         self.polished += 1
-                        return SolveOutcome("optimal", x, "Solved (polished)")
+                        return SolveOutcome.optimal(x, "Solved (polished)")
             self._exact = solver = self._run(self._exact, form, self.direct_settings, data)
             solution = solver.solve()
             self.iterations += solution.iterations
@@ -190,7 +116,7 @@ class ClarabelBackend(Backend):
                 x = form.polish(solution.z, solution.s)
                 if x is not None:
                     self.polished += 1
-                    return SolveOutcome("optimal", x, "Solved (polished)")
+                    return SolveOutcome.optimal(x, "Solved (polished)")
         except Exception as exc:  # Clarabel raises its own (Rust panic) types
             self._quick = self._exact = None
             return SolveOutcome("error", None, f"clarabel: {type(exc).__name__}: {exc}")

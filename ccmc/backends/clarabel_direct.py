@@ -2,8 +2,8 @@
 
 cvxpy's canonical form of ``sum_squares(W J dq - W t)`` carries the residual as extra
 variables and equality rows (for Table I on the 8-axis robot: 23 variables, 10 equalities
-besides the inequalities). The fast path (:class:`~ccmc.fused.FusedTask`) already has the
-dense ``H = M'M`` and ``f = M'r`` of the same objective, so this form hands Clarabel just
+besides the inequalities). The stacked problem (:class:`~ccmc.problem.StepProblem`) already
+has the dense ``H = M'M`` and ``f = M'r`` of the same objective, so this form hands Clarabel just
 
     min 1/2 dq' (s H) dq + (s f)' dq   s.t.   G dq <= h,  lower <= dq <= upper,
                                               (eps, J_S dq - t_S) in SOC (one per norm bound)
@@ -23,9 +23,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.linalg.lapack import dgesv
 
-from ccmc import kernels
-from ccmc.fused import FusedTask
+from ccmc.backends import kkt
+from ccmc.jit import njit
 from ccmc.kinematics.transforms import Array
+from ccmc.problem import StepProblem
 
 DIRECT_SCALE = 1e4
 """The objective's scale in the direct form. The compiled problem's OBJECTIVE_SCALE (1e6)
@@ -36,9 +37,9 @@ runs (median iterations per run): 1e6 gave 8-9, but 15 on pivot-gaze with 8 axes
 
 
 class DirectForm:
-    """The Clarabel data of a :class:`FusedTask`: built once, refreshed from each load."""
+    """The Clarabel data of a :class:`~ccmc.problem.StepProblem`: built once, refreshed from each load."""
 
-    def __init__(self, fused: FusedTask, scale: float = DIRECT_SCALE) -> None:
+    def __init__(self, fused: StepProblem, scale: float = DIRECT_SCALE) -> None:
         self.fused = fused
         self.scale = scale
         """The objective's scale in Clarabel's data (:data:`DIRECT_SCALE`)."""
@@ -82,7 +83,7 @@ class DirectForm:
         self._rhs = np.zeros(n + self.nonneg)
         if fused.compiled_loops:  # numba's compile (or cache load) now, not in a control step
             self.refresh()
-            kernels.polish(
+            kkt.polish(
                 fused.H,
                 self.q,
                 self._rows,
@@ -105,7 +106,7 @@ class DirectForm:
         """Write the loaded step into the buffers."""
         fz = self.fused
         if fz.compiled_loops:
-            kernels.direct_refresh(
+            _refresh(
                 fz.G, fz.h, fz.upper, fz.lower, fz.f, self._up, self._lo, self._AT, self.b, self.q, self.scale
             )
             for at, cone in zip(self._cone_at, fz.cones, strict=True):
@@ -143,7 +144,7 @@ class DirectForm:
         sv = np.array(s[:N])
         if fz.compiled_loops:
             x = np.empty(n)
-            ok = kernels.polish(fz.H, self.q, self._rows, fz.G, self.b, zv, sv, self.scale, x)
+            ok = kkt.polish(fz.H, self.q, self._rows, fz.G, self.b, zv, sv, self.scale, x)
             return x if ok else None
         act = np.flatnonzero(zv > sv)
         a = len(act)
@@ -186,3 +187,20 @@ class DirectForm:
         A = sp.csc_matrix(self._pattern.T.astype(float))
         A.data[:] = self.a_data()
         return P, self.q.copy(), A, self.b.copy()
+
+
+@njit(cache=True)
+def _refresh(G, h, upper, lower, f, up, lo, AT, b, q, scale):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The direct Clarabel form's rows (``A`` transposed, ``b``) and ``q`` from a loaded step."""
+    m, n = G.shape
+    for i in range(m):
+        for j in range(n):
+            AT[j, i] = G[i, j]
+        b[i] = h[i]
+    nu = up.shape[0]
+    for t in range(nu):
+        b[m + t] = upper[up[t]]
+    for t in range(lo.shape[0]):
+        b[m + nu + t] = -lower[lo[t]]
+    for j in range(n):
+        q[j] = scale * f[j]

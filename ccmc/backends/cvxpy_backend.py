@@ -1,4 +1,9 @@
-"""The reference backend: cvxpy's ``Problem.solve()`` with Clarabel."""
+"""The reference backend: cvxpy's ``Problem.solve()`` with Clarabel, on the compiled problem.
+
+The compiler generates the cvxpy problem from the terms' blocks (one set of Parameters per
+term); each step this backend sets them from the stacked problem's rows and calls cvxpy. It is
+the compiler of record and the reference the fast backends are tested against.
+"""
 
 from __future__ import annotations
 
@@ -24,7 +29,8 @@ class CvxpyBackend(Backend):
         self.compiled = compiled
         self.solver = solver
         self.options = {**CLARABEL_SETTINGS, **options} if solver == cp.CLARABEL else options
-    def solve(self) -> SolveOutcome:
+    def solve(self, stacked: Any) -> SolveOutcome:
+        self.compiled.set_parameters(stacked)
         problem = self.compiled.problem
         try:
             with warnings.catch_warnings():

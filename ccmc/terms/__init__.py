@@ -1,35 +1,39 @@
-"""Objective and constraint terms: ``build`` once, ``update`` every step."""
+"""Objective and constraint terms: each declares its rows once, as a block (ccmc/terms/rows.py)."""
 
-from ccmc.terms.base import ConstraintTerm, ObjectiveTerm, RowsConstraint, Term, Violation
-from ccmc.terms.frame import FrameRows
+from ccmc.terms.base import Constraint, Objective, Term, Violation
+from ccmc.terms.bound import Bound, constant_bound, relative_bound
 from ccmc.terms.interval import IntervalConstraint
-from ccmc.terms.joint_limits import JointLimits, JointLock
+from ccmc.terms.joint_limits import JointBox, JointLimits, JointLock
 from ccmc.terms.linear import LinearConstraint
 from ccmc.terms.norm import NormConstraint
 from ccmc.terms.objective import FrameObjective
 from ccmc.terms.polygon import PolygonConstraint
-from ccmc.terms.rcm import PortRows, RcmCone, RcmPolygon
-from ccmc.terms.state import StepState
-from ccmc.terms.upright import UprightConstraint, UprightRows
+from ccmc.terms.rcm import PortRows, RcmConstraint
+from ccmc.terms.rows import Block, FrameRows, Source, StepRows, block
+from ccmc.terms.upright import UprightRows
 
 __all__ = [
-    "ConstraintTerm",
+    "Block",
+    "Bound",
+    "Constraint",
     "FrameObjective",
     "FrameRows",
     "IntervalConstraint",
+    "JointBox",
     "JointLimits",
     "JointLock",
     "LinearConstraint",
     "NormConstraint",
-    "ObjectiveTerm",
+    "Objective",
     "PolygonConstraint",
     "PortRows",
-    "RcmCone",
-    "RcmPolygon",
-    "RowsConstraint",
-    "StepState",
+    "RcmConstraint",
+    "Source",
+    "StepRows",
     "Term",
-    "UprightConstraint",
     "UprightRows",
     "Violation",
+    "block",
+    "constant_bound",
+    "relative_bound",
 ]

@@ -1,23 +1,24 @@
-"""Terms: the objective and constraint pieces of a compiled task.
+"""Terms: the objectives and hard constraints of a compiled task, each declared as one block.
 
-Every term has two phases, as in cvxpy's DPP discipline: ``build(dq)`` runs once when the
-task is compiled and declares the term's Parameters; ``update(state)`` runs every control
-step and only sets their values. Constraint terms also check a candidate ``dq`` in numpy,
-independently of the solver, and can build an elastic (slack) copy of themselves for
-diagnosing infeasible steps.
+A term says once how its rows are made (:meth:`Term.block`, a :class:`~ccmc.terms.rows.Block`
+of coefficients on a source of rows); the compiler, the fast path, the checker and the
+infeasibility diagnosis all read that block, none of them the term's class. What a term adds
+beyond its block is words: the text of a row that a step violates or needs slack on
+(:meth:`Term.describe`).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
-import cvxpy as cp
-import numpy as np
-
+from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
-from ccmc.revision import Revision, Sealed
-from ccmc.terms.state import StepState
+from ccmc.limits import MAX_WEIGHT
+from ccmc.revision import Revision, Sealed, Watched
+from ccmc.terms.rows import Block, Source
+from ccmc.values import frozen, real_vector
 
 
 @dataclass(frozen=True)
@@ -36,143 +37,95 @@ class Term(Sealed, ABC):
     """A piece of the per-step problem; ``name`` identifies it in results and messages.
 
     A compiled task seals its terms: what their rows are made of is then fixed, and what may
-    change at run time (weights, bounds, a port) is a validated attribute or setter that bumps
-    the task's ``revision`` (see :mod:`ccmc.revision`).
+    change at run time (weights, bounds) is a validated attribute or setter that bumps the
+    task's ``revision`` (see :mod:`ccmc.revision`); the fast path then asks for the block again.
     """
 
     FIXED = frozenset(
-        {"name", "rows", "frame", "dofs", "n", "m", "row_map", "row_names", "units", "unit", "H", "h", "C",
-         "factor", "index", "bands", "scale", "margin", "port_rows", "revision"}
+        {"name", "rows", "n", "units", "unit", "scale", "margin", "index", "bands", "sides", "factor", "H", "h",
+         "row_names", "revision"}
     )  # fmt: skip
     REBUILD = "compile the task anew (ccmc.Controller)"
     name: str
     revision: Revision | None = None
+    constraint = True
+    """False for objectives."""
 
     @abstractmethod
-    def update(self, state: StepState) -> None:
-        """Set this term's Parameter values for the step (no cvxpy objects are created)."""
+    def block(self, limits: tuple[Array, Array]) -> Block:
+        """This term's rows (with the robot's current ``(lower, upper)`` joint limits)."""
 
-    def parameters(self) -> list[cp.Parameter]:
-        """The term's cvxpy Parameters: the per-step data its ``update`` sets."""
-        return [v for v in vars(self).values() if isinstance(v, cp.Parameter)]
+    def describe(self, row: int, value: float, beta: float, q: Array, dq: Array) -> str:
+        """Text for ``row`` of this term at ``dq``, where the row's value ``(C e)[row]`` is
+        ``value`` against its bound ``beta`` (a cone: ``||C e||`` against eps); ``q`` is the
+        step's joint vector."""
+        return f"needs {value - beta:.4g} more"
 
+    def actual_violation(self, error: Array) -> float | None:
+        """How far the actual motion violates the term, from its source's actual error (FK);
+        None: the block's rows decide (``C e <= check`` or ``||C e|| <= check``)."""
+        return None
 
-class ObjectiveTerm(Term):
-    """A cost ``||W (J dq - target)||^2`` (minimizing the square is minimizing the norm)."""
+    rows: Source
+    """Where the term's rows come from (a frame's DOF, or rows written each step)."""
 
-    @abstractmethod
-    def build(self, dq: cp.Variable) -> cp.Expression:
-        """The term's cost expression, built once."""
-
-    @abstractmethod
-    def residual(self, dq: Array) -> float:
-        """Weighted residual norm ``||W (J dq - target)||`` at the current step."""
-
-
-class ConstraintTerm(Term):
-    """A hard constraint, linearized at the step: it holds or the robot does not move."""
-
-    @abstractmethod
-    def build(self, dq: cp.Variable) -> list[cp.Constraint]:
-        """The term's constraints, built once."""
-
-    @abstractmethod
-    def build_elastic(self, dq: cp.Variable) -> tuple[list[cp.Constraint], cp.Variable, list[str]]:
-        """Constraints with a non-negative slack per row; returns (constraints, slack, row names)."""
-
-    @abstractmethod
-    def violations(self, dq: Array, tol: float) -> list[Violation]:
-        """Rows that ``dq`` violates by more than ``tol`` (in numpy, from this step's data)."""
-
-    @abstractmethod
-    def active(self, dq: Array, tol: float) -> list[str]:
-        """Names of the rows that are active (within ``tol`` of their bound) at ``dq``."""
-
-    def describe_slack(self, index: int, slack: float, dq: Array) -> str:
-        """Human text for row ``index`` needing ``slack`` more room (for infeasibility reports)."""
-        return f"needs {slack:.4g} more"
-
-    frame: str = "joints"
-    """Task frame of the constraint; joint-space constraints are linear in dq, hence exact."""
-
-    def nonlinear_violation(self, displacement: Array) -> float:
-        """How far the *actual* displacement of ``frame`` (FK after q + dq, 6-vector in the
-        frame's coordinates at q) violates the constraint; 0 when it holds. Joint-space
-        constraints are exact, so the base version returns 0."""
-        return 0.0
+    @property
+    def frame(self) -> str:
+        """The task frame of the term's rows (``joints`` for joint space)."""
+        return self.rows.frame
 
 
-class RowsConstraint(ConstraintTerm):
-    """A constraint of one-sided linear rows ``G dq <= h`` with named rows.
+class Objective(Term):
+    """A cost ``||C (J_S dq - t)||^2``: weighted rows of one source, minimized.
 
-    Subclasses set ``self.G`` / ``self.h`` values in ``update`` (arrays of shape (m, n), (m,)),
-    and name each row in ``self.row_names``.
+    Every objective has ``weights``, one per row (importance x dimensional scale, eq. 21), and
+    a dimensional ``scale``; the weights may change between steps, without a rebuild.
     """
 
-    row_names: list[str]
-    units: list[str]
+    constraint = False
+    # assigning it is checked and bumps the task's revision (the fast path lays it out again)
+    weights = Watched()
+    """Effective weight per row (importance x scale), read-only; assign a new vector to change it."""
+    scale: Array
 
-    def __init__(self, name: str, n: int, m: int, constant_G: Array | None = None) -> None:
-        self.name = name
-        self.n = n
-        self.m = m
-        self.G_value = np.zeros((m, n)) if constant_G is None else constant_G
-        self.h_value = np.zeros(m)
-        self._G: cp.Parameter | Array = (
-            cp.Parameter((m, n), name=f"{_safe(name)}_G") if constant_G is None else constant_G
-        )
-        self._h = cp.Parameter(m, name=f"{_safe(name)}_h")
+    def _check_weights(self, weights: object) -> Array:
+        w = real_vector(weights, self.rows.size, f"the weights of objective '{self.name}'", limit=MAX_WEIGHT)
+        if w.min(initial=0.0) < 0.0:
+            raise InputError(f"the weights of objective '{self.name}' must be >= 0, got {w.tolist()}")
+        return frozen(w)
 
-    def set_rows(self, G: Array | None, h: Array) -> None:
-        if G is not None:
-            self.G_value = G
-            assert isinstance(self._G, cp.Parameter)
-            self._G.save_value(G)  # save_value: the .value setter's checks cost ~80 us a call
-        self.h_value = h
-        self._h.save_value(h)
-
-    def build(self, dq: cp.Variable) -> list[cp.Constraint]:
-        return [self._G @ dq <= self._h]
-
-    def build_elastic(self, dq: cp.Variable) -> tuple[list[cp.Constraint], cp.Variable, list[str]]:
-        s = cp.Variable(self.m, nonneg=True, name=f"{_safe(self.name)}_slack")
-        return [self._G @ dq <= self._h + s], s, list(self.row_names)
-
-    def slack(self, dq: Array) -> Array:
-        return self.h_value - self.G_value @ dq
-
-    def _slack_of(self, dq: Array) -> Array:
-        # violations() then active() on the same dq and rows (the controller's order): one product
-        c = self._slack_cache
-        if c[0] is dq and c[1] is self.G_value and c[2] is self.h_value:
-            return c[3]
-        s = self.h_value - self.G_value @ dq
-        self._slack_cache = (dq, self.G_value, self.h_value, s)
-        return s
-
-    _slack_cache: tuple[Array | None, Array | None, Array | None, Array] = (None, None, None, np.zeros(0))
-
-    def violations(self, dq: Array, tol: float) -> list[Violation]:
-        s = self._slack_of(dq)
-        if s.min() >= -tol:
-            return []
-        bad = np.flatnonzero(s < -tol)
-        return [Violation(self.row_names[i], float(-s[i]), self.describe_slack(int(i), float(-s[i]), dq)) for i in bad]
-
-    def active(self, dq: Array, tol: float) -> list[str]:
-        s = self._slack_of(dq)
-        return [self.row_names[i] for i in np.abs(s).__le__(tol).nonzero()[0]]
-
-    row_map: Array | None = None
-    """For a Cartesian constraint: (m, k) rows on the selected DOF's displacement, G = row_map J_S."""
-    dofs: Array | None = None
-
-    def nonlinear_violation(self, displacement: Array) -> float:
-        if self.row_map is None or self.dofs is None:
-            return 0.0
-        over = self.row_map @ displacement[self.dofs] - self.h_value
-        return max(0.0, float(over.max()))
+    def set_weights(self, weights: Array) -> None:
+        """New weights (importance x scale, one per row, each in [0, ccmc.limits.MAX_WEIGHT]);
+        they take effect at the next step."""
+        self.weights = weights
 
 
-def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in name)
+@dataclass(frozen=True)
+class BoundSlot:
+    """What a stage's ``bounds:`` entry may set on a constraint (:meth:`Constraint.bound_slot`)."""
+
+    rows: int
+    units: tuple[str, ...]
+    relative: bool
+    """A bound relative to the command's magnitude is allowed."""
+    strict: bool = False
+    """The bound must be > 0 (an rcm's eps), not only >= 0."""
+
+
+class Constraint(Term):
+    """A hard constraint, linearized at the step: it holds or the robot does not move."""
+
+    def bound_slot(self) -> BoundSlot | None:
+        """The bound a stage may set (rows, units), or None when the constraint has none."""
+        return None
+
+    def apply_bound(self, bound: Any) -> None:
+        """Set the bound a stage gives (a :class:`~ccmc.terms.bound.Bound` of :meth:`bound_slot`'s rows)."""
+        raise InputError(f"constraint '{self.name}' has no bound a stage can set")
+
+    def saved_bounds(self) -> Any:
+        """The bounds now, for :meth:`restore_bounds` (a stage's end puts the task's back)."""
+        return None
+
+    def restore_bounds(self, saved: Any) -> None:
+        """Put back what :meth:`saved_bounds` returned."""

@@ -15,24 +15,30 @@ time-varying fulcrum of HISAR) is followed without rebuilding the problem. The b
 to the linearization is ``eps - margin``, so that the nonlinear offset after a step stays
 within eps.
 
-The rows handed to the solver are scaled by ``s = 1 / (largest row norm of A)``: A's entries
-are lever arms of ~100s of mm, and rows of unit norm keep the problem data well scaled for
-interior-point solvers at ccmc's tight tolerances. Checks, tolerances and messages stay in mm.
+The rows are :class:`PortRows`, written each step; :class:`RcmConstraint` holds them to the
+cone or to the polygon's sides, and checks the actual motion (FK) against eps itself.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array, rotation_from_vector
-from ccmc.revision import Revision
-from ccmc.terms.base import Violation
-from ccmc.terms.frame import BoundFn, FrameRows, checked_bound
-from ccmc.terms.norm import NormConstraint
-from ccmc.terms.polygon import PolygonConstraint
-from ccmc.terms.state import StepState
+from ccmc.revision import Watched
+from ccmc.spec.task import RcmSpec
+from ccmc.terms.base import BoundSlot, Constraint, Term
+from ccmc.terms.bound import Bound, constant_bound
+from ccmc.terms.polygon import polygon
+from ccmc.terms.registry import Build, PathKey, builds, task_check
+from ccmc.terms.rows import Block, StepRows, block
 from ccmc.values import frozen, real_vector
+
+if TYPE_CHECKING:
+    from ccmc.problem import StepView
+    from ccmc.resolve import Resolver
 
 DEFAULT_MARGIN = 0.05
 """Default margin as a fraction of eps: the linearization error of a step of ~1 mm / 0.01 rad
@@ -50,60 +56,45 @@ def port_distance(T_base_frame: Array, port_base: Array) -> float:
     return float(np.linalg.norm(port_offset(T_base_frame, port_base)))
 
 
-class PortRows(FrameRows):
-    """The two rows ``A dq`` with target ``c_xy``: their error is minus the offset after the step."""
+class PortRows(StepRows):
+    """The two rows ``A dq`` with target ``c_xy``: their error is minus the offset after the step.
 
-    frame_dofs = False
-    """The rows are not DOF of the frame (``dofs`` only sizes them): the controller's rank check
-    of constrained frame DOF skips them. A may lose rank harmlessly, e.g. A = 0 on plrcm-distal,
-    whose mechanism keeps the shaft through its RCM whatever the distal joints do."""
+    ``A`` may lose rank harmlessly (A = 0 on plrcm-distal, whose mechanism keeps the shaft
+    through its RCM whatever the distal joints do): the rows are not DOF of the frame, so the
+    controller's rank test skips them.
+    """
 
-    def __init__(self, frame: str, port_base: Array, n: int) -> None:
-        super().__init__(frame, np.array([0, 1], dtype=np.intp), "zero", None, 2)
-        self.revision: Revision | None = None
-        """The owning task's revision, bumped when the port moves (set by the term)."""
+    FIXED = frozenset({"frame", "size"})
+
+    def __init__(self, frame: str, port_base: Array) -> None:
+        self.frame = frame
+        self.size = 2
         self.port = frozen(np.zeros(3))
         self.set_port(port_base)
-        self._A = np.zeros((2, n))
         self._c = np.zeros(3)
-        self.scale = 1.0
-        """This step's row scale s (1/mm): the solver sees ``s A`` and ``s c_xy``."""
-        self._sA = np.zeros((2, n))
-        self._sc = np.zeros(2)
-        self._state: StepState | None = None
+        self._A = np.zeros((2, 0))
+        self.seal()
 
     def set_port(self, port_base: Array) -> None:
-        """Move the port (base coordinates, mm); used from the next update on, no rebuild."""
+        """Move the port (base coordinates, mm); used from the next step on, no rebuild."""
         self.port = frozen(real_vector(port_base, 3, "the port", detail=" [x, y, z] (mm, base coordinates)"))
-        self._state = None
-        if self.revision is not None:
-            self.revision.bump()
 
-    def _refresh(self, state: StepState) -> None:
-        if state is self._state:
-            return
-        self._state = state
-        T = state.poses[self.frame]
-        J = state.jacobians[self.frame]
+    def write(self, step: StepView, J: Array, t: Array) -> None:
+        T = step.pose(self.frame)
+        Jf = step.jacobian(self.frame)
         c = T[:3, :3].T @ (self.port - T[:3, 3])
         self._c = c
         cx, cy, cz = c
         M = np.array([[0.0, cz, -cy], [-cz, 0.0, cx]])
-        self._A = J[:2] + M @ J[3:]
-        largest = float(np.sqrt(np.max(np.einsum("ij,ij->i", self._A, self._A))))
-        self.scale = 1.0 / largest if largest > 1e-9 else 1.0
-        self._sA = self.scale * self._A
-        self._sc = self.scale * c[:2]
+        np.add(Jf[:2], M @ Jf[3:], out=J)
+        self._A = J.copy()
+        t[:] = c[:2]
 
-    def jacobian(self, state: StepState) -> Array:
-        """``s A`` (2, n): this step's scaled rows."""
-        self._refresh(state)
-        return self._sA
-
-    def target(self, state: StepState) -> Array:
-        """``s c_xy`` (2,): this step's scaled port offset."""
-        self._refresh(state)
-        return self._sc
+    def actual_error(self, displacement: Array) -> Array:
+        """Minus the port's lateral offset from the shaft after the frame's actual motion (mm)."""
+        R = rotation_from_vector(displacement[3:])
+        c = R.T[:2] @ (self._c - displacement[:3])
+        return -c
 
     def offset_after(self, dq: Array) -> Array:
         """The linearized lateral offset after the step, ``c_xy - A dq`` (mm)."""
@@ -111,105 +102,170 @@ class PortRows(FrameRows):
 
     @property
     def distance(self) -> float:
-        """Distance of the port from the shaft at the last update (mm)."""
+        """Distance of the port from the shaft at the last step (mm)."""
         return float(np.hypot(self._c[0], self._c[1]))
 
-    def distance_after(self, displacement: Array) -> float:
-        """Port-to-shaft distance (mm) after the frame moves by ``displacement`` (6, its own axes)."""
-        R = rotation_from_vector(displacement[3:])
-        c = R.T[:2] @ (self._c - displacement[:3])
-        return float(np.hypot(c[0], c[1]))
 
+class RcmConstraint(Constraint):
+    """The shaft within eps of the port after the step: ``||c_xy - A dq|| <= eps - margin`` as
+    an exact second-order cone (``form='cone'``) or ``sides`` half-planes of eq. (4)
+    (``form='polygon'``, ``fit`` outer or inner); the actual motion (FK) is checked against
+    eps. The port is per-step data (:meth:`set_port`), eps may change (:meth:`set_bound`)."""
 
-class _PortTerm:
-    """What the cone and polygon forms share: the port, eps with its margin, the row scale."""
+    bound = Watched()
+    """eps (mm), a constant :class:`~ccmc.terms.bound.Bound` of one entry."""
+    rows: PortRows
 
-    port_rows: PortRows
-    bound: BoundFn
-    revision: Revision | None
-
-    def _init_port(self, rows: PortRows, eps: BoundFn, margin: float | None) -> None:
-        self.port_rows = rows
+    def __init__(
+        self,
+        name: str,
+        rows: PortRows,
+        n: int,
+        eps: Bound,
+        margin: float | None,
+        form: str = "cone",
+        sides: int = 8,
+        fit: str = "inner",
+    ) -> None:
+        self.name = name
+        self.rows = rows
+        self.n = n
         self.margin = margin
         """Absolute margin (mm), or None for DEFAULT_MARGIN x eps."""
-        self.set_bound(eps)
+        self.form = form
+        self.sides = sides
+        self.factor = 1.0 if fit == "outer" else float(np.cos(np.pi / sides))
+        self.unit = "mm"
+        self.bound = eps
 
-    def set_bound(self, eps: BoundFn) -> None:
-        """New eps (mm, as a bound function); the margin is taken off it."""
-        checked = checked_bound(eps, 1, f"the bound of '{self.name}'")  # type: ignore[attr-defined]
-        if checked is None:
-            raise InputError("an rcm constraint needs a bound")
-        eps = checked
-        self.eps = eps
-        self.eps_full = 0.0
-        """This step's eps before the margin (mm)."""
-        margin = self.margin
+    def _check_bound(self, eps: object) -> Bound:
+        if not isinstance(eps, Bound) or eps.constant.shape != (1,) or np.any(eps.factor != 0.0):
+            raise InputError(f"the bound of '{self.name}' is a length: constant_bound([eps]) (mm), got {eps!r:.80}")
+        margin = DEFAULT_MARGIN * float(eps.constant[0]) if self.margin is None else self.margin
+        if not float(eps.constant[0]) > margin:
+            raise InputError(f"the bound of '{self.name}' must be above its margin ({margin:g} mm), got {eps!r}")
+        return eps
 
-        def scaled(state: StepState) -> Array:
-            e = eps(state)
-            self.eps_full = float(e[0])
-            self.eps_linear = float(e[0]) * (1.0 - DEFAULT_MARGIN) if margin is None else float(e[0]) - margin
-            self.port_rows._refresh(state)
-            return np.full(len(e), self.eps_linear * self.port_rows.scale)
+    def bound_slot(self) -> BoundSlot:
+        return BoundSlot(1, ("mm",), relative=False, strict=True)
 
-        self.eps_linear = 0.0
-        """This step's bound on the linearized offset, eps - margin (mm)."""
-        self.bound = scaled
+    def apply_bound(self, bound: Any) -> None:
+        self.bound = bound
 
-    def _over(self, dq: Array) -> str:
-        d = float(np.linalg.norm(self.port_rows.offset_after(dq)))
-        return f"needs the shaft {d:.4g} mm from the port, bound {self.eps_linear:.4g} mm (eps - margin)"
+    def saved_bounds(self) -> Any:
+        return self.bound
 
-    def nonlinear_violation(self, displacement: Array) -> float:
-        """How far the shaft ends up outside eps of the port after the actual motion (mm)."""
-        return max(0.0, self.port_rows.distance_after(displacement) - self.eps_full)
+    def restore_bounds(self, saved: Any) -> None:
+        self.bound = saved
+
+    def set_bound(self, eps: Bound) -> None:
+        """New eps (mm); the margin is taken off it for the linearized rows."""
+        self.bound = eps
+
+    @property
+    def eps(self) -> float:
+        """eps (mm): the bound on the actual port-to-shaft distance."""
+        return float(self.bound.constant[0])
+
+    @property
+    def eps_linear(self) -> float:
+        """eps - margin (mm): the bound on the linearized offset."""
+        return self.eps - (DEFAULT_MARGIN * self.eps if self.margin is None else self.margin)
 
     def set_port(self, port_base: Array) -> None:
         """Move the port (base coordinates, mm): the time-varying fulcrum; no rebuild."""
-        self.port_rows.revision = self.revision
-        self.port_rows.set_port(port_base)
+        self.rows.set_port(port_base)
 
     @property
     def port(self) -> Array:
-        """The port (base coordinates, mm), a copy."""
-        return self.port_rows.port.copy()
+        """The port (base coordinates, mm)."""
+        return self.rows.port
+
+    @property
+    def port_rows(self) -> PortRows:
+        return self.rows
+
+    def block(self, limits: tuple[Array, Array]) -> Block:
+        if self.form == "cone":
+            return block("cone", self.rows, np.eye(2), [self.name], ["mm"], [self.eps_linear], check=[self.eps])
+        s = self.sides
+        names = [f"{self.name} side {k + 1}" for k in range(s)]
+        return block("inequality", self.rows, polygon(s), names, ["mm"] * s, np.full(s, self.factor * self.eps_linear),
+                     check=np.full(s, self.eps))  # fmt: skip
+
+    def actual_violation(self, error: Array) -> float:
+        """How far the shaft ends up outside eps of the port after the actual motion (mm)."""
+        return max(0.0, float(np.hypot(error[0], error[1])) - self.eps)
+
+    def describe(self, row: int, value: float, beta: float, q: Array, dq: Array) -> str:
+        d = float(np.linalg.norm(self.rows.offset_after(dq)))
+        return f"needs the shaft {d:.4g} mm from the port, bound {self.eps_linear:.4g} mm (eps - margin)"
 
 
-class RcmCone(_PortTerm, NormConstraint):
-    """``||c_xy - A dq||_2 <= eps - margin``: the exact second-order cone form."""
-
-    def __init__(self, name: str, rows: PortRows, n: int, eps: BoundFn, margin: float | None) -> None:
-        NormConstraint.__init__(self, name, rows, n, eps, "mm")
-        self._init_port(rows, eps, margin)
-
-    def violations(self, dq: Array, tol: float) -> list[Violation]:
-        """Checked in mm: the offset after the step against eps - margin, to ``tol`` mm."""
-        s = self.port_rows.scale
-        return [Violation(v.row, v.amount / s, v.detail) for v in NormConstraint.violations(self, dq, tol * s)]
-
-    def active(self, dq: Array, tol: float) -> list[str]:
-        return NormConstraint.active(self, dq, tol * self.port_rows.scale)
-
-    def describe_slack(self, index: int, slack: float, dq: Array) -> str:
-        return self._over(dq)
+def _port_position(res: Resolver, port: str | list[float], path: PathKey) -> Array | None:
+    """The port point (base coordinates, mm): a base-fixed robot frame's origin, or the numbers."""
+    if isinstance(port, list):
+        return np.asarray(port, dtype=float)
+    robot = res.robot
+    if not res.frame(port, path):
+        return None
+    mount = robot.chain.mounts.get(port)
+    if mount is None or mount.segment >= 0:
+        res.error(path, f"the port frame '{port}' moves with the robot; use a frame with 'after: base' or [x, y, z]")
+        return None
+    return np.array(robot.fk(robot.home, port)[:3, 3])
 
 
-class RcmPolygon(_PortTerm, PolygonConstraint):
-    """``C (A dq - c_xy) <= eps'``: ``sides`` half-planes (eq. 4) around or inside the cone."""
+@builds(RcmSpec)
+def build_rcm(res: Resolver, spec: RcmSpec, path: PathKey) -> Build | None:
+    """``{kind: rcm, frame, port, bound, margin, form, sides, fit}``: the shaft through the port."""
+    frame_ok = res.frame(spec.frame, (*path, "frame"), cartesian="rcm")
+    port = _port_position(res, spec.port, (*path, "port"))
+    eps = res.number(spec.bound, "mm", (*path, "bound"))
+    margin = None if spec.margin is None else res.number(spec.margin, "mm", (*path, "margin"))
+    if eps is not None and eps <= 0:
+        res.error((*path, "bound"), f"bound must be > 0 mm, got {eps}")
+        return None
+    if eps is not None and margin is not None and not 0 <= margin < eps:
+        res.error((*path, "margin"), f"margin must be in [0, bound) = [0, {eps:g}) mm, got {margin:g}")
+        return None
+    if not frame_ok or port is None or eps is None or (spec.margin is not None and margin is None):
+        return None
+    n, frame, where = res.robot.n, spec.frame, port
+    bound = constant_bound([eps])
+    form, sides, fit = spec.form, spec.sides, spec.fit
+    return Build(
+        f"rcm {spec.frame}",
+        lambda name: RcmConstraint(name, PortRows(frame, where), n, bound, margin, form, sides, fit),
+    )
 
-    def __init__(
-        self, name: str, rows: PortRows, n: int, eps: BoundFn, margin: float | None, sides: int, fit: str
-    ) -> None:
-        PolygonConstraint.__init__(self, name, rows, n, eps, sides, fit, "mm")
-        self._init_port(rows, eps, margin)
 
-    def violations(self, dq: Array, tol: float) -> list[Violation]:
-        """Checked in mm: each side against eps' (after margin and fit), to ``tol`` mm."""
-        s = self.port_rows.scale
-        return [Violation(v.row, v.amount / s, v.detail) for v in PolygonConstraint.violations(self, dq, tol * s)]
+@task_check
+def check_passive(res: Resolver, terms: list[Term]) -> None:
+    """Passive joints are unknowns of the QP: an ``rcm`` (fulcrum) constraint must tie them.
 
-    def active(self, dq: Array, tol: float) -> list[str]:
-        return PolygonConstraint.active(self, dq, tol * self.port_rows.scale)
-
-    def describe_slack(self, index: int, slack: float, dq: Array) -> str:
-        return self._over(dq)
+    Refuses the task when the robot has passive joints and no rcm constraint, or when a
+    passive joint does not move any rcm constraint's frame (checked at the robot's home).
+    """
+    robot = res.robot
+    if not robot.passive.any():
+        return
+    names = [robot.joint_names[i] for i in np.flatnonzero(robot.passive)]
+    ports = [t for t in terms if isinstance(t, RcmConstraint)]
+    if not ports:
+        res.error(
+            ("constraints",),
+            f"robot '{robot.name}' has passive joints ({', '.join(names)}) that only a fulcrum determines; "
+            "add {kind: rcm, frame: <instrument frame>, port: <port frame or [x, y, z]>, bound: <mm>}",
+        )
+        return
+    moved = np.zeros(robot.n, dtype=bool)
+    for t in ports:
+        moved |= np.any(robot.jacobian(robot.home, t.rows.frame) != 0.0, axis=0)
+    free = [robot.joint_names[i] for i in np.flatnonzero(robot.passive & ~moved)]
+    if free:
+        res.error(
+            ("constraints",),
+            f"passive joints {', '.join(free)} do not move the frame of any rcm constraint, so nothing "
+            "determines them; constrain a frame after them (e.g. the instrument's)",
+        )

@@ -6,19 +6,29 @@ the frame's axes, so phi = 0 when the image's y-axis points up and a rotation of
 ``a`` about its own z-axis changes phi by ``-a``. Per step it is linearized through the
 frame's rotational Jacobian rows, ``dphi = g . (J_w dq)``, and used as a one-row objective
 (:class:`~ccmc.terms.objective.FrameObjective`) or a two-sided bound
-(:class:`~ccmc.terms.interval.IntervalConstraint`) on ``phi + dphi - angle``.
+(:class:`~ccmc.terms.interval.IntervalConstraint`) on ``phi + dphi - angle``: the rows are
+:class:`UprightRows`, written each step; the objective and the interval are the usual ones.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ccmc.kinematics.transforms import Array, rotation_from_vector
-from ccmc.terms.frame import BoundFn, FrameRows
+from ccmc.spec.task import UprightObjectiveSpec, UprightSpec
+from ccmc.terms.bound import constant_bound
 from ccmc.terms.interval import IntervalConstraint
-from ccmc.terms.state import StepState
+from ccmc.terms.objective import FrameObjective
+from ccmc.terms.registry import Build, PathKey, builds
+from ccmc.terms.rows import StepRows
+
+if TYPE_CHECKING:
+    from ccmc.problem import StepView
+    from ccmc.resolve import Resolver
 
 LEVEL_TOL = 1e-3
 """|projection of up onto the image plane| below which the angle is undefined (looking along up)."""
@@ -49,7 +59,7 @@ def wrap(angle: float) -> float:
     return math.remainder(angle, 2.0 * math.pi)
 
 
-class UprightRows(FrameRows):
+class UprightRows(StepRows):
     """The one row ``dphi = g J_w dq`` of ``frame`` with target ``angle - phi`` (rad).
 
     The error ``J dq - target`` is then the projected angle's error after the step,
@@ -58,68 +68,86 @@ class UprightRows(FrameRows):
     When the view axis is along up the row and its target are zero (no horizon to keep).
     """
 
-    frame_dofs = False
-    """The row is not a DOF of the frame: the controller's rank check of frame DOF skips it."""
+    FIXED = frozenset({"frame", "size", "up", "angle", "follow_command"})
 
-    def __init__(self, frame: str, up_base: Array, angle: float, n: int, follow_command: bool = False) -> None:
-        super().__init__(frame, np.array([0], dtype=np.intp), "zero", None, 1)
+    def __init__(self, frame: str, up_base: Array, angle: float, follow_command: bool = False) -> None:
+        self.frame = frame
+        self.size = 1
         up = np.asarray(up_base, dtype=float)
         self.up = up / math.hypot(*up)  # hypot: no overflow for huge entries
         self.angle = float(angle)
         self.follow_command = follow_command
         self.phi = 0.0
-        """phi at the last update (rad)."""
+        """phi at the last step (rad)."""
         self.level = True
-        """False when the last update found the view axis along up (the row is zero)."""
-        self._row = np.zeros((1, n))
-        self._target = np.zeros(1)
-        self._state: StepState | None = None
+        """False when the last step found the view axis along up (the row is zero)."""
+        self._R = np.eye(3)
+        self._target = 0.0
+        self.seal()
 
-    def _refresh(self, state: StepState) -> None:
-        if state is self._state:
-            return
-        self._state = state
-        R = state.poses[self.frame][:3, :3]
+    def write(self, step: StepView, J: Array, t: Array) -> None:
+        R = step.pose(self.frame)[:3, :3]
+        self._R = R.copy()
         g = angle_gradient(R, self.up)
         self.phi = projected_angle(R, self.up)
         self.level = g is not None
         if g is None:
-            self._row[:] = 0.0
-            self._target[0] = 0.0
+            J[:] = 0.0
+            t[0] = self._target = 0.0
             return
-        g.dot(state.jacobians[self.frame][3:], out=self._row[0])
+        g.dot(step.jacobian(self.frame)[3:], out=J[0])
         if self.follow_command:
-            self._target[0] = float(g @ state.carried(self.frame)[3:])
+            self._target = float(g @ step.carried(self.frame)[3:])
         else:
-            self._target[0] = wrap(self.angle - self.phi)
+            self._target = wrap(self.angle - self.phi)
+        t[0] = self._target
 
-    def jacobian(self, state: StepState) -> Array:
-        self._refresh(state)
-        return self._row
-
-    def target(self, state: StepState) -> Array:
-        self._refresh(state)
-        return self._target
-
-    def error_after(self, displacement: Array) -> float:
+    def actual_error(self, displacement: Array) -> Array:
         """The projected angle's error (rad) after the frame moves by ``displacement`` (6, own axes)."""
         if not self.level:
-            return 0.0
-        assert self._state is not None
-        R = self._state.poses[self.frame][:3, :3] @ rotation_from_vector(displacement[3:])
-        return wrap(projected_angle(R, self.up) - self.phi - float(self._target[0]))
+            return np.zeros(1)
+        R = self._R @ rotation_from_vector(displacement[3:])
+        return np.array([wrap(projected_angle(R, self.up) - self.phi - self._target)])
 
 
-class UprightConstraint(IntervalConstraint):
-    """``lower <= phi + dphi - angle <= upper`` (rad): the interval rows of :class:`UprightRows`."""
+def _rows(res: Resolver, spec: UprightObjectiveSpec | UprightSpec, path: PathKey) -> Callable[[], UprightRows] | None:
+    if not res.frame(spec.frame, (*path, "frame"), cartesian="upright"):
+        return None
+    follow = spec.angle == "command"
+    angle = 0.0 if follow else res.number(spec.angle, "rad", (*path, "angle"))
+    if angle is None:
+        return None
+    up, frame, goal = np.asarray(spec.up, dtype=float), spec.frame, angle
+    return lambda: UprightRows(frame, up, goal, follow_command=follow)
 
-    def __init__(self, name: str, rows: UprightRows, n: int, lower: BoundFn, upper: BoundFn) -> None:
-        super().__init__(name, rows, ["angle"], ["rad"], n, lower, upper)
-        self.upright = rows
 
-    def nonlinear_violation(self, displacement: Array) -> float:
-        """How far the actual projected angle ends up outside the bound (rad)."""
-        e = self.upright.error_after(displacement)
-        hi = self.h_value[0] - float(self.upright._target[0])
-        lo = -self.h_value[1] - float(self.upright._target[0])
-        return max(0.0, e - hi, lo - e)
+@builds(UprightObjectiveSpec)
+def build_upright_objective(res: Resolver, spec: UprightObjectiveSpec, path: PathKey) -> Build | None:
+    """``{kind: upright, frame, up, angle, weights}`` in objectives: ``w (phi + dphi - angle)``."""
+    rows = _rows(res, spec, path)
+    raw: list[Any] = spec.weights if isinstance(spec.weights, list) else [spec.weights]
+    if len(raw) != 1:
+        res.error((*path, "weights"), f"the upright angle is one DOF: give one weight, got {len(raw)}")
+        return None
+    w = res.weights(raw, 1.0, "upright", 1, path)
+    if rows is None or w is None:
+        return None
+    make, n, weights = rows, res.robot.n, w
+    return Build("upright", lambda name: FrameObjective(name, make(), weights, n, np.ones(1)))
+
+
+@builds(UprightSpec)
+def build_upright_constraint(res: Resolver, spec: UprightSpec, path: PathKey) -> Build | None:
+    """``{kind: upright, frame, up, angle, bound}`` in constraints: ``|phi + dphi - angle| <= bound``."""
+    rows = _rows(res, spec, path)
+    bound = res.number(spec.bound, "rad", (*path, "bound"))
+    if bound is not None and bound < 0:
+        res.error((*path, "bound"), f"bound must be >= 0, got {bound}")
+        return None
+    if rows is None or bound is None:
+        return None
+    make, n = rows, res.robot.n
+    hi, lo = constant_bound([bound]), constant_bound([-bound])
+    return Build(
+        f"upright {spec.frame}", lambda name: IntervalConstraint(name, make(), ["angle"], ["rad"], n, lo, hi)
+    )

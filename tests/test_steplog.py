@@ -1,4 +1,10 @@
-"""Step logs (ccmc.steplog) and ``ccmc replay``: lossless logging, bit-exact replay, tampering found."""
+"""Step logs (ccmc.steplog) and ``ccmc replay``: lossless logging, bit-exact replay, differences found.
+
+The differences here are in logs whose chain was recomputed after the change (``_forge``), as
+someone who knows the format would do: the chain cannot catch them, the replay must.
+Tampering that the chain catches is in test_steplog_tamper.py, hostile logs in
+test_steplog_hostile.py and test_steplog_fuzz.py.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +24,8 @@ from ccmc import MOVING, SpecError
 from ccmc.backends import DEFAULT_BACKEND
 from ccmc.cli.main import app
 from ccmc.simulate import simulate
-from ccmc.steplog import StepLog, decode, encode, fingerprint, read_log, replay
+from ccmc.steplog import LogIntegrityError, StepLog, decode, encode, fingerprint, read_log, replay
+from ccmc.steplog.chain import GENESIS, Chain
 
 ROOT = Path(__file__).resolve().parent.parent
 runner = CliRunner()
@@ -65,11 +72,22 @@ def _logged_run(
 
 
 def _lines(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines()]
+    """The header and step records of a log (without their prev / chain), not the closing record."""
+    records = [json.loads(line) for line in path.read_text().splitlines()]
+    end = records[-1]
+    assert (end["closed"], end["steps"], end["prev"]) == (True, len(records) - 2, records[-2]["chain"])
+    for r in records:
+        del r["prev"], r["chain"]
+    return records[:-1]
 
 
-def _write(path: Path, records: list[dict]) -> Path:
-    path.write_text("".join(json.dumps(r) + "\n" for r in records))
+def _forge(path: Path, records: list[dict], key: bytes | None = None) -> Path:
+    """Write ``records`` (a header and steps) as a log with its chain and closing record recomputed."""
+    chain, prev, out = Chain(key), GENESIS, []
+    for record in [*records, {"closed": True, "steps": len(records) - 1}]:
+        line, prev = chain.seal(record, prev)
+        out.append(line)
+    path.write_text("".join(out))
     return path
 
 
@@ -86,7 +104,8 @@ def test_replay_of_a_100_step_run_reproduces_dq_exactly(tmp_path: Path, files: t
     assert report.identical, report.summary()
     assert report.steps == 100 and report.bit_exact_steps == 100
     assert report.max_ddq == 0.0 and not report.differences and not report.notes
-    assert "IDENTICAL" in report.summary()
+    assert report.complete and report.hash == "sha256" and len(report.chain) == 64
+    assert "IDENTICAL" in report.summary() and "log complete and intact" in report.summary()
 
 
 def test_replay_sets_the_logged_weights(tmp_path: Path, files: tuple[Path, Path]) -> None:
@@ -109,7 +128,7 @@ def test_a_tampered_dq_is_reported(tmp_path: Path, files: tuple[Path, Path]) -> 
     dq = decode(steps[k]["dq"])
     dq[0] = np.nextafter(dq[0], math.inf)  # one ulp
     steps[k]["dq"] = encode(dq)
-    report = replay(_write(tmp_path / "tampered.jsonl", [header, *steps]))
+    report = replay(_forge(tmp_path / "tampered.jsonl", [header, *steps]))
     assert not report.identical
     (diff,) = report.differences
     assert diff.step == k + 1 and diff.logged_status == diff.replayed_status == "ok"
@@ -127,21 +146,24 @@ def test_a_tampered_status_or_input_is_reported(tmp_path: Path, files: tuple[Pat
     held = steps[k]["status"]
     steps[k]["status"] = "ok"
     steps[10]["q"][0] += 1e-3
-    report = replay(_write(tmp_path / "tampered.jsonl", [header, *steps]))
+    report = replay(_forge(tmp_path / "tampered.jsonl", [header, *steps]))
     assert [(d.step, d.logged_status, d.replayed_status) for d in report.status_mismatches] == [(k + 1, "ok", held)]
     assert [d.step for d in report.fingerprint_mismatches] == [11]  # the data the solver saw differ
     assert not report.identical
 
 
-def test_a_changed_task_file_is_noted_and_found(tmp_path: Path, files: tuple[Path, Path]) -> None:
+def test_a_changed_task_file_is_refused_or_noted_and_found(tmp_path: Path, files: tuple[Path, Path]) -> None:
     path, _ = _logged_run(tmp_path, files)
     task = files[1]
     # (a change of weights would not show: replay sets the logged weights)
     text = task.read_text()
     assert text.count("bound: 0.001\n") == 1
     task.write_text(text.replace("bound: 0.001\n", "bound: 0.002\n"))
-    report = replay(path)
-    assert any("changed since the run" in n and "translate-gaze.yaml" in n for n in report.notes)
+    with pytest.raises(ccmc.InputError, match=r"task file .*translate-gaze.yaml changed since the run") as info:
+        replay(path)
+    assert f"give --task {task}" in str(info.value)
+    report = replay(path, task_path=task)  # replay with the file as it is now
+    assert any("given on the command line" in n and "SHA-256 differs" in n for n in report.notes)
     assert not report.identical and report.fingerprint_mismatches
 
 
@@ -208,18 +230,21 @@ def test_malformed_logs_are_located_spec_errors(tmp_path: Path, files: tuple[Pat
     path, _ = _logged_run(tmp_path, files)
     header, *steps = _lines(path)
     with pytest.raises(SpecError, match="not a ccmc step log") as info:
-        replay(_write(tmp_path / "no-header.jsonl", steps))
+        replay(_forge(tmp_path / "no-header.jsonl", steps))
     assert info.value.issues[0].line == 1
     del steps[2]["dq"]
     with pytest.raises(SpecError) as info:
-        replay(_write(tmp_path / "missing.jsonl", [header, *steps]))
+        replay(_forge(tmp_path / "missing.jsonl", [header, *steps]))
     (issue,) = info.value.issues
-    assert (issue.line, issue.field) == (4, "dq")
+    assert (issue.line, issue.field, issue.message) == (4, "dq", "missing")
+    # a line that is not JSON, with a chain that matches it
+    content = '{"step":1,,"prev":"' + _lines_chain(_forge(tmp_path / "ok.jsonl", [header]), 0) + '"}'
     bad = tmp_path / "garbage.jsonl"
-    bad.write_text(json.dumps(header) + "\n{not json\n")
-    with pytest.raises(SpecError, match="not a JSON line"):
+    bad.write_text((tmp_path / "ok.jsonl").read_text().splitlines(keepends=True)[0] + _sealed(content))
+    with pytest.raises(SpecError, match="not JSON: Expecting property name") as info:
         replay(bad)
-    with pytest.raises(SpecError, match="cannot read"):
+    assert (info.value.issues[0].line, info.value.issues[0].column) == (2, 11)
+    with pytest.raises(SpecError, match="cannot read the step log: not found"):
         read_log(tmp_path / "nowhere.jsonl")
 
 
@@ -230,10 +255,16 @@ def test_cli_replay_exit_codes(tmp_path: Path, files: tuple[Path, Path]) -> None
     assert "replayed 100 steps" in result.output and "IDENTICAL" in result.output
     header, *steps = _lines(path)
     steps[60]["dq"] = encode(decode(steps[60]["dq"]) + 1e-3)
-    tampered = _write(tmp_path / "tampered.jsonl", [header, *steps])
+    tampered = _forge(tmp_path / "tampered.jsonl", [header, *steps])
     result = runner.invoke(app, ["replay", str(tampered)])
     assert result.exit_code == 1
     assert "step 61: " in result.output and "DIFFERENT" in result.output
+    unsealed = tmp_path / "unsealed.jsonl"  # the same change without recomputing the chain
+    lines = path.read_text().splitlines(keepends=True)
+    lines[61] = lines[61].replace('"dq":[', '"dq":[1e-3,', 1)
+    unsealed.write_text("".join(lines))
+    result = runner.invoke(app, ["replay", str(unsealed)])
+    assert result.exit_code == 1 and "unsealed.jsonl:62: line 62 was changed after it was written" in result.output
     result = runner.invoke(app, ["replay", str(tampered), "--backend", "nonsense"])
     assert result.exit_code == 1 and "backend 'nonsense' does not exist" in result.output
     result = runner.invoke(app, ["replay", str(tmp_path / "nowhere.jsonl")])
@@ -266,7 +297,7 @@ def test_cli_simulate_log_then_replay(tmp_path: Path, files: tuple[Path, Path]) 
     args = ["simulate", str(task), "--robot", str(robot), "--out", str(tmp_path / "run.csv"), "--steps", "100"]
     result = runner.invoke(app, [*args, "--command", "4,0,0,0,0,0", "--log", str(log), "--quiet"])
     assert result.exit_code == 0, result.output
-    header, *steps = _lines(log)
+    header, *steps = _lines(log)  # (checks the closing record)
     assert len(steps) == 100 and [s["step"] for s in steps] == list(range(1, 101))
     assert header["robot"]["path"] == str(robot.resolve()) and header["task"]["path"] == str(task.resolve())
     csv_rows = (tmp_path / "run.csv").read_text().splitlines()
@@ -275,3 +306,98 @@ def test_cli_simulate_log_then_replay(tmp_path: Path, files: tuple[Path, Path]) 
     assert result.exit_code == 0 and "IDENTICAL" in result.output, result.output
     result = runner.invoke(app, [*args, "--controller", "pinv", "--log", str(tmp_path / "pinv.jsonl")])
     assert result.exit_code == 1 and "needs a ccmc Controller" in result.output
+
+
+def _lines_chain(path: Path, index: int) -> str:
+    """The chain hash of line ``index`` (0: the header) of a log."""
+    return json.loads(path.read_text().splitlines()[index])["chain"]
+
+
+def _sealed(content: str, key: bytes | None = None) -> str:
+    """A line whose chain matches ``content`` (the text of a record without its chain), JSON or not."""
+    return f'{content[:-1]},"chain":"{Chain(key).digest(content.encode())}"}}\n'
+
+
+def test_a_format_1_log_is_refused_unless_unproven_is_allowed(tmp_path: Path, files: tuple[Path, Path]) -> None:
+    path, _ = _logged_run(tmp_path, files)
+    header, *steps = _lines(path)
+    del header["hash"]
+    header["format_version"] = 1
+    old = tmp_path / "v1.jsonl"  # as format 1 wrote it: no chain, no closing record, backend per step
+    records = [header] + [{**s, "backend": header["backend"], "ccmc": header["ccmc"]} for s in steps]
+    old.write_text("".join(json.dumps(r) + "\n" for r in records))
+    with pytest.raises(LogIntegrityError, match="format 1 has no hash chain, so its completeness and order cannot be"):
+        replay(old)
+    report = replay(old, allow_unproven=True)
+    assert report.identical and report.steps == 100 and not report.complete
+    assert "format 1: the log has no hash chain" in report.notes[0]
+    assert report.summary().endswith("IDENTICAL (on the steps the log has; completeness not proven)")
+    assert runner.invoke(app, ["replay", str(old)]).exit_code == 1
+    result = runner.invoke(app, ["replay", str(old), "--allow-unproven"])
+    assert result.exit_code == 0 and "log NOT proven complete" in result.output, result.output
+
+
+def test_a_keyed_log_needs_its_key(tmp_path: Path, files: tuple[Path, Path]) -> None:
+    robot, task = ccmc.load_robot(files[0]), ccmc.load_task(files[1])
+    controller = ccmc.Controller(robot, task)
+    key = b"k" * 32
+    path = tmp_path / "keyed.jsonl"
+    with StepLog(path, controller, key=key) as log:
+        simulate(robot, task, steps=5, controller=controller, on_step=log.on_step)
+    report = replay(path, key=key)
+    assert report.identical and report.complete and report.hash == "hmac-sha256"
+    with pytest.raises(LogIntegrityError, match=r"keyed \(hmac-sha256\): give its key"):
+        replay(path)
+    with pytest.raises(LogIntegrityError, match="the key is not the log's, or the header was changed"):
+        replay(path, key=b"x" * 32)
+    # rewritten without the key, as plain sha256: found when the key is given
+    header, *steps = _lines(path)
+    steps[2]["dq"][0] = 0.5
+    forged = _forge(tmp_path / "forged.jsonl", [{**header, "hash": "sha256"}, *steps])
+    with pytest.raises(LogIntegrityError, match="a key was given but the log's chain is not keyed"):
+        replay(forged, key=key)
+    with pytest.raises(ccmc.InputError, match="at least 16 bytes"):
+        StepLog(tmp_path / "short.jsonl", controller, key=b"short")
+    key_file = tmp_path / "log.key"
+    key_file.write_bytes(key + b"\n")
+    assert runner.invoke(app, ["replay", str(path), "--key-file", str(key_file)]).exit_code == 0
+    result = runner.invoke(app, ["replay", str(path)])
+    assert result.exit_code == 1 and "give its key (--key-file)" in result.output
+    result = runner.invoke(app, ["replay", str(path), "--key-file", "/dev/zero"])
+    assert result.exit_code == 1 and "cannot read the key file /dev/zero: a character device" in result.output
+
+
+def test_a_log_is_flushed_per_step_and_closed_with_its_count(tmp_path: Path, files: tuple[Path, Path]) -> None:
+    """Each step is on disk when record returns; close() adds the closing record, once."""
+    robot, task = ccmc.load_robot(files[0]), ccmc.load_task(files[1])
+    controller = ccmc.Controller(robot, task)
+    path = tmp_path / "open.jsonl"
+    log = StepLog(path, controller)
+    for k in range(1, 4):
+        log.record(k, robot.home, [1.0, 0, 0, 0, 0, 0], controller.step(robot.home, [1.0, 0, 0, 0, 0, 0]))
+        assert len(path.read_bytes().splitlines()) == k + 1 and path.read_bytes().endswith(b"\n")
+    with pytest.raises(LogIntegrityError, match="no closing record after step 3"):
+        replay(path)
+    header, steps = read_log(path, allow_unproven=True)
+    assert [s.step for s in steps] == [1, 2, 3] and steps.complete is False
+    log.close()
+    log.close()
+    assert json.loads(path.read_text().splitlines()[-1])["steps"] == 3 and replay(path).identical
+    with pytest.raises(ccmc.InputError, match="is closed"):
+        log.record(4, robot.home, [1.0, 0, 0, 0, 0, 0], controller.step(robot.home, [1.0, 0, 0, 0, 0, 0]))
+
+
+def test_step_numbers_go_up_by_one(tmp_path: Path, files: tuple[Path, Path]) -> None:
+    robot, task = ccmc.load_robot(files[0]), ccmc.load_task(files[1])
+    controller = ccmc.Controller(robot, task)
+    result = controller.step(robot.home, [1.0, 0, 0, 0, 0, 0])
+    with StepLog(tmp_path / "n.jsonl", controller) as log:
+        log.record(np.int64(0), robot.home, [1.0, 0, 0, 0, 0, 0], result)
+        for wrong in (2, 0, True, 1.0, -1, 2**60):
+            with pytest.raises(ccmc.InputError, match="step number"):
+                log.record(wrong, robot.home, [1.0, 0, 0, 0, 0, 0], result)
+    header, *steps = _lines(tmp_path / "n.jsonl")
+    steps.append({**steps[0], "step": 5})  # forged with the chain recomputed: still refused
+    with pytest.raises(SpecError) as info:
+        replay(_forge(tmp_path / "gap.jsonl", [header, *steps]))
+    assert info.value.issues[0].field == "step" and "step 0 is followed by 5" in info.value.issues[0].message

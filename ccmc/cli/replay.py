@@ -1,4 +1,4 @@
-"""``ccmc replay``: re-run a step log (``ccmc simulate --log``) and report any difference."""
+"""``ccmc replay``: check a step log (``ccmc simulate --log``), re-run it, report any difference."""
 
 from __future__ import annotations
 
@@ -9,18 +9,47 @@ import typer
 
 from ccmc.cli.app import app, cli_errors
 
+MAX_KEY_BYTES = 4096
+
+
+def _read_key(path: Path) -> bytes:
+    """The key in ``path`` (a regular file of 16 to 4096 bytes; a final newline is not part of it)."""
+    from ccmc.errors import InputError
+    from ccmc.steplog import UnusableFileError
+    from ccmc.steplog.files import read_regular
+
+    try:
+        key = read_regular(path, MAX_KEY_BYTES)
+    except UnusableFileError as exc:
+        raise InputError(f"cannot read the key file {path}: {exc}") from None
+    return key[:-1] if key.endswith(b"\n") else key
+
 
 @app.command()
 def replay(
     log: Annotated[Path, typer.Argument(help="step log (JSON lines) written by ccmc simulate --log")],
     backend: Annotated[str | None, typer.Option(help="solve with this backend instead of the logged one")] = None,
-    robot: Annotated[str | None, typer.Option("--robot", help="robot file instead of the logged path")] = None,
-    task: Annotated[str | None, typer.Option("--task", help="task file instead of the logged path")] = None,
+    robot: Annotated[str | None, typer.Option("--robot", help="robot file instead of the logged one")] = None,
+    task: Annotated[str | None, typer.Option("--task", help="task file instead of the logged one")] = None,
     tol: Annotated[float, typer.Option("--tol", help="accept dq differences up to this (mm, rad); 0: bit-exact")] = 0.0,
+    allow_unproven: Annotated[
+        bool,
+        typer.Option(
+            "--allow-unproven",
+            help="replay a log that cannot prove it is complete (no closing record: truncated, or the run "
+            "crashed; or format 1); the report says so",
+        ),
+    ] = False,
+    key_file: Annotated[
+        Path | None, typer.Option("--key-file", help="the key of a log chained with HMAC-SHA256")
+    ] = None,
 ) -> None:
-    """Re-run every step of LOG from its logged inputs; exit 1 if any step differs.
+    """Check LOG whole, then re-run every step from its logged inputs.
 
-    With the logged backend and ccmc version every dq must be bit-identical.
+    With the logged backend and ccmc version every dq must be bit-identical. Exit 0: the log
+    is complete and intact and every step the same; 1: a step differs, the log is not whole
+    (a line changed, missing, added or moved; no closing record), the files it names changed,
+    or another error; 2: the log, or a file it names, is malformed or unusable (file:line).
     """
     from ccmc.errors import InputError
     from ccmc.steplog import replay as run_replay
@@ -28,7 +57,16 @@ def replay(
     with cli_errors():
         if not tol >= 0:
             raise InputError(f"--tol must be >= 0, got {tol}")
-        report = run_replay(log, backend=backend, robot_path=robot, task_path=task, tolerance=tol)
+        key = _read_key(key_file) if key_file is not None else None
+        report = run_replay(
+            log,
+            backend=backend,
+            robot_path=robot,
+            task_path=task,
+            tolerance=tol,
+            allow_unproven=allow_unproven,
+            key=key,
+        )
         typer.echo(report.summary())
         if not report.identical:
             raise typer.Exit(1)

@@ -1,0 +1,128 @@
+"""The robot and task files a log names: recorded with their SHA-256, checked before replay.
+
+A log's header is data from anywhere, and its paths could name any file on the machine. So
+replay uses a file the header names only when it is a ccmc file (``.yaml`` / ``.yml``), a
+regular file of at most MAX_SPEC_BYTES, and has the SHA-256 the header gives: a file whose
+content was not already known to whoever wrote the log is never parsed, and no error shows
+a byte of it. For a robot, every file of its ``extend`` chain is checked the same way, and
+the chain must be the one the header lists. ``--robot`` / ``--task`` replace a logged file.
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+from pathlib import Path
+from typing import Any
+
+from ccmc.errors import InputError, SpecError, SpecIssue
+from ccmc.limits import MAX_SPEC_BYTES
+from ccmc.steplog.files import UnusableFileError, read_regular, sha256
+from ccmc.steplog.records import MAX_ROBOT_FILES, LoggedFiles, LogHeader, Where
+
+CCMC_SUFFIXES = (".yaml", ".yml")
+
+
+def shown_path(path: str) -> str:
+    """A logged path for a message: as a shell would take it when it is printable ASCII, else escaped."""
+    return shlex.quote(path) if path.isascii() and path.isprintable() else ascii(path)
+
+
+def _extends(data: bytes, file: Path) -> Path | None:
+    """The file that the robot file ``file`` (content ``data``) extends, resolved; None if none."""
+    from ccmc.spec.loader import parse_source
+
+    try:
+        base = parse_source(data.decode("utf-8"), str(file)).data.get("extend")
+    except (SpecError, UnicodeDecodeError):
+        return None
+    if not isinstance(base, str) or not base.strip():
+        return None
+    try:
+        # as load_robot finds it: relative to the extending file
+        return Path(os.path.normpath(file.parent / base)).resolve()
+    except (OSError, RuntimeError, ValueError):
+        return None
+
+
+def describe(path: Path, kind: str) -> dict[str, Any]:
+    """The header entry of the robot or task file ``path``: it and (a robot) the files it extends."""
+    files: list[dict[str, str]] = []
+    current: Path | None = path
+    while current is not None and len(files) < MAX_ROBOT_FILES:
+        try:
+            data = read_regular(current, MAX_SPEC_BYTES)
+        except UnusableFileError as exc:
+            raise InputError(f"cannot record the {kind} file {current} in the step log: {exc}") from None
+        files.append({"path": str(current), "sha256": sha256(data)})
+        current = _extends(data, current) if kind == "robot" else None
+        if current is not None and any(f["path"] == str(current) for f in files):
+            current = None  # a cycle: load_robot refuses it
+    return {"path": str(path), "files": files}
+
+
+def _resolve(log: str, logged: str) -> Path:
+    path = Path(logged)
+    if not path.is_absolute():
+        path = Path(log).parent / path
+    return path.resolve()
+
+
+def logged_file(header: LogHeader, kind: str, log: str) -> Path:
+    """The robot or task file the header names, checked (see the module's docstring).
+
+    SpecError (located at the header) when a file cannot be used; InputError when the files
+    changed since the run.
+    """
+    entry: LoggedFiles | None = getattr(header, kind)
+    if entry is None:
+        raise InputError(f"the log names no {kind} file (built in Python?); give one with --{kind}")
+    where = Where(log, 1)
+    first = Path()
+    expected: Path | None = None
+    for i, logged in enumerate(entry.files):
+        fld = f"{kind}.files[{i}].path"
+        fix = f"give the {kind} file with --{kind}"
+        try:
+            path = _resolve(log, logged.path)
+        except (OSError, RuntimeError, ValueError):
+            raise where.error(fld, f"{shown_path(logged.path)} cannot be used as a file name; {fix}") from None
+        if i == 0:
+            first = path
+        elif path != expected:
+            before = shown_path(entry.files[i - 1].path)
+            chain = f"{before} does not extend {shown_path(logged.path)}; the log's robot files are not one chain"
+            raise where.error(fld, chain)
+        if path.suffix.lower() not in CCMC_SUFFIXES:
+            raise where.error(
+                fld, f"{shown_path(logged.path)} is not a ccmc robot or task file (.yaml, .yml): a log names no other; {fix}"
+            )
+        try:
+            data = read_regular(path, MAX_SPEC_BYTES)
+        except UnusableFileError as exc:
+            raise where.error(fld, f"{shown_path(logged.path)}: {exc}; {fix}") from None
+        if sha256(data) != logged.sha256:
+            raise InputError(
+                f"the {kind} file {shown_path(logged.path)} changed since the run (its SHA-256 is not the log's, "
+                f"{fld[:-5]}.sha256); to replay with it as it is now, give --{kind} {shown_path(logged.path)}"
+            )
+        expected = _extends(data, path) if kind == "robot" else None
+    if expected is not None:
+        last = shown_path(entry.files[-1].path)
+        raise where.error(f"{kind}.files", f"{last} extends {shown_path(str(expected))}, which the log does not list")
+    return first
+
+
+def given_file(header: LogHeader, kind: str, path: str | Path, notes: list[str]) -> Path:
+    """A robot or task file given instead of the logged one: readable, and noted (same file or not)."""
+    file = Path(path)
+    try:
+        digest = sha256(read_regular(file, MAX_SPEC_BYTES))
+    except UnusableFileError as exc:
+        raise SpecError([SpecIssue(str(file), 0, 0, "", f"cannot read the {kind} file: {exc}")]) from None
+    entry: LoggedFiles | None = getattr(header, kind)
+    note = f"{kind} file given on the command line: {file}"
+    if entry is not None and digest != entry.files[0].sha256:
+        note += " (not the logged file: its SHA-256 differs; changed since the run, or another file)"
+    notes.append(note)
+    return file

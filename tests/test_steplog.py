@@ -378,7 +378,7 @@ def test_a_log_is_flushed_per_step_and_closed_with_its_count(tmp_path: Path, fil
         assert len(path.read_bytes().splitlines()) == k + 1 and path.read_bytes().endswith(b"\n")
     with pytest.raises(LogIntegrityError, match="no closing record after step 3"):
         replay(path)
-    header, steps = read_log(path, allow_unproven=True)
+    _, steps = read_log(path, allow_unproven=True)
     assert [s.step for s in steps] == [1, 2, 3] and steps.complete is False
     log.close()
     log.close()

@@ -112,6 +112,10 @@ def _read_header(lines: _Lines, key: bytes | None, allow_unproven: bool) -> tupl
     except SpecError as exc:
         reason = exc.issues[0].message
         raise SpecError([replace(exc.issues[0], message=f"not a ccmc step log: {reason}")]) from None
+    if sealed is None and isinstance(data, dict) and data.get("format_version") == 2 and "chain" in data:
+        raise LogIntegrityError(
+            lines.file, 1, f"the header's chain hash is not at its end ({TAIL_TEXT}): it was changed"
+        )
     header = read_header(where, data)
     if header.format_version == 1:
         if key is not None:
@@ -151,8 +155,29 @@ def _read_header(lines: _Lines, key: bytes | None, allow_unproven: bool) -> tupl
     return replace(header, chain=own), chain
 
 
-def _broken_link(data: dict[str, Any], line: int, previous: LoggedStep | None) -> str:
-    """What was done before ``line``, whose ``prev`` is not the chain of the line before it."""
+def _next_step(lines: _Lines, chain: Chain) -> tuple[int, str] | None:
+    """The step number and ``prev`` of the next line, if it is an intact step line (a look ahead)."""
+    try:
+        got = lines.next()
+        sealed = unseal(got[0]) if got is not None and got[1] else None
+        if sealed is None or not chain.matches(*sealed):
+            return None
+        data = parse_line(sealed[0].decode("utf-8"))
+    except (SpecError, JsonLineError, UnicodeDecodeError):
+        return None
+    step, prev = (data.get("step"), data.get("prev")) if isinstance(data, dict) else (None, None)
+    if isinstance(step, bool) or not isinstance(step, int) or not isinstance(prev, str):
+        return None
+    return step, prev
+
+
+def _broken_link(
+    data: dict[str, Any], line: int, previous: LoggedStep | None, after: tuple[int, str] | None, chain: str
+) -> str:
+    """What was done before ``line``, whose ``prev`` is not the chain of the line before it.
+
+    ``after``: the step number and prev of the line after it, ``chain``: that of the line before it.
+    """
     step = data.get("step")
     if not isinstance(step, int) or isinstance(step, bool):
         return f"line {line} was not written after line {line - 1}: a line was deleted, inserted or moved here"
@@ -162,16 +187,18 @@ def _broken_link(data: dict[str, Any], line: int, previous: LoggedStep | None) -
             "before it, or lines of another log were put here"
         )
     p = previous.step
+    if step > p + 1 and after == (p + 1, chain):
+        return f"lines {line} and {line + 1} (steps {step} and {p + 1}) were swapped: lines were moved"
     if step == p:
         return f"step {step} appears twice (lines {line - 1} and {line}): a line was duplicated"
     if step < p:
-        return f"step {step} comes after step {p} (line {line}): lines were moved"
+        return f"step {step} comes after step {p} (line {line}): lines were moved or copied"
     if step > p + 1:
         missing = f"step {p + 1} is" if step == p + 2 else f"steps {p + 1} to {step - 1} are"
         return f"{missing} missing before line {line}: a line was deleted (or moved)"
     return (
-        f"line {line - 1} is not the line that step {step} (line {line}) was written after: a line was "
-        "replaced, or lines of another log were put here"
+        f"line {line} (step {step}) was not written after line {line - 1}: one of them was replaced, "
+        "or lines of another log were put here"
     )
 
 
@@ -264,7 +291,8 @@ class LoggedSteps(Iterator[LoggedStep]):
                     self._close(where, data, linked, own)
                     return
                 if not linked:
-                    raise LogIntegrityError(file, number, _broken_link(data, number, previous))
+                    following = _next_step(lines, chain)
+                    raise LogIntegrityError(file, number, _broken_link(data, number, previous, following, self.final))
                 step = read_step(where, data, self.header, chain=own)
                 if previous is not None and step.step != previous.step + 1:
                     jump = f"step {previous.step} is followed by {step.step}"

@@ -94,9 +94,9 @@ def logged_file(header: LogHeader, kind: str, log: str) -> Path:
             chain = f"{before} does not extend {shown_path(logged.path)}; the log's robot files are not one chain"
             raise where.error(fld, chain)
         if path.suffix.lower() not in CCMC_SUFFIXES:
-            raise where.error(
-                fld, f"{shown_path(logged.path)} is not a ccmc robot or task file (.yaml, .yml): a log names no other; {fix}"
-            )
+            leads = "" if str(path) == logged.path else f" (it leads to {shown_path(str(path))})"
+            not_ccmc = f"{shown_path(logged.path)}{leads} is not a ccmc robot or task file (.yaml, .yml)"
+            raise where.error(fld, f"{not_ccmc}: a log names no other; {fix}")
         try:
             data = read_regular(path, MAX_SPEC_BYTES)
         except UnusableFileError as exc:

@@ -534,3 +534,24 @@ def test_the_first_step_may_be_step_0_and_prev_links_from_the_header(real: tuple
     text = _forge(real[0] / "zero.jsonl", [header, *[{**s, "step": s["step"] - 1} for s in steps]]).read_text()
     assert json.loads(text.splitlines()[0])["prev"] == GENESIS
     assert replay(real[0] / "zero.jsonl").identical
+
+
+def test_a_log_never_overwrites_the_robot_or_task_file(real: tuple[Path, dict, list]) -> None:
+    folder = real[0]
+    robot, task = ccmc.load_robot(folder / "plrcm.yaml"), ccmc.load_task(folder / "translate-gaze.yaml")
+    controller = ccmc.Controller(robot, task)
+    before = (folder / "plrcm.yaml").read_bytes()
+    with pytest.raises(ccmc.InputError, match="it is the run's robot or task file"):
+        StepLog(folder / "plrcm.yaml", controller)
+    assert (folder / "plrcm.yaml").read_bytes() == before
+
+
+def test_a_log_dropped_without_close_is_incomplete(real: tuple[Path, dict, list], tmp_path: Path) -> None:
+    folder = real[0]
+    robot, task = ccmc.load_robot(folder / "plrcm.yaml"), ccmc.load_task(folder / "translate-gaze.yaml")
+    controller = ccmc.Controller(robot, task)
+    log = StepLog(tmp_path / "dropped.jsonl", controller)
+    log.record(1, robot.home, [1.0, 0, 0, 0, 0, 0], controller.step(robot.home, [1.0, 0, 0, 0, 0, 0]))
+    del log
+    with pytest.raises(LogIntegrityError, match="no closing record after step 1"):
+        replay(tmp_path / "dropped.jsonl")

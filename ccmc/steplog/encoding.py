@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ccmc.limits import MAX_LIST_ITEMS
-from ccmc.steplog.records import MAX_REPR_CHARS
+from ccmc.steplog.records import MAX_MESSAGE_CHARS, MAX_REPR_CHARS
 
 _NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
 
@@ -44,6 +44,11 @@ def encode_input(values: Any) -> Any:
     if arr.ndim != 1 or arr.size > MAX_LIST_ITEMS:
         return {"repr": _repr(values)}
     return _encode_list(arr.tolist())
+
+
+def log_message(message: str) -> str:
+    """A step's message as a log keeps it: lone surrogates written out as escapes, shortened."""
+    return str(message).encode("utf-8", "backslashreplace").decode("utf-8")[:MAX_MESSAGE_CHARS]
 
 
 def _repr(values: Any) -> str:

@@ -78,7 +78,10 @@ def open_regular(path: Path) -> IO[bytes]:
 def read_regular(path: Path, limit: int) -> bytes:
     """The bytes of the regular file ``path``; :class:`UnusableFileError` if it has more than ``limit``."""
     with open_regular(path) as handle:
-        data = handle.read(limit + 1)
+        try:
+            data = handle.read(limit + 1)
+        except OSError as exc:  # /proc/self/mem is a "regular file" that cannot be read
+            raise UnusableFileError(_reason(exc)) from None
     if len(data) > limit:
         raise UnusableFileError(f"larger than {limit} bytes")
     return data

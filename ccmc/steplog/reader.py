@@ -51,18 +51,24 @@ class _Lines:
     """A log file's lines, one at a time, none longer than MAX_LOG_LINE_BYTES."""
 
     def __init__(self, file: str) -> None:
-        self.file = file
+        self.file = file if file.isprintable() else ascii(file)  # shown in every message
         self.number = 0
         try:
             self._handle: IO[bytes] | None = open_regular(Path(file))
         except UnusableFileError as exc:
-            raise SpecError([SpecIssue(file, 0, 0, "", f"cannot read the step log: {exc}")]) from None
+            raise SpecError([SpecIssue(self.file, 0, 0, "", f"cannot read the step log: {exc}")]) from None
 
     def next(self) -> tuple[bytes, bool] | None:
         """The next line without its newline and whether it had one; None at the end of the file."""
         if self._handle is None:
             return None
-        raw = self._handle.readline(MAX_LOG_LINE_BYTES + 1)
+        try:
+            raw = self._handle.readline(MAX_LOG_LINE_BYTES + 1)
+        except OSError as exc:  # /proc/self/mem is a "regular file" that cannot be read
+            reason = exc.strerror or type(exc).__name__
+            raise SpecError(
+                [SpecIssue(self.file, self.number + 1, 1, "", f"cannot read the step log: {reason}")]
+            ) from None
         if not raw:
             return None
         self.number += 1
@@ -100,13 +106,43 @@ def _json(where: Where, raw: bytes) -> Any:
         raise SpecError([SpecIssue(where.file, where.line, exc.column, "", exc.message)]) from None
 
 
+def _changed_header(file: str, content: bytes, key: bytes | None) -> LogIntegrityError:
+    """The error for a sealed header that does not match its chain hash (with this key, or none)."""
+    try:
+        data = parse_line(content.decode("utf-8"))
+    except (JsonLineError, UnicodeDecodeError):
+        data = None
+    declared = data.get("hash") if isinstance(data, dict) else None
+    if key is None and declared == KEYED:
+        return LogIntegrityError(file, 1, "the log's chain is keyed (hmac-sha256): give its key (--key-file)")
+    if key is not None and declared == PLAIN:
+        return LogIntegrityError(
+            file,
+            1,
+            "a key was given but the log's chain is not keyed (sha256): anyone can rewrite such a log, "
+            "so it cannot be verified with the key",
+        )
+    if key is not None:
+        return LogIntegrityError(
+            file, 1, "the header does not match its chain hash: the key is not the log's, or the header was changed"
+        )
+    return LogIntegrityError(file, 1, "the header was changed after it was written: it does not match its chain hash")
+
+
 def _read_header(lines: _Lines, key: bytes | None, allow_unproven: bool) -> tuple[LogHeader, Chain | None]:
+    """The checked header; its chain hash is checked before its content is parsed."""
+    try:
+        chain = Chain(key)
+    except ValueError as exc:
+        raise CcmcError(str(exc)) from None
     got = lines.next()
     where = Where(lines.file, 1)
     if got is None:
         raise where.error("", "the file is empty: not a ccmc step log")
     raw, ended = got
     sealed = unseal(raw)
+    if sealed is not None and ended and not chain.matches(*sealed):
+        raise _changed_header(lines.file, sealed[0], key)
     try:
         data = _json(where, sealed[0] if sealed else raw)
     except SpecError as exc:
@@ -132,27 +168,11 @@ def _read_header(lines: _Lines, key: bytes | None, allow_unproven: bool) -> tupl
         raise LogIntegrityError(lines.file, 1, "the file ends inside its header line: it was truncated")
     if sealed is None:
         raise LogIntegrityError(lines.file, 1, f"the header has no chain hash at its end ({TAIL_TEXT}): it was changed")
-    if header.hash == KEYED and key is None:
-        raise LogIntegrityError(lines.file, 1, "the log's chain is keyed (hmac-sha256): give its key (--key-file)")
-    if header.hash == PLAIN and key is not None:
+    if header.hash != chain.name:  # it matches the other hash: not as ccmc writes a log
         raise LogIntegrityError(
-            lines.file,
-            1,
-            "a key was given but the log's chain is not keyed (sha256): anyone can rewrite such a log, "
-            "so it cannot be verified with the key",
+            lines.file, 1, f"the header says its lines are chained with {header.hash}, but they are with {chain.name}"
         )
-    try:
-        chain = Chain(key)
-    except ValueError as exc:
-        raise CcmcError(str(exc)) from None
-    content, own = sealed
-    if not chain.matches(content, own):
-        if key is not None:
-            why = "the header does not match its chain hash: the key is not the log's, or the header was changed"
-        else:
-            why = "the header was changed after it was written: it does not match its chain hash"
-        raise LogIntegrityError(lines.file, 1, why)
-    return replace(header, chain=own), chain
+    return replace(header, chain=sealed[1]), chain
 
 
 def _next_step(lines: _Lines, chain: Chain) -> tuple[int, str] | None:

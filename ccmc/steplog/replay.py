@@ -40,6 +40,8 @@ class StepDifference:
     max_ddq: float
     """max |dq_replayed - dq_logged| (mm, rad); inf when the shapes differ."""
     fingerprint_differs: bool
+    # (messages are not compared: whether an infeasible step's blocking rows are named, for
+    # one, depends on more than the log holds)
 
     def __str__(self) -> str:
         parts = []

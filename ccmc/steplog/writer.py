@@ -18,9 +18,9 @@ from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_LOG_LINE_BYTES
 from ccmc.result import StepResult
 from ccmc.steplog.chain import GENESIS, Chain
-from ccmc.steplog.encoding import encode, encode_input
+from ccmc.steplog.encoding import encode, encode_input, log_message
 from ccmc.steplog.fingerprint import fingerprint
-from ccmc.steplog.records import FORMAT, FORMAT_VERSION, MAX_MESSAGE_CHARS, MAX_STEP
+from ccmc.steplog.records import FORMAT, FORMAT_VERSION, MAX_STEP
 from ccmc.steplog.sources import describe
 
 
@@ -42,11 +42,6 @@ def _setting(name: str, value: float | None) -> float | None:
     if not math.isfinite(number) or number < 0:
         raise InputError(f"cannot log the controller setting {name}={value!r}: not a finite number >= 0")
     return number
-
-
-def _text(message: str) -> str:
-    """``message`` with any lone surrogate written out as an escape (a log holds UTF-8 text)."""
-    return str(message).encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 class StepLog:
@@ -107,8 +102,17 @@ class StepLog:
             "objectives": controller.objective_names,
             "joints": list(controller.robot.joint_names),
         }
+        named = [Path(f["path"]) for kind in ("robot", "task") if self.header[kind] for f in self.header[kind]["files"]]
+        if self._resolved() in named:
+            raise InputError(f"cannot write the step log {self.path}: it is the run's robot or task file")
         self._fd = self._open()
         self._write(self.header)
+
+    def _resolved(self) -> Path | None:
+        try:
+            return self.path.resolve()
+        except (OSError, RuntimeError, ValueError):
+            return None
 
     def _open(self) -> int:
         try:
@@ -153,8 +157,9 @@ class StepLog:
 
     def _abandon(self) -> None:
         """After a failed write: close the file without a closing record (the log is incomplete)."""
-        if self._fd is not None:
-            fd, self._fd = self._fd, None
+        fd = getattr(self, "_fd", None)  # (None too when __init__ failed before the file was opened)
+        if fd is not None:
+            self._fd = None
             with contextlib.suppress(OSError):
                 os.close(fd)
 
@@ -180,7 +185,7 @@ class StepLog:
                 "command": encode_input(command),
                 "weights": {o.name: encode(o.weights) for o in compiled.objectives},
                 "status": result.status,
-                "message": _text(result.message)[:MAX_MESSAGE_CHARS],
+                "message": log_message(result.message),
                 "dq": encode(result.dq),
                 "fingerprint": fingerprint(self.controller),
             }
@@ -202,6 +207,9 @@ class StepLog:
             os.close(fd)
         except OSError as exc:
             raise InputError(f"cannot write the step log {self.path}: {_reason(exc)}") from None
+
+    def __del__(self) -> None:
+        self._abandon()  # never closed: no closing record, the log is incomplete
 
     def __enter__(self) -> StepLog:
         return self

@@ -46,10 +46,14 @@ def replay(
 ) -> None:
     """Check LOG whole, then re-run every step from its logged inputs.
 
-    With the logged backend and ccmc version every dq must be bit-identical. Exit 0: the log
-    is complete and intact and every step the same; 1: a step differs, the log is not whole
-    (a line changed, missing, added or moved; no closing record), the files it names changed,
-    or another error; 2: the log, or a file it names, is malformed or unusable (file:line).
+    With the logged backend and ccmc version every dq must be bit-identical.
+
+    Exit 0: the log is complete and intact and every step the same.
+
+    Exit 1: a step differs; the log is not whole (a line changed, missing, added or moved, no closing record);
+    a file it names changed since the run; or another error.
+
+    Exit 2: the log, or a file it names, is malformed or unusable (file:line).
     """
     from ccmc.errors import InputError
     from ccmc.steplog import replay as run_replay

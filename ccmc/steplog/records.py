@@ -272,9 +272,11 @@ def _names(where: Where, value: Any, fld: str, lo: int, hi: int) -> tuple[str, .
         got = f"{len(value)} entries" if isinstance(value, list) else _type(value)
         raise where.error(fld, f"must be an array of {lo} to {hi} names, got {got}")
     names = tuple(_name(where, v, f"{fld}[{i}]") for i, v in enumerate(value))
-    if len(set(names)) != len(names):
-        twice = next(n for n in names if names.count(n) > 1)
-        raise where.error(fld, f"{shown(twice)} appears twice")
+    seen: set[str] = set()
+    for name in names:
+        if name in seen:
+            raise where.error(fld, f"{shown(name)} appears twice")
+        seen.add(name)
     return names
 
 

@@ -29,3 +29,8 @@ MAX_MESSAGE_BYTES = 65536
 MAX_WEIGHT = 1e6
 """Largest objective importance (a file's weight or ``Controller.set_weights``); 1 is ``H``.
 Squared in the objective, larger weights overflow the solvers' data."""
+
+MAX_STEPS = 100_000
+"""Most steps of one simulated run (``--steps``, a protocol's ``steps``, ``ccmc bench --steps``):
+100 000 (Section V's runs have 100). A run keeps every step's result in memory, about 2 KB a
+step for the PLRCM."""

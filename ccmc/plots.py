@@ -16,12 +16,14 @@ from typing import Any
 
 import numpy as np
 
-from ccmc.errors import CcmcError
+from ccmc.errors import CcmcError, InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.simulate import Trajectory
 
 COMPONENTS = ("x", "y", "z")
 COLOURS = ("tab:blue", "tab:orange", "tab:green")
+IMAGE_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
+"""Image formats a plot can be written in, from the path's suffix (matplotlib's Agg and vector backends)."""
 DESIRED, DEFICIENT, REDUNDANT = ":", "--", "-"
 """Line styles of Fig. 3: desired dotted, task-deficient dashed, task-redundant solid."""
 
@@ -71,10 +73,36 @@ def _collect(fig: Any, names: dict[Any, str]) -> list[PlottedLine]:
     return out
 
 
+def image_format(path: str | Path) -> str:
+    """The image format of ``path`` from its suffix (``png`` without one); PlotError for one matplotlib lacks."""
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if not suffix:
+        return "png"
+    if suffix not in IMAGE_FORMATS:
+        raise PlotError(f"cannot draw a '.{suffix}' image; use one of: {', '.join('.' + f for f in IMAGE_FORMATS)}")
+    return suffix
+
+
+def check_plot_path(path: str | Path, what: str = "the plot") -> None:
+    """Before a run: matplotlib is there and ``path`` names a format it draws (InputError otherwise)."""
+    require_matplotlib()
+    try:
+        image_format(path)
+    except PlotError as exc:
+        raise InputError(f"{what} {path}: {exc}") from None
+
+
 def _save(fig: Any, path: str | Path) -> Path:
+    """Draw ``fig`` to ``path`` whole or not at all (a temporary file renamed into place)."""
+    from ccmc.output import Outputs
+
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
+    kind = image_format(out)
+    with Outputs() as outs:
+        outs.add(out, "the plot")
+        with outs.writing(out) as where, open(where, "wb") as fh:
+            fig.savefig(fh, format=kind)
+        outs.commit()
     return out
 
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from ccmc.controller import VERIFY_TOL, Controller
 from ccmc.errors import InputError
+from ccmc.output import Outputs, prepare_directory
 from ccmc.plots import PlottedLine
 from ccmc.robot import Robot
 from ccmc.robot_file import load_robot
@@ -147,8 +148,7 @@ def reproduce(
 
         require_matplotlib()
     base = find_root(root)
-    out_dir = Path(out)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = prepare_directory(out, "the output folder")  # fails now, not after the runs
     say = progress or (lambda _text: None)
     robots: dict[str, Robot] = {r: load_robot(base / "robots" / f"{r}.yaml") for r in ROBOTS}
     tasks: dict[str, Task] = {t: load_task(base / "tasks" / f"{t}.yaml") for t in TASKS}
@@ -157,41 +157,47 @@ def reproduce(
     baseline: dict[tuple[str, str], Trajectory] = {}
     closed: dict[str, Trajectory] = {}
     files: list[Path] = []
-    for t in TASKS:
-        for r in ROBOTS:
-            say(f"running {t} on {r}")
-            runs[t, r] = simulate(robots[r], tasks[t], steps=steps, backend=backend)
-            files += runs[t, r].write(out_dir / f"{t}_{r}.csv")
-            baseline[t, r] = simulate(robots[r], tasks[t], steps=steps, controller="pinv")
-            files += baseline[t, r].write(out_dir / "pinv" / f"{t}_{r}.csv")
-        say(f"running {t} on {REDUNDANT_ROBOT}, closed loop")
-        closed[t] = simulate(robots[REDUNDANT_ROBOT], tasks[t], steps=steps, mode="closed-loop", backend=backend)
-        files += closed[t].write(out_dir / "closed-loop" / f"{t}_{REDUNDANT_ROBOT}.csv")
+    with Outputs() as outs:  # every file is renamed into place at the end, or none
+        for t in TASKS:
+            for r in ROBOTS:
+                say(f"running {t} on {r}")
+                runs[t, r] = simulate(robots[r], tasks[t], steps=steps, backend=backend)
+                files += runs[t, r].write(out_dir / f"{t}_{r}.csv", outputs=outs)
+                baseline[t, r] = simulate(robots[r], tasks[t], steps=steps, controller="pinv")
+                files += baseline[t, r].write(out_dir / "pinv" / f"{t}_{r}.csv", outputs=outs)
+            say(f"running {t} on {REDUNDANT_ROBOT}, closed loop")
+            closed[t] = simulate(robots[REDUNDANT_ROBOT], tasks[t], steps=steps, mode="closed-loop", backend=backend)
+            files += closed[t].write(out_dir / "closed-loop" / f"{t}_{REDUNDANT_ROBOT}.csv", outputs=outs)
 
-    say(f"running {TUNED_TASK} on {DEFICIENT_ROBOT}, joint weights {TUNED_WEIGHT}")
-    tuned_ctrl = make_controller("ccmc", robots[DEFICIENT_ROBOT], tasks[TUNED_TASK], backend)
-    assert isinstance(tuned_ctrl, Controller)
-    tuned_ctrl.set_weights("joints", TUNED_WEIGHT)
-    tuned = simulate(robots[DEFICIENT_ROBOT], tasks[TUNED_TASK], steps=steps, controller=tuned_ctrl)
-    files += tuned.write(out_dir / "tuning" / f"{TUNED_TASK}_{DEFICIENT_ROBOT}_joints-{TUNED_WEIGHT:g}.csv")
+        say(f"running {TUNED_TASK} on {DEFICIENT_ROBOT}, joint weights {TUNED_WEIGHT}")
+        tuned_ctrl = make_controller("ccmc", robots[DEFICIENT_ROBOT], tasks[TUNED_TASK], backend)
+        assert isinstance(tuned_ctrl, Controller)
+        tuned_ctrl.set_weights("joints", TUNED_WEIGHT)
+        tuned = simulate(robots[DEFICIENT_ROBOT], tasks[TUNED_TASK], steps=steps, controller=tuned_ctrl)
+        tuned_csv = out_dir / "tuning" / f"{TUNED_TASK}_{DEFICIENT_ROBOT}_joints-{TUNED_WEIGHT:g}.csv"
+        files += tuned.write(tuned_csv, outputs=outs)
 
-    say("auditing constraints")
-    audits = {}
-    for (t, r), run in runs.items():
-        audits[t, r, "ccmc"] = audit(run)
-        audits[t, r, "pinv"] = audit(baseline[t, r])
+        say("auditing constraints")
+        audits = {}
+        for (t, r), run in runs.items():
+            audits[t, r, "ccmc"] = audit(run)
+            audits[t, r, "pinv"] = audit(baseline[t, r])
 
-    result = Reproduction(out_dir, runs, baseline, closed, tuned, audits, files, steps=steps)
-    if plot:
-        from ccmc.plots import plot_fig3
+        result = Reproduction(out_dir, runs, baseline, closed, tuned, audits, files, steps=steps)
+        if plot:
+            from ccmc.plots import plot_fig3
 
-        say("drawing fig3.png")
-        pairs = [(t, runs[t, REDUNDANT_ROBOT], runs[t, DEFICIENT_ROBOT]) for t in TASKS]
-        result.fig3 = plot_fig3(pairs, out_dir / "fig3.png", frame=GAZE)
-        files.append(out_dir / "fig3.png")
-    report = out_dir / "report.md"
-    report.write_text(render_report(result, plot=plot))
-    files.append(report)
+            say("drawing fig3.png")
+            pairs = [(t, runs[t, REDUNDANT_ROBOT], runs[t, DEFICIENT_ROBOT]) for t in TASKS]
+            fig3 = out_dir / "fig3.png"
+            outs.add(fig3, "fig3.png")
+            result.fig3 = plot_fig3(pairs, outs.path(fig3), frame=GAZE)
+            files.append(fig3)
+        report = out_dir / "report.md"
+        outs.add(report, "report.md")
+        outs.write_text(report, render_report(result, plot=plot))
+        files.append(report)
+        outs.commit()
     return result
 
 

@@ -16,6 +16,7 @@ errors of the two modes are comparable. Units: mm, rad, seconds.
 from __future__ import annotations
 
 import csv
+import io
 import json
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -28,6 +29,8 @@ import numpy as np
 from ccmc.controller import Controller
 from ccmc.errors import InputError, unknown_name
 from ccmc.kinematics.transforms import Array, inverse, pose_displacement, rotation_from_vector, rotation_vector
+from ccmc.limits import MAX_STEPS
+from ccmc.output import Outputs, strict_json
 from ccmc.result import MOVING, StepResult
 from ccmc.robot import Robot
 from ccmc.task import Task
@@ -40,6 +43,7 @@ CONTROLLERS: tuple[str, ...] = ("ccmc", "pinv")
 AT_LIMIT_TOL = 1e-6
 """A joint within this distance of a limit (mm or rad) counts as at the limit."""
 
+POSE_DOFS = ("x", "y", "z", "rx", "ry", "rz")
 POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "rx_rad", "ry_rad", "rz_rad")
 
 StepCallback = Callable[[int, Array, Array, StepResult], None]
@@ -296,19 +300,45 @@ class Trajectory:
             "columns": self.columns(),
         }
 
-    def write(self, path: str | Path) -> tuple[Path, Path]:
-        """Write the CSV (one row per step) and its JSON sidecar (same name, ``.json``)."""
+    def csv_text(self) -> str:
+        """The run as CSV text: a header row, then one row per step (numbers to 17 digits)."""
+        buffer = io.StringIO(newline="")
+        writer = csv.writer(buffer)
+        writer.writerow(self.columns())
+        for k, r in enumerate(self.results):
+            values = [*self.q[k], *pose_vector(self.desired[k]), *pose_vector(self.achieved[k]), r.solve_time]
+            writer.writerow([k + 1, r.status, *(f"{v:.17g}" for v in values)])
+        return buffer.getvalue()
+
+    def metadata_text(self) -> str:
+        """The JSON sidecar's text (strict JSON)."""
+        return strict_json(self.metadata()) + "\n"
+
+    def write(self, path: str | Path, *, outputs: Outputs | None = None) -> tuple[Path, ...]:
+        """Write the CSV (one row per step) and its JSON sidecar (same name, ``.json``).
+
+        Both are written whole or not at all (:class:`ccmc.output.Outputs`): a failure leaves
+        any previous files in place. When ``path`` is a stream (``/dev/stdout``, a pipe) the
+        CSV goes there and no sidecar is written. With ``outputs`` the files join that set
+        and are renamed into place by its ``commit``; otherwise they are committed here.
+        Returns the files written: the CSV, then the sidecar if there is one.
+        """
+        if outputs is None:
+            with Outputs() as own:
+                written = self.write(path, outputs=own)
+                own.commit()
+            return written
         csv_path = Path(path)
-        csv_path.parent.mkdir(parents=True, exist_ok=True)
-        with csv_path.open("w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(self.columns())
-            for k, r in enumerate(self.results):
-                values = [*self.q[k], *pose_vector(self.desired[k]), *pose_vector(self.achieved[k]), r.solve_time]
-                writer.writerow([k + 1, r.status, *(f"{v:.17g}" for v in values)])
-        json_path = sidecar_path(csv_path)
-        json_path.write_text(json.dumps(self.metadata(), indent=2) + "\n")
-        return csv_path, json_path
+        files = [csv_path]
+        if outputs.add(csv_path, "the run CSV"):
+            json_path = sidecar_path(csv_path)
+            if json_path == csv_path:
+                raise InputError(f"the run CSV {csv_path} and its JSON sidecar would be one file; name the CSV *.csv")
+            outputs.add(json_path, "the run's JSON sidecar")
+            outputs.write_text(json_path, self.metadata_text())
+            files.append(json_path)
+        outputs.write_text(csv_path, self.csv_text())
+        return tuple(files)
 
 
 def sidecar_path(csv_path: str | Path) -> Path:
@@ -355,23 +385,42 @@ def read_run(path: str | Path) -> RunRecord:
 
 
 def command_profile(task: Task, steps: int | None = None, command: Sequence[float] | Array | None = None) -> Array:
-    """(steps, 6) per-step commands: the arguments, else the task's ``protocol`` section."""
+    """(steps, 6) per-step commands: the arguments, else the task's ``protocol`` section.
+
+    InputError when ``steps`` is not a whole number in 1..MAX_STEPS, or the command is not 6
+    finite numbers (or one row of 6 per step); the message names the first bad value.
+    """
     protocol = task.spec.protocol
     if steps is None:
         if protocol is None:
             raise InputError(f"task '{task.name}' has no protocol section; give the number of steps (--steps)")
         steps = protocol.steps
+    if isinstance(steps, bool) or not isinstance(steps, int | np.integer):
+        raise InputError(f"steps must be a whole number, got {type(steps).__name__} {steps!r:.40}")
     if steps < 1:
         raise InputError(f"steps must be >= 1, got {steps}")
+    if steps > MAX_STEPS:
+        shown = steps if steps < 10**18 else "more than 10^18"
+        raise InputError(f"steps must be at most {MAX_STEPS} (ccmc.limits.MAX_STEPS), got {shown}")
     if command is None:
         if protocol is None:
             raise InputError(f"task '{task.name}' has no protocol section; give the command (--command x,y,z,rx,ry,rz)")
         command = protocol.command
-    arr = np.asarray(command, dtype=float)
-    if arr.shape == (6,):
+    expected = "6 finite numbers x, y, z, rx, ry, rz (mm, rad), e.g. [1, 0, 0, 0, 0, 0], or one such row per step"
+    try:
+        arr = np.asarray(command, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"the command must be {expected}; got {type(command).__name__} {command!r:.60}") from None
+    per_step = arr.shape != (6,)
+    if not per_step:
         arr = np.tile(arr, (steps, 1))
-    if arr.shape != (steps, 6) or not np.all(np.isfinite(arr)):
-        raise InputError(f"the command must be 6 finite numbers [x, y, z, rx, ry, rz] (mm, rad), got shape {arr.shape}")
+    if arr.shape != (steps, 6):
+        raise InputError(f"the command must be {expected} ({steps} rows); got an array of shape {arr.shape}")
+    bad = np.argwhere(~np.isfinite(arr))
+    if len(bad):
+        k, i = (int(v) for v in bad[0])
+        where = f"step {k + 1}: " if per_step else ""
+        raise InputError(f"the command must be {expected}; {where}{POSE_DOFS[i]} is {arr[k, i]}")
     return arr
 
 

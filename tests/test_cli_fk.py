@@ -6,9 +6,11 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from ccmc import Robot
+from ccmc.cli.app import EXIT_SPEC, EXIT_USAGE
 from ccmc.cli.main import app
 
 runner = CliRunner()
@@ -74,31 +76,45 @@ def test_json_for_one_frame_of_the_distal_robot(robots_dir: Path) -> None:
 
 def test_bad_q_values(robots_dir: Path) -> None:
     robot = str(robots_dir / "plrcm.yaml")
+    expected = "give 8 comma-separated numbers d1,d2,d3,theta4,theta5,d6,theta7,theta8 (mm, rad), e.g. 1,0,0,0,0,0,0,0"
     code, out, err = run("fk", robot, "--q", "0,0,0")
-    assert code == 1 and out == ""
-    assert err == (
-        "error: --q must have 8 values (d1, d2, d3, theta4, theta5, d6, theta7, theta8) for robot plrcm, got 3\n"
-    )
+    assert code == EXIT_USAGE and out == ""
+    assert err == f"error: --q needs 8 numbers, got 3; {expected}\n"
     code, _, err = run("fk", robot, "--q", "0,x,0,0,0,0,0,0")
-    assert code == 1
-    assert err == "error: --q must be comma-separated numbers, e.g. 0,0,0; got '0,x,0,0,0,0,0,0'\n"
+    assert code == EXIT_USAGE
+    assert err == f"error: --q: d2 is 'x', not a number; {expected}\n"
     code, _, err = run("fk", robot, "--q", "0,0,0,0,0,0,0,nan")
-    assert code == 1
-    assert err == "error: q must be finite numbers; not finite: theta8\n"
+    assert code == EXIT_USAGE
+    assert err == f"error: --q: theta8 is 'nan', not a finite number; {expected}\n"
+    code, _, err = run("fk", robot, "--q", "0,0,0,0,0,0,0,1e400")
+    assert code == EXIT_USAGE
+    assert err == f"error: --q: theta8 is '1e400', not a finite number; {expected}\n"
+
+
+def test_json_is_strict_and_never_holds_non_finite_numbers(robots_dir: Path) -> None:
+    # finite joint values whose kinematics overflow: refused, not written as NaN / Infinity
+    huge = "1e308,1e308,1e308,0,0,1e308,0,0"
+    for args in (["--json"], []):
+        code, out, err = run("fk", str(robots_dir / "plrcm.yaml"), "--q", huge, *args)
+        assert code == EXIT_USAGE and out == ""
+        assert err.startswith("error: --q: the pose of frame 'tool' is not finite at this q") and err.count("\n") == 1
+    code, out, _ = run("fk", str(robots_dir / "plrcm.yaml"), "--q", HOME, "--json")
+    assert code == 0
+    json.loads(out, parse_constant=lambda token: pytest.fail(f"not JSON: {token}"))
 
 
 def test_bad_frame_and_bad_robot_file(robots_dir: Path, tmp_path: Path) -> None:
     code, _, err = run("fk", str(robots_dir / "plrcm.yaml"), "--q", HOME, "--frame", "gaez")
-    assert code == 1
+    assert code == EXIT_USAGE
     assert err == "error: frame 'gaez' does not exist (did you mean 'gaze'?); frames: tool, camera, gaze\n"
     bad = tmp_path / "bad.yaml"
     bad.write_text("joints:\n  a: {lower: 1, upper: -1}\nchain: [{rz: a}]\nframes: {tip: {after: a}}\n")
     code, out, err = run("fk", str(bad), "--q", "0")
-    assert code == 2 and out == ""
+    assert code == EXIT_SPEC and out == ""
     assert err == f"{bad}:2:7: joints.a.lower: lower (1) is above upper (-1)\n"
 
 
 def test_missing_q_is_a_usage_error(robots_dir: Path) -> None:
     code, _, err = run("fk", str(robots_dir / "plrcm.yaml"))
-    assert code == 2
-    assert "--q" in err
+    assert code == EXIT_USAGE
+    assert err == "error: Missing option '--q'. (see 'ccmc fk --help')\n"

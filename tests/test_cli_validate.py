@@ -7,6 +7,7 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
+from ccmc.cli.app import EXIT_SPEC
 from ccmc.cli.main import app
 from ccmc.cli.schema import SCHEMA_FILES, schema_text, schemas
 
@@ -30,7 +31,7 @@ def test_errors_one_line_each_and_nonzero_exit(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("command: gaez\nobjectives:\n  - frame: joints\n    weights: [L]\n")
     result = runner.invoke(app, ["validate", str(bad), "--robot", str(ROOT / "robots" / "plrcm.yaml"), "--quiet"])
-    assert result.exit_code == 1
+    assert result.exit_code == EXIT_SPEC  # the exit code of a spec error in every command
     lines = result.output.strip().splitlines()
     assert lines == [
         f"{bad}:1:1: command: frame 'gaez' does not exist on robot 'plrcm' (did you mean 'gaze'?); "
@@ -43,13 +44,13 @@ def test_neither_robot_nor_task(tmp_path: Path) -> None:
     odd = tmp_path / "odd.yaml"
     odd.write_text("hello: world\n")
     result = runner.invoke(app, ["validate", str(odd)])
-    assert result.exit_code == 1
+    assert result.exit_code == EXIT_SPEC
     assert "neither a robot file" in result.output
 
 
 def test_missing_file() -> None:
     result = runner.invoke(app, ["validate", "no/such/file.yaml"])
-    assert result.exit_code == 1
+    assert result.exit_code == EXIT_SPEC
     assert "no/such/file.yaml" in result.output and "not found" in result.output
 
 

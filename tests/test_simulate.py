@@ -280,7 +280,7 @@ def test_cli_quiet_prints_nothing_and_bad_input_says_how_to_fix(tmp_path: Path) 
     assert quiet.exit_code == 0 and quiet.output == ""
     bad_mode = runner.invoke(app, [*base, "--mode", "open"])
     assert bad_mode.exit_code == 1
-    assert "--mode 'open' does not exist; modes: incremental, closed-loop" in bad_mode.output
+    assert "--mode 'open' does not exist; choices: incremental, closed-loop" in bad_mode.output
     bad_cmd = runner.invoke(app, [*base, "--command", "1,2,3"])
     assert bad_cmd.exit_code == 1 and "--command needs 6 numbers" in bad_cmd.output
     bad_backend = runner.invoke(app, [*base, "--backend", "nosuch"])

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from ccmc.cli.app import app, cli_errors
+from ccmc.cli.app import app, check_choice, check_count, cli_errors
+
+if TYPE_CHECKING:
+    from ccmc.reproduce import Reproduction
 
 
 @app.command()
@@ -22,13 +26,27 @@ def reproduce(
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="draw fig3.png (needs matplotlib)")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
 ) -> None:
-    """Run the four view tasks on the 8- and 5-axis PLRCM, the pinv baseline and the tuning experiment."""
-    from ccmc.reproduce import CLOSED_LOOP_TARGET, TASKS, max_errors
-    from ccmc.reproduce import reproduce as run_reproduction
+    """Run the four view tasks on the 8- and 5-axis PLRCM, the pinv baseline and the tuning experiment.
 
-    echo = (lambda _text: None) if quiet else typer.echo
+    --out is checked (created, written to) before the runs; every file is renamed into place
+    after the last one is complete, so a failure leaves the folder as it was.
+    """
     with cli_errors():
+        from ccmc.backends import BACKENDS
+        from ccmc.limits import MAX_STEPS
+        from ccmc.reproduce import reproduce as run_reproduction
+
+        if backend is not None:
+            check_choice("--backend", backend, BACKENDS)
+        check_count("--steps", steps, at_most=MAX_STEPS)
+        echo = (lambda _text: None) if quiet else typer.echo
         rep = run_reproduction(out, root=root, backend=backend, steps=steps, plot=plot, progress=echo)
+        _summary(rep, echo)
+
+
+def _summary(rep: Reproduction, echo: Callable[[str], None]) -> None:
+    from ccmc.reproduce import CLOSED_LOOP_TARGET, TASKS, max_errors
+
     for (task, robot), run in rep.runs.items():
         stop = run.stop()
         if stop is not None:

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from ccmc.cli.app import app
+from ccmc.cli.app import app, cli_errors
 
 SCHEMA_FILES = {"robot": "robot.schema.json", "task": "task.schema.json"}
 
@@ -28,7 +26,9 @@ def schemas() -> dict[str, dict[str, Any]]:
 
 
 def schema_text(schema: dict[str, Any]) -> str:
-    return json.dumps(schema, indent=2, sort_keys=True) + "\n"
+    from ccmc.output import strict_json
+
+    return strict_json(schema, sort_keys=True) + "\n"
 
 
 @app.command()
@@ -36,12 +36,18 @@ def schema(
     out: Annotated[str | None, typer.Option(help="write robot.schema.json and task.schema.json here")] = None,
 ) -> None:
     """Print (or write to --out DIR) the JSON Schemas of robot and task files."""
-    generated = schemas()
-    if out is None:
-        typer.echo(json.dumps(generated, indent=2, sort_keys=True))
-        return
-    folder = Path(out)
-    folder.mkdir(parents=True, exist_ok=True)
-    for kind, name in SCHEMA_FILES.items():
-        (folder / name).write_text(schema_text(generated[kind]))
-        typer.echo(f"wrote {folder / name}")
+    with cli_errors():
+        from ccmc.output import Outputs, prepare_directory, strict_json
+
+        if out is None:
+            typer.echo(strict_json(schemas(), sort_keys=True))
+            return
+        folder = prepare_directory(out, "--out")
+        generated = schemas()
+        with Outputs() as outs:
+            for kind, name in SCHEMA_FILES.items():
+                outs.add(folder / name, f"the {kind} schema")
+                outs.write_text(folder / name, schema_text(generated[kind]))
+            written = outs.commit()
+        for path in written:
+            typer.echo(f"wrote {path}")

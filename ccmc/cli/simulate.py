@@ -8,14 +8,18 @@ from typing import TYPE_CHECKING, Annotated, Any
 import numpy as np
 import typer
 
-from ccmc.cli.app import app, cli_errors
+from ccmc.cli.app import app, check_choice, check_count, check_input_file, cli_errors
 from ccmc.cli.fk import parse_vector
 from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.result import StepResult
 
 if TYPE_CHECKING:
+    from ccmc.output import Outputs
+    from ccmc.robot import Robot
     from ccmc.simulate import StepCallback, Trajectory
+    from ccmc.steplog import StepLog
+    from ccmc.task import Task
 
 PROGRESS_MIN_STEPS = 200
 """Runs at least this long show a progress bar (unless --quiet)."""
@@ -69,84 +73,130 @@ def simulate(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
     log: Annotated[Path | None, typer.Option("--log", help="also write a step log (JSON lines) to replay")] = None,
 ) -> None:
-    """Run TASK on a robot from its home pose and record every step (Section V's loop)."""
-    from ccmc.robot_file import load_robot
-    from ccmc.simulate import CONTROLLERS, MODES
-    from ccmc.simulate import simulate as run_simulation
-    from ccmc.task import load_task
+    """Run TASK on a robot from its home pose and record every step (Section V's loop).
 
+    Every output (--out and its sidecar, --log, --plot) is checked before the run and written
+    whole or not at all: a failure leaves no partial file and keeps a previous one.
+    """
     with cli_errors():
-        if mode not in MODES:
-            raise InputError(f"--mode '{mode}' does not exist; modes: {', '.join(MODES)}")
-        if controller not in CONTROLLERS:
-            raise InputError(f"--controller '{controller}' does not exist; controllers: {', '.join(CONTROLLERS)}")
-        if plot is not None:
-            from ccmc.plots import require_matplotlib
+        from ccmc.backends import BACKENDS
+        from ccmc.limits import MAX_STEPS
+        from ccmc.output import Outputs
+        from ccmc.robot_file import load_robot
+        from ccmc.simulate import CONTROLLERS, MODES, POSE_DOFS, sidecar_path
+        from ccmc.task import load_task
 
-            require_matplotlib()
+        # the command line first: nothing is read or written for a wrong option
+        check_choice("--mode", mode, MODES)
+        check_choice("--controller", controller, CONTROLLERS)
+        if backend is not None:
+            check_choice("--backend", backend, BACKENDS)
+        check_count("--steps", steps, at_most=MAX_STEPS)
+        cmd = parse_vector(command, "--command", POSE_DOFS, "mm, rad") if command is not None else None
+        if log is not None and controller != "ccmc":
+            raise InputError("--log needs a ccmc Controller (the log records its problem data); drop --controller pinv")
+        if plot is not None:
+            from ccmc.plots import check_plot_path
+
+            check_plot_path(plot, "--plot")
+        if sidecar_path(out) == out:
+            raise InputError(f"--out {out}: the run's JSON sidecar would be the same file; name the CSV *.csv")
+        # the input files
+        check_input_file(robot)
+        check_input_file(task)
         r = load_robot(robot)
         t = load_task(task)
         if plot_frame is not None:
             r.check_frame(plot_frame)
-        cmd = None
-        if command is not None:
-            cmd = parse_vector(command, "--command")
-            if cmd.shape != (6,):
-                raise InputError(f"--command needs 6 numbers x,y,z,rx,ry,rz (mm, rad), got {len(cmd)}")
-        ctrl: Any = controller
-        steplog = None
-        if log is not None:  # the log needs the controller object: build it here (ccmc only)
-            from ccmc.simulate import make_controller
-            from ccmc.steplog import StepLog
+        # the outputs, before the run: a target that cannot be written fails now
+        with Outputs(protect=[task, robot]) as outs:
+            if outs.add(out, "--out"):
+                outs.add(sidecar_path(out), "the --out sidecar")
+            if log is not None:
+                outs.add(log, "--log")
+            if plot is not None:
+                outs.add(plot, "--plot")
+            run, steplog = _run(r, t, steps, cmd, mode, controller, backend, log, outs, quiet)
+            written = [str(p) for p in run.write(out, outputs=outs)]
+            if steplog is not None:
+                with outs.writing(log):  # type: ignore[arg-type]
+                    steplog.close()
+                written.append(str(log))
+            if plot is not None:
+                from ccmc.plots import plot_run
 
-            ctrl = make_controller(controller, r, t, backend)
-            steplog = StepLog(log, ctrl)
-        logger = steplog.on_step if steplog is not None else None
-        n_steps = steps if steps is not None else (t.spec.protocol.steps if t.spec.protocol else None)
-        echo = (lambda _text: None) if quiet else typer.echo
-        show_bar = not quiet and n_steps is not None and n_steps >= PROGRESS_MIN_STEPS
-        def go(on_step: StepCallback) -> Trajectory:
-            return run_simulation(
-                r, t, steps=steps, command=cmd, mode=mode, controller=ctrl, backend=backend, on_step=on_step
-            )
+                plot_run(run, outs.path(plot), frame=plot_frame)
+                written.append(str(plot))
+            outs.commit()
+        _summary(run, mode, controller, written, quiet)
 
-        if show_bar:
-            from rich.console import Console
-            from rich.progress import Progress
 
-            with Progress(console=Console(stderr=True), transient=True) as bar:
-                job = bar.add_task(f"{t.name} on {r.name}", total=n_steps)
+def _run(
+    r: Robot,
+    t: Task,
+    steps: int | None,
+    cmd: Array | None,
+    mode: str,
+    controller: str,
+    backend: str | None,
+    log: Path | None,
+    outs: Outputs,
+    quiet: bool,
+) -> tuple[Trajectory, StepLog | None]:
+    """Build the controller (and the step log in its temporary file) and run; progress on stderr."""
+    from ccmc.simulate import simulate as run_simulation
 
-                def advance(step: int, q_before: Array, command: Array, result: StepResult) -> None:
-                    bar.update(job, completed=step)
+    ctrl: Any = controller
+    steplog = None
+    logger = None
+    if log is not None:  # the log needs the controller object: build it here (ccmc only)
+        from ccmc.simulate import make_controller
+        from ccmc.steplog import StepLog
 
-                def say(text: str) -> None:
-                    bar.console.print(text, markup=False, highlight=False)
+        ctrl = make_controller(controller, r, t, backend)
+        with outs.writing(log) as where:
+            steplog = StepLog(where, ctrl)
+        logger = outs.guard(log, steplog.on_step)
+    n_steps = steps if steps is not None else (t.spec.protocol.steps if t.spec.protocol else None)
+    echo = (lambda _text: None) if quiet else typer.echo
+    show_bar = not quiet and n_steps is not None and n_steps >= PROGRESS_MIN_STEPS
 
-                run = go(chain_callbacks(advance, stop_reporter(say), logger))
-        else:
-            run = go(chain_callbacks(stop_reporter(echo), logger))
-        csv_path, json_path = run.write(out)
-        written = [str(csv_path), str(json_path)]
-        if steplog is not None:
-            steplog.close()
-            written.append(str(log))
-        if plot is not None:
-            from ccmc.plots import plot_run
-
-            plot_run(run, plot, frame=plot_frame)
-            written.append(str(plot))
-        err = run.tracking_error()
-        stop = run.stop()
-        tracked = run.steps if stop is None else stop.step - 1
-        pos, rot = err.max_until(tracked)
-        counts = ", ".join(f"{k} {v}" for k, v in run.status_counts.items())
-        median_ms = 1000 * float(np.median(run.step_times))
-        echo(f"{t.name} on {r.name}: {run.steps} steps ({counts}), {mode}, controller {controller}")
-        span = f"steps 1-{tracked}" if stop is not None else "all steps"
-        echo(
-            f"{run.command_frame} tracking error, {span}: max {pos:.4f} mm, {1000 * rot:.3f} mrad; "
-            f"after step {run.steps}: {err.position[-1]:.4f} mm, {1000 * err.rotation[-1]:.3f} mrad"
+    def go(on_step: StepCallback) -> Trajectory:
+        return run_simulation(
+            r, t, steps=steps, command=cmd, mode=mode, controller=ctrl, backend=backend, on_step=on_step
         )
-        echo(f"median step time {median_ms:.2f} ms")
-        echo(f"wrote {', '.join(written)}")
+
+    if show_bar:
+        from rich.console import Console
+        from rich.progress import Progress
+
+        with Progress(console=Console(stderr=True), transient=True) as bar:
+            job = bar.add_task(f"{t.name} on {r.name}", total=n_steps)
+
+            def advance(step: int, q_before: Array, command: Array, result: StepResult) -> None:
+                bar.update(job, completed=step)
+
+            def say(text: str) -> None:
+                bar.console.print(text, markup=False, highlight=False)
+
+            return go(chain_callbacks(advance, stop_reporter(say), logger)), steplog
+    return go(chain_callbacks(stop_reporter(echo), logger)), steplog
+
+
+def _summary(run: Trajectory, mode: str, controller: str, written: list[str], quiet: bool) -> None:
+    if quiet:
+        return
+    err = run.tracking_error()
+    stop = run.stop()
+    tracked = run.steps if stop is None else stop.step - 1
+    pos, rot = err.max_until(tracked)
+    counts = ", ".join(f"{k} {v}" for k, v in run.status_counts.items())
+    median_ms = 1000 * float(np.median(run.step_times))
+    typer.echo(f"{run.task.name} on {run.robot.name}: {run.steps} steps ({counts}), {mode}, controller {controller}")
+    span = f"steps 1-{tracked}" if stop is not None else "all steps"
+    typer.echo(
+        f"{run.command_frame} tracking error, {span}: max {pos:.4f} mm, {1000 * rot:.3f} mrad; "
+        f"after step {run.steps}: {err.position[-1]:.4f} mm, {1000 * err.rotation[-1]:.3f} mrad"
+    )
+    typer.echo(f"median step time {median_ms:.2f} ms")
+    typer.echo(f"wrote {', '.join(written)}")

@@ -99,17 +99,24 @@ def ensure_directory(folder: Path, what: str, target: str | Path) -> None:
 
 
 def prepare_directory(path: str | Path, what: str = "the output folder") -> Path:
-    """``path`` as a directory ccmc can write into: created if missing, checked by writing a probe file."""
+    """``path`` as a directory ccmc can write into: created if missing, checked by writing a probe file.
+
+    OutputError ``cannot write into <what> <path>: <why>`` otherwise.
+    """
     folder = Path(path)
+    where = _describe(what, path)
     try:
         if os.path.lexists(folder) and not folder.is_dir():
-            raise OutputError(f"cannot write into {_describe(what, path)}: it is not a directory")
-        ensure_directory(folder, what, path)
+            raise OutputError(f"cannot write into {where}: it is not a directory")
+        blocker = _existing_ancestor(folder)
+        if not folder.is_dir() and os.path.lexists(blocker) and not blocker.is_dir():
+            raise OutputError(f"cannot write into {where}: {blocker} is not a directory")
+        folder.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(dir=folder, prefix=".ccmc-probe.", suffix=TEMP_SUFFIX)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise OutputError(f"cannot write into {_describe(what, path)}: {reason(exc)}") from None
+        raise OutputError(f"cannot write into {where}: {reason(exc)}") from None
     except ValueError as exc:  # a NUL byte in the path
         raise InputError(f"{_describe(what, repr(str(path)))} is not a valid path: {exc}") from None
     return folder
@@ -155,9 +162,14 @@ class Outputs:
         """
         given = Path(path)
         if given in self._targets:
-            return not self._targets[given].stream
+            known = self._targets[given]
+            if known.what != what:
+                raise InputError(f"{_describe(what, path)} is also {known.what}; give each output its own file")
+            return not known.stream
         try:
             target = self._open(given, what)
+        except InputError:
+            raise
         except ValueError as exc:  # a NUL byte in the path
             raise InputError(f"{_describe(what, repr(str(path)))} is not a valid path: {exc}") from None
         except OSError as exc:
@@ -224,6 +236,9 @@ class Outputs:
             return _Target(given, what, given, None, 0, fd=fd)
         os.close(os.open(given, os.O_WRONLY))  # permission, read-only file system: now, not after the run
         return _Target(given, what, given, None, 0)
+
+    def __contains__(self, path: object) -> bool:
+        return isinstance(path, str | Path) and Path(path) in self._targets
 
     # -- writing ---------------------------------------------------------------------------------
     def _target(self, path: str | Path) -> _Target:

@@ -12,13 +12,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ccmc.errors import CcmcError, InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.simulate import Trajectory
+
+if TYPE_CHECKING:
+    from ccmc.output import Outputs
 
 COMPONENTS = ("x", "y", "z")
 COLOURS = ("tab:blue", "tab:orange", "tab:green")
@@ -92,17 +95,24 @@ def check_plot_path(path: str | Path, what: str = "the plot") -> None:
         raise InputError(f"{what} {path}: {exc}") from None
 
 
-def _save(fig: Any, path: str | Path) -> Path:
-    """Draw ``fig`` to ``path`` whole or not at all (a temporary file renamed into place)."""
+def _save(fig: Any, path: str | Path, outputs: Outputs | None = None) -> Path:
+    """Draw ``fig`` to ``path`` whole or not at all (a temporary file renamed into place).
+
+    With ``outputs`` the file joins that set (renamed by its commit); else it is committed here.
+    """
     from ccmc.output import Outputs
 
     out = Path(path)
     kind = image_format(out)
-    with Outputs() as outs:
-        outs.add(out, "the plot")
-        with outs.writing(out) as where, open(where, "wb") as fh:
-            fig.savefig(fh, format=kind)
-        outs.commit()
+    if outputs is None:
+        with Outputs() as own:
+            _save(fig, out, own)
+            own.commit()
+        return out
+    if out not in outputs:
+        outputs.add(out, "the plot")
+    with outputs.writing(out) as where, open(where, "wb") as fh:
+        fig.savefig(fh, format=kind)
     return out
 
 
@@ -117,11 +127,14 @@ def _shade_stops(ax: Any, run: Trajectory) -> None:
     )
 
 
-def plot_run(run: Trajectory, path: str | Path, frame: str | None = None) -> list[PlottedLine]:
+def plot_run(
+    run: Trajectory, path: str | Path, frame: str | None = None, *, outputs: Outputs | None = None
+) -> list[PlottedLine]:
     """Desired (dotted) and achieved (solid) motion of ``frame`` (default: the command frame).
 
     Two panels, translation (mm) and rotation (rad), against the step; steps that were not
-    ``ok`` are shaded. Writes a PNG to ``path``; returns the plotted lines.
+    ``ok`` are shaded. Writes an image to ``path`` (PNG, or the format of its suffix), whole
+    or not at all, or into ``outputs`` (:class:`ccmc.output.Outputs`); returns the plotted lines.
     """
     frame = frame or run.command_frame
     desired, achieved = run.motion(frame)
@@ -143,7 +156,7 @@ def plot_run(run: Trajectory, path: str | Path, frame: str | None = None) -> lis
     counts = ", ".join(f"{k} {v}" for k, v in run.status_counts.items())
     fig.suptitle(f"{run.task.name} on {run.robot.name}: {run.mode}, {run.controller} ({counts})")
     lines = _collect(fig, names)
-    _save(fig, path)
+    _save(fig, path, outputs)
     return lines
 
 
@@ -151,6 +164,8 @@ def plot_fig3(
     pairs: Sequence[tuple[str, Trajectory, Trajectory]],
     path: str | Path,
     frame: str = "gaze",
+    *,
+    outputs: Outputs | None = None,
 ) -> list[PlottedLine]:
     """Fig. 3: per task a column of two panels (translation mm, rotation rad) of ``frame``.
 
@@ -191,7 +206,7 @@ def plot_fig3(
                 ax.set_xlabel("step")
     _legend(fig, pairs)
     lines = _collect(fig, names)
-    _save(fig, path)
+    _save(fig, path, outputs)
     return lines
 
 

@@ -190,8 +190,7 @@ def reproduce(
             say("drawing fig3.png")
             pairs = [(t, runs[t, REDUNDANT_ROBOT], runs[t, DEFICIENT_ROBOT]) for t in TASKS]
             fig3 = out_dir / "fig3.png"
-            outs.add(fig3, "fig3.png")
-            result.fig3 = plot_fig3(pairs, outs.path(fig3), frame=GAZE)
+            result.fig3 = plot_fig3(pairs, fig3, frame=GAZE, outputs=outs)
             files.append(fig3)
         report = out_dir / "report.md"
         outs.add(report, "report.md")

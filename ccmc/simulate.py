@@ -330,11 +330,14 @@ class Trajectory:
             return written
         csv_path = Path(path)
         files = [csv_path]
-        if outputs.add(csv_path, "the run CSV"):
+        if csv_path not in outputs:  # else the caller has added (checked) it already
+            outputs.add(csv_path, "the run CSV")
+        if not outputs.is_stream(csv_path):
             json_path = sidecar_path(csv_path)
             if json_path == csv_path:
                 raise InputError(f"the run CSV {csv_path} and its JSON sidecar would be one file; name the CSV *.csv")
-            outputs.add(json_path, "the run's JSON sidecar")
+            if json_path not in outputs:
+                outputs.add(json_path, "the run's JSON sidecar")
             outputs.write_text(json_path, self.metadata_text())
             files.append(json_path)
         outputs.write_text(csv_path, self.csv_text())

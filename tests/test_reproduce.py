@@ -17,6 +17,7 @@ import pytest
 from typer.testing import CliRunner
 
 from ccmc import InputError, load_robot
+from ccmc.cli.app import EXIT_ERROR
 from ccmc.cli.main import app
 from ccmc.kinematics.transforms import inverse, pose_displacement
 from ccmc.plots import PlotError
@@ -174,7 +175,8 @@ def test_missing_matplotlib_says_how_to_install(tmp_path: Path, monkeypatch: pyt
     with pytest.raises(PlotError, match=r"pip install 'ccmc\[plot\]'"):
         reproduce(tmp_path, root=ROOT, steps=1)
     result = runner.invoke(app, ["reproduce", "--out", str(tmp_path), "--steps", "1"])
-    assert result.exit_code == 1 and "plots need matplotlib" in result.output
+    assert result.exit_code == EXIT_ERROR and "plots need matplotlib" in result.output
+    assert not (tmp_path / "report.md").exists()
 
 
 def test_root_without_tasks_says_where_it_looked(tmp_path: Path) -> None:

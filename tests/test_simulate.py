@@ -287,7 +287,10 @@ def test_cli_quiet_prints_nothing_and_bad_input_says_how_to_fix(tmp_path: Path) 
     assert bad_backend.exit_code == 1 and "backend 'nosuch' does not exist" in bad_backend.output
 
 
-def test_cli_long_run_with_progress_bar(tmp_path: Path) -> None:
+@pytest.mark.parametrize("terminal", [True, False])
+def test_cli_long_run_with_progress_bar(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, terminal: bool) -> None:
+    # the bar is drawn on a terminal only: a log file or pipe gets no bar and no blank line
+    monkeypatch.setenv("TTY_COMPATIBLE", "1" if terminal else "0")
     args = [
         "simulate",
         str(TASKS / "rotate-view.yaml"),
@@ -303,6 +306,8 @@ def test_cli_long_run_with_progress_bar(tmp_path: Path) -> None:
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert len(read_run(tmp_path / "long.csv").step) == 250
+    if not terminal:
+        assert result.stderr == ""
 
 
 def test_run_plot_shows_what_the_csv_says(short_run, tmp_path: Path, plrcm: Robot) -> None:

@@ -34,11 +34,19 @@ def reproduce(
     with cli_errors():
         from ccmc.backends import BACKENDS
         from ccmc.limits import MAX_STEPS
+        from ccmc.output import prepare_directory
+        from ccmc.reproduce import find_root
         from ccmc.reproduce import reproduce as run_reproduction
 
         if backend is not None:
             check_choice("--backend", backend, BACKENDS)
         check_count("--steps", steps, at_most=MAX_STEPS)
+        if plot:
+            from ccmc.plots import require_matplotlib
+
+            require_matplotlib()
+        find_root(root)
+        prepare_directory(out, "--out")  # before the runs, after everything that could refuse them
         echo = (lambda _text: None) if quiet else typer.echo
         rep = run_reproduction(out, root=root, backend=backend, steps=steps, plot=plot, progress=echo)
         _summary(rep, echo)

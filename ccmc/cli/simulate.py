@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from ccmc.task import Task
 
 PROGRESS_MIN_STEPS = 200
-"""Runs at least this long show a progress bar (unless --quiet)."""
+"""Runs at least this long show a progress bar on a terminal (unless --quiet)."""
 
 
 def stop_reporter(echo: Any) -> Any:
@@ -125,7 +125,7 @@ def simulate(
             if plot is not None:
                 from ccmc.plots import plot_run
 
-                plot_run(run, outs.path(plot), frame=plot_frame)
+                plot_run(run, plot, frame=plot_frame, outputs=outs)
                 written.append(str(plot))
             outs.commit()
         _summary(run, mode, controller, written, quiet)
@@ -168,9 +168,13 @@ def _run(
 
     if show_bar:
         from rich.console import Console
+
+        console = Console(stderr=True)
+        show_bar = console.is_terminal  # a log file or a pipe gets no bar (and no blank line after it)
+    if show_bar:
         from rich.progress import Progress
 
-        with Progress(console=Console(stderr=True), transient=True) as bar:
+        with Progress(console=console, transient=True) as bar:
             job = bar.add_task(f"{t.name} on {r.name}", total=n_steps)
 
             def advance(step: int, q_before: Array, command: Array, result: StepResult) -> None:

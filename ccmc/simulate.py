@@ -345,8 +345,11 @@ class Trajectory:
 
 
 def sidecar_path(csv_path: str | Path) -> Path:
-    """``run.csv`` -> ``run.json``."""
-    return Path(csv_path).with_suffix(".json")
+    """``run.csv`` -> ``run.json``; InputError for a path without a file name (``''``, ``/``, ``..``)."""
+    path = Path(csv_path)
+    if path.name in ("", ".", ".."):
+        raise InputError(f"{str(path)!r} is not a file name; give the run's CSV a name, e.g. run.csv")
+    return path.with_suffix(".json")
 
 
 @dataclass(frozen=True)

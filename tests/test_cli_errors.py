@@ -788,3 +788,16 @@ def test_sigint_during_a_run(tmp_path: Path) -> None:
     assert proc.returncode == EXIT_INTERRUPTED
     assert one_error(err) == "error: interrupted"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_sample_of_the_hostile_campaign() -> None:
+    # benchmarks/cli_hostile.py: random hostile command lines for every command; a sample here
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import cli_hostile
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    tally = cli_hostile.campaign(150, seed_value=7)
+    assert sum(tally.cases.values()) == 150 and len(tally.cases) == 6
+    assert tally.failures == []
+    assert {EXIT_OK, EXIT_USAGE, EXIT_SPEC, EXIT_IO} <= set(tally.codes)

@@ -99,8 +99,6 @@ def simulate(
             from ccmc.plots import check_plot_path
 
             check_plot_path(plot, "--plot")
-        if sidecar_path(out) == out:
-            raise InputError(f"--out {out}: the run's JSON sidecar would be the same file; name the CSV *.csv")
         # the input files
         check_input_file(robot)
         check_input_file(task)
@@ -110,7 +108,9 @@ def simulate(
             r.check_frame(plot_frame)
         # the outputs, before the run: a target that cannot be written fails now
         with Outputs(protect=[task, robot]) as outs:
-            if outs.add(out, "--out"):
+            if outs.add(out, "--out"):  # a file (not a stream): its sidecar goes beside it
+                if sidecar_path(out) == out:
+                    raise InputError(f"--out {out}: the run's JSON sidecar would be the same file; name the CSV *.csv")
                 outs.add(sidecar_path(out), "the --out sidecar")
             if log is not None:
                 outs.add(log, "--log")

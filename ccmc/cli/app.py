@@ -22,6 +22,7 @@ import typer
 from typer.core import TyperGroup
 
 from ccmc.errors import CcmcError, CompileError, InputError, SpecError, SpecIssue, did_you_mean
+from ccmc.limits import MAX_SPEC_BYTES
 
 try:  # typer >= 0.28 carries its own copy of click
     from typer._click import exceptions as _click_exceptions
@@ -273,15 +274,16 @@ def check_count(option: str, value: int | None, *, at_least: int = 1, at_most: i
     return value
 
 
-def input_file_problem(path: str | Path, *, directory_ok: bool = False) -> str | None:
+def input_file_problem(
+    path: str | Path, *, directory_ok: bool = False, max_bytes: int | None = MAX_SPEC_BYTES
+) -> str | None:
     """Why ``path`` cannot be read as a ccmc file (missing, a directory, a FIFO or device, too big); None if it can.
 
     Checked before the file is opened, so a FIFO without a writer or /dev/zero cannot hang or
-    exhaust memory; a regular file's size is compared with MAX_SPEC_BYTES.
+    exhaust memory; a regular file's size is compared with ``max_bytes`` (a spec file's
+    MAX_SPEC_BYTES by default; a URDF's MAX_URDF_BYTES; None for a step log).
     """
     import stat
-
-    from ccmc.limits import MAX_SPEC_BYTES
 
     try:
         st = os.stat(path)
@@ -296,8 +298,8 @@ def input_file_problem(path: str | Path, *, directory_ok: bool = False) -> str |
     if not stat.S_ISREG(st.st_mode):
         kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device" if stat.S_ISCHR(st.st_mode) else "not a file"
         return f"is {kind}, not a regular file; give a file"
-    if st.st_size > MAX_SPEC_BYTES:
-        return f"is {st.st_size} bytes, more than ccmc reads from a file ({MAX_SPEC_BYTES}, ccmc.limits.MAX_SPEC_BYTES)"
+    if max_bytes is not None and st.st_size > max_bytes:
+        return f"is {st.st_size} bytes, more than ccmc reads from such a file ({max_bytes}, see ccmc.limits)"
     if not os.access(path, os.R_OK):
         return "cannot read file: permission denied"
     return None

@@ -610,7 +610,8 @@ def within(seconds: int) -> Iterator[None]:
 @pytest.fixture(scope="module")
 def warm(tmp_path_factory: pytest.TempPathFactory) -> None:
     """One run first, so that numba has nothing to compile (or cache) under a file size limit."""
-    assert ccmc(*simulate_args(tmp_path_factory.mktemp("warm") / "w.csv", "--plot", "w.png")).code == EXIT_OK
+    folder = tmp_path_factory.mktemp("warm")
+    assert ccmc(*simulate_args(folder / "w.csv", "--plot", folder / "w.png")).code == EXIT_OK
 
 
 @pytest.mark.parametrize("option", ["--out", "--log", "--plot"])

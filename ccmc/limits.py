@@ -38,3 +38,8 @@ refused (``invalid-input``)."""
 UNBOUNDED = 1e6
 """Joint limits and bounds act as at most this far (mm or rad) from where they bound: a limit
 of 1e20 is a limit 1e6 mm away, which no step reaches, and keeps the solvers' data well scaled."""
+
+MAX_STEPS = 100_000
+"""Most steps of one simulated run (``--steps``, a protocol's ``steps``, ``ccmc bench --steps``):
+100 000 (Section V's runs have 100). A run keeps every step's result in memory, about 2 KB a
+step for the PLRCM."""

@@ -12,16 +12,21 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ccmc.errors import CcmcError
+from ccmc.errors import CcmcError, InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.simulate import Trajectory
 
+if TYPE_CHECKING:
+    from ccmc.output import Outputs
+
 COMPONENTS = ("x", "y", "z")
 COLOURS = ("tab:blue", "tab:orange", "tab:green")
+IMAGE_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
+"""Image formats a plot can be written in, from the path's suffix (matplotlib's Agg and vector backends)."""
 DESIRED, DEFICIENT, REDUNDANT = ":", "--", "-"
 """Line styles of Fig. 3: desired dotted, task-deficient dashed, task-redundant solid."""
 
@@ -71,10 +76,43 @@ def _collect(fig: Any, names: dict[Any, str]) -> list[PlottedLine]:
     return out
 
 
-def _save(fig: Any, path: str | Path) -> Path:
+def image_format(path: str | Path) -> str:
+    """The image format of ``path`` from its suffix (``png`` without one); PlotError for one matplotlib lacks."""
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if not suffix:
+        return "png"
+    if suffix not in IMAGE_FORMATS:
+        raise PlotError(f"cannot draw a '.{suffix}' image; use one of: {', '.join('.' + f for f in IMAGE_FORMATS)}")
+    return suffix
+
+
+def check_plot_path(path: str | Path, what: str = "the plot") -> None:
+    """Before a run: matplotlib is there and ``path`` names a format it draws (InputError otherwise)."""
+    require_matplotlib()
+    try:
+        image_format(path)
+    except PlotError as exc:
+        raise InputError(f"{what} {path}: {exc}") from None
+
+
+def _save(fig: Any, path: str | Path, outputs: Outputs | None = None) -> Path:
+    """Draw ``fig`` to ``path`` whole or not at all (a temporary file renamed into place).
+
+    With ``outputs`` the file joins that set (renamed by its commit); else it is committed here.
+    """
+    from ccmc.output import Outputs
+
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
+    kind = image_format(out)
+    if outputs is None:
+        with Outputs() as own:
+            _save(fig, out, own)
+            own.commit()
+        return out
+    if out not in outputs:
+        outputs.add(out, "the plot")
+    with outputs.writing(out) as where, open(where, "wb") as fh:
+        fig.savefig(fh, format=kind)
     return out
 
 
@@ -89,11 +127,14 @@ def _shade_stops(ax: Any, run: Trajectory) -> None:
     )
 
 
-def plot_run(run: Trajectory, path: str | Path, frame: str | None = None) -> list[PlottedLine]:
+def plot_run(
+    run: Trajectory, path: str | Path, frame: str | None = None, *, outputs: Outputs | None = None
+) -> list[PlottedLine]:
     """Desired (dotted) and achieved (solid) motion of ``frame`` (default: the command frame).
 
     Two panels, translation (mm) and rotation (rad), against the step; steps that were not
-    ``ok`` are shaded. Writes a PNG to ``path``; returns the plotted lines.
+    ``ok`` are shaded. Writes an image to ``path`` (PNG, or the format of its suffix), whole
+    or not at all, or into ``outputs`` (:class:`ccmc.output.Outputs`); returns the plotted lines.
     """
     frame = frame or run.command_frame
     desired, achieved = run.motion(frame)
@@ -115,7 +156,7 @@ def plot_run(run: Trajectory, path: str | Path, frame: str | None = None) -> lis
     counts = ", ".join(f"{k} {v}" for k, v in run.status_counts.items())
     fig.suptitle(f"{run.task.name} on {run.robot.name}: {run.mode}, {run.controller} ({counts})")
     lines = _collect(fig, names)
-    _save(fig, path)
+    _save(fig, path, outputs)
     return lines
 
 
@@ -123,6 +164,8 @@ def plot_fig3(
     pairs: Sequence[tuple[str, Trajectory, Trajectory]],
     path: str | Path,
     frame: str = "gaze",
+    *,
+    outputs: Outputs | None = None,
 ) -> list[PlottedLine]:
     """Fig. 3: per task a column of two panels (translation mm, rotation rad) of ``frame``.
 
@@ -163,7 +206,7 @@ def plot_fig3(
                 ax.set_xlabel("step")
     _legend(fig, pairs)
     lines = _collect(fig, names)
-    _save(fig, path)
+    _save(fig, path, outputs)
     return lines
 
 

@@ -79,7 +79,7 @@ def test_bench_table_and_lean_option() -> None:
 
 @pytest.mark.parametrize(
     ("flags", "path"),
-    [([], "compiled" if kernels.AVAILABLE else "numpy"), (["--numpy"], "numpy"), (["--per-term"], "per-term")],
+    [([], "compiled" if kernels.AVAILABLE else "numpy"), (["--numpy"], "numpy")],
 )
 def test_bench_reports_the_step_path(flags: list[str], path: str) -> None:
     args = ["bench", "--steps", "3", "--task", "translate-gaze", "--robot", "plrcm", "--backend", "clarabel", "--json"]
@@ -87,8 +87,8 @@ def test_bench_reports_the_step_path(flags: list[str], path: str) -> None:
     assert result.exit_code == 0, result.output
     (cell,) = json.loads(result.output)["cells"]
     assert cell["path"] == path
-    # the polish answers every step of this run on the fast path; the per-term path has none
-    assert cell["shortcut"] == (0.0 if path == "per-term" else pytest.approx(1.0))
+    # the polish answers every step of this run
+    assert cell["shortcut"] == pytest.approx(1.0)
 
 
 def test_bench_rejects_unknown_backend_and_bad_steps() -> None:

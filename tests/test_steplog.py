@@ -22,6 +22,7 @@ from typer.testing import CliRunner
 import ccmc
 from ccmc import MOVING, SpecError
 from ccmc.backends import DEFAULT_BACKEND
+from ccmc.cli.app import EXIT_FAILED
 from ccmc.cli.main import app
 from ccmc.simulate import simulate
 from ccmc.steplog import LogIntegrityError, StepLog, decode, encode, fingerprint, read_log, replay
@@ -257,14 +258,14 @@ def test_cli_replay_exit_codes(tmp_path: Path, files: tuple[Path, Path]) -> None
     steps[60]["dq"] = encode(decode(steps[60]["dq"]) + 1e-3)
     tampered = _forge(tmp_path / "tampered.jsonl", [header, *steps])
     result = runner.invoke(app, ["replay", str(tampered)])
-    assert result.exit_code == 1
+    assert result.exit_code == EXIT_FAILED
     assert "step 61: " in result.output and "DIFFERENT" in result.output
     unsealed = tmp_path / "unsealed.jsonl"  # the same change without recomputing the chain
     lines = path.read_text().splitlines(keepends=True)
     lines[61] = lines[61].replace('"dq":[', '"dq":[1e-3,', 1)
     unsealed.write_text("".join(lines))
     result = runner.invoke(app, ["replay", str(unsealed)])
-    assert result.exit_code == 1 and "unsealed.jsonl:62: line 62 was changed after it was written" in result.output
+    assert result.exit_code == EXIT_FAILED and "unsealed.jsonl:62: line 62 was changed after it was written" in result.output
     result = runner.invoke(app, ["replay", str(tampered), "--backend", "nonsense"])
     assert result.exit_code == 1 and "backend 'nonsense' does not exist" in result.output
     result = runner.invoke(app, ["replay", str(tmp_path / "nowhere.jsonl")])
@@ -332,7 +333,7 @@ def test_a_format_1_log_is_refused_unless_unproven_is_allowed(tmp_path: Path, fi
     assert report.identical and report.steps == 100 and not report.complete
     assert "format 1: the log has no hash chain" in report.notes[0]
     assert report.summary().endswith("IDENTICAL (on the steps the log has; completeness not proven)")
-    assert runner.invoke(app, ["replay", str(old)]).exit_code == 1
+    assert runner.invoke(app, ["replay", str(old)]).exit_code == EXIT_FAILED
     result = runner.invoke(app, ["replay", str(old), "--allow-unproven"])
     assert result.exit_code == 0 and "log NOT proven complete" in result.output, result.output
 
@@ -362,7 +363,7 @@ def test_a_keyed_log_needs_its_key(tmp_path: Path, files: tuple[Path, Path]) -> 
     key_file.write_bytes(key + b"\n")
     assert runner.invoke(app, ["replay", str(path), "--key-file", str(key_file)]).exit_code == 0
     result = runner.invoke(app, ["replay", str(path)])
-    assert result.exit_code == 1 and "give its key (--key-file)" in result.output
+    assert result.exit_code == EXIT_FAILED and "give its key (--key-file)" in result.output
     result = runner.invoke(app, ["replay", str(path), "--key-file", "/dev/zero"])
     assert result.exit_code == 1 and "cannot read the key file /dev/zero: a character device" in result.output
 

@@ -28,8 +28,10 @@ from test_steplog import ROOT, _forge, _lines, runner
 
 import ccmc
 from ccmc import SpecError
+from ccmc.cli.app import EXIT_IO
 from ccmc.cli.main import app
 from ccmc.limits import MAX_LOG_LINE_BYTES
+from ccmc.output import OutputError
 from ccmc.simulate import simulate
 from ccmc.steplog import LogIntegrityError, StepLog, replay
 from ccmc.steplog import writer as writer_module
@@ -454,11 +456,12 @@ def test_a_log_cannot_be_written_to_a_special_file(name: str, real: tuple[Path, 
         target.mkdir()
     elif name == "fifo":
         os.mkfifo(target)
-    with pytest.raises(ccmc.InputError, match=f"cannot write the step log {target}: it exists and is not a regular"):
+    with pytest.raises(OutputError, match=f"cannot write the step log {target}: it exists and is not a regular"):
         _ends_within(10, lambda: StepLog(target, controller))
     args = ["simulate", str(folder / "translate-gaze.yaml"), "--robot", str(folder / "plrcm.yaml"), "--quiet"]
     result = runner.invoke(app, [*args, "--out", str(tmp_path / "run.csv"), "--steps", "3", "--log", str(target)])
-    assert result.exit_code == 1 and f"cannot write the step log {target}" in result.output, result.output
+    # the command line checks --log before the run (docs/cli.md: an output that cannot be written)
+    assert result.exit_code == EXIT_IO and "cannot write" in result.output and str(target) in result.output, result.output
 
 
 def test_a_full_disk_during_a_run_is_an_error_that_names_the_log(
@@ -478,7 +481,7 @@ def test_a_full_disk_during_a_run_is_an_error_that_names_the_log(
         return real_write(fd, data)
 
     monkeypatch.setattr(writer_module.os, "write", full_after_three)
-    with pytest.raises(ccmc.InputError, match=f"cannot write the step log {path}: No space left on device"):
+    with pytest.raises(OutputError, match=f"cannot write the step log {path}: No space left on device"):
         simulate(robot, task, steps=5, controller=controller, on_step=log.on_step)
     monkeypatch.undo()
     log.close()  # the file is already closed: no closing record is written
@@ -541,7 +544,7 @@ def test_a_log_never_overwrites_the_robot_or_task_file(real: tuple[Path, dict, l
     robot, task = ccmc.load_robot(folder / "plrcm.yaml"), ccmc.load_task(folder / "translate-gaze.yaml")
     controller = ccmc.Controller(robot, task)
     before = (folder / "plrcm.yaml").read_bytes()
-    with pytest.raises(ccmc.InputError, match="it is the run's robot or task file"):
+    with pytest.raises(OutputError, match="it is the run's robot or task file"):
         StepLog(folder / "plrcm.yaml", controller)
     assert (folder / "plrcm.yaml").read_bytes() == before
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 from test_steplog import ROOT, _logged_run, runner
 
+from ccmc.cli.app import EXIT_FAILED
 from ccmc.cli.main import app
 from ccmc.steplog import LogIntegrityError, read_log, replay
 
@@ -214,7 +215,7 @@ def test_tampering_is_found_with_its_own_message(name: str, logs: tuple[Lines, L
     assert info.value.line == line, info.value
     assert re.search(message, info.value.message), info.value.message
     result = runner.invoke(app, ["replay", str(path)])
-    assert result.exit_code == 1
+    assert result.exit_code == EXIT_FAILED
     assert f"error: {path}:{line}: " in result.output and re.search(message, result.output), result.output
 
 

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from ccmc.cli.app import app, cli_errors
+from ccmc.cli.app import EXIT_FAILED, app, cli_errors, one_line
 
 MAX_KEY_BYTES = 4096
 
@@ -50,15 +52,17 @@ def replay(
 
     Exit 0: the log is complete and intact and every step the same.
 
-    Exit 1: a step differs; the log is not whole (a line changed, missing, added or moved, no closing record);
-    a file it names changed since the run; or another error.
+    Exit 3: a step differs, or the log is not whole (a line changed, missing, added or moved, no
+    closing record), or a file it names changed since the run.
 
-    Exit 2: the log, or a file it names, is malformed or unusable (file:line).
+    Exit 2: the log, or a file it names, is malformed or unusable (file:line). Exit 1: a wrong
+    option. The other codes: docs/cli.md.
     """
     from ccmc.errors import InputError
+    from ccmc.steplog import LogIntegrityError
     from ccmc.steplog import replay as run_replay
 
-    with cli_errors():
+    with cli_errors(), _failed_on(LogIntegrityError):
         if not tol >= 0:
             raise InputError(f"--tol must be >= 0, got {tol}")
         key = _read_key(key_file) if key_file is not None else None
@@ -73,4 +77,14 @@ def replay(
         )
         typer.echo(report.summary())
         if not report.identical:
-            raise typer.Exit(1)
+            raise typer.Exit(EXIT_FAILED)
+
+
+@contextmanager
+def _failed_on(kind: type[Exception]) -> Iterator[None]:
+    """An exception of ``kind`` (the log is not whole) is the answer no: its line and EXIT_FAILED."""
+    try:
+        yield
+    except kind as exc:
+        typer.echo(one_line(f"error: {exc}"), err=True)
+        raise typer.Exit(EXIT_FAILED) from None

@@ -16,6 +16,7 @@ from ccmc.controller import Controller
 from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_LOG_LINE_BYTES
+from ccmc.output import OutputError
 from ccmc.result import StepResult
 from ccmc.steplog.chain import GENESIS, Chain
 from ccmc.steplog.encoding import encode, encode_input, log_message
@@ -61,6 +62,9 @@ class StepLog:
     names it.
     """
 
+    def _cannot(self, why: str) -> OutputError:
+        return OutputError(f"cannot write the step log {self.path}: {why}", why)
+
     def __init__(
         self,
         path: str | Path,
@@ -104,7 +108,7 @@ class StepLog:
         }
         named = [Path(f["path"]) for kind in ("robot", "task") if self.header[kind] for f in self.header[kind]["files"]]
         if self._resolved() in named:
-            raise InputError(f"cannot write the step log {self.path}: it is the run's robot or task file")
+            raise self._cannot("it is the run's robot or task file")
         self._fd = self._open()
         self._write(self.header)
 
@@ -122,16 +126,16 @@ class StepLog:
             except FileNotFoundError:
                 mode = stat.S_IFREG
             if not stat.S_ISREG(mode):  # a FIFO would block, a device is no log
-                raise InputError(f"cannot write the step log {self.path}: it exists and is not a regular file")
+                raise self._cannot("it exists and is not a regular file")
             flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
             fd = os.open(self.path, flags, 0o644)
         except OSError as exc:
-            raise InputError(f"cannot write the step log {self.path}: {_reason(exc)}") from None
+            raise self._cannot(_reason(exc)) from None
         except ValueError as exc:  # a NUL byte in the path
-            raise InputError(f"cannot write the step log {self.path!r}: {exc}") from None
+            raise OutputError(f"cannot write the step log {self.path!r}: {exc}") from None
         if not stat.S_ISREG(os.fstat(fd).st_mode):  # replaced since the stat above
             os.close(fd)
-            raise InputError(f"cannot write the step log {self.path}: it is not a regular file")
+            raise self._cannot("it is not a regular file")
         os.set_blocking(fd, True)
         return fd
 
@@ -152,7 +156,7 @@ class StepLog:
                 view = view[written:]
         except OSError as exc:
             self._abandon()
-            raise InputError(f"cannot write the step log {self.path}: {_reason(exc)}") from None
+            raise self._cannot(_reason(exc)) from None
         self._prev = chain
 
     def _abandon(self) -> None:
@@ -206,7 +210,7 @@ class StepLog:
         try:
             os.close(fd)
         except OSError as exc:
-            raise InputError(f"cannot write the step log {self.path}: {_reason(exc)}") from None
+            raise self._cannot(_reason(exc)) from None
 
     def __del__(self) -> None:
         self._abandon()  # never closed: no closing record, the log is incomplete

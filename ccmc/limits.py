@@ -29,3 +29,20 @@ MAX_MESSAGE_BYTES = 65536
 MAX_WEIGHT = 1e6
 """Largest objective importance (a file's weight or ``Controller.set_weights``); 1 is ``H``.
 Squared in the objective, larger weights overflow the solvers' data."""
+
+MAX_MESSAGE_NUMBER = 1e12
+"""Largest magnitude of a number in a teleoperation message (``dx``, ``v``, ``q`` in mm, rad;
+``t`` in s): 1e12. Far above any real command, far below where squares overflow."""
+
+MAX_NUMBER_CHARS = 64
+"""Longest number in a teleoperation message, as written: 64 characters (a double needs 24)."""
+
+MAX_TELEOP_SECONDS = 10.0
+"""Longest teleoperation dead-man timeout and step deadline: 10 s."""
+
+MAX_TELEOP_RATE_HZ = 10_000.0
+"""Fastest teleoperation loop rate: 10 kHz."""
+
+MAX_MESSAGE_BRACKETS = 300
+"""Most ``[`` and ``{`` in one teleoperation message: 300 (a valid one has a few; weights for
+every objective of a large task stay below). A line with more is refused without parsing it."""

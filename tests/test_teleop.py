@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import os
 import queue
 import signal
 import socket
@@ -22,6 +24,8 @@ import ccmc
 from ccmc.cli.main import app
 from ccmc.errors import InputError
 from ccmc.teleop import (
+    Batch,
+    Report,
     LOOP_STATUSES,
     CommandSource,
     JsonLinesSink,
@@ -119,8 +123,8 @@ def errors(records: list[dict[str, Any]]) -> list[str]:
 
 
 def test_each_dx_is_one_cycle_and_q_integrates(controller: ccmc.Controller) -> None:
-    script = [(0.0, {"dx": DX}), (0.0, json.dumps({"dx": DX})), (0.0, {"dx": [0, 1, 0, 0, 0, 0]})]
-    records, summary, _ = run(controller, script, end=0.0)
+    script = [(0.0, {"dx": DX}), (0.01, json.dumps({"dx": DX})), (0.02, {"dx": [0, 1, 0, 0, 0, 0]})]
+    records, summary, _ = run(controller, script, end=0.02)
     assert records[0]["type"] == "ready" and records[0]["joints"] == list(controller.robot.joint_names)
     cyc = cycles(records)
     assert [c["status"] for c in cyc] == ["ok", "ok", "ok", "stopped"]
@@ -135,6 +139,27 @@ def test_each_dx_is_one_cycle_and_q_integrates(controller: ccmc.Controller) -> N
     J = controller.robot.jacobian(controller.robot.home, "gaze")
     # within translate-gaze's bounds (rotation error up to 0.001 rad, reached exactly by an exact solve)
     np.testing.assert_allclose(J @ np.array(cyc[0]["dq"]), DX, atol=1e-3 + 1e-12)
+    # each moving cycle says how old its command was at the cycle's start, and when it started
+    assert [c["age_ms"] for c in cyc[:3]] == pytest.approx([0.0, 0.0, 0.0], abs=1e-9) and "age_ms" not in cyc[3]
+    assert [c["time"] for c in cyc] == pytest.approx([100.0 + 0.01 * i for i in range(4)])
+
+
+def test_a_newer_motion_command_replaces_one_not_yet_run(controller: ccmc.Controller) -> None:
+    # three dx in one cycle: only the newest runs, the two it replaced are reported, never run later
+    script = [(0.0, {"dx": DX}), (0.0, {"dx": DX}), (0.0, {"dx": [0, 1, 0, 0, 0, 0]})]
+    records, summary, _ = run(controller, script, end=0.0)
+    assert [c["status"] for c in cycles(records)] == ["ok", "stopped"]
+    assert cycles(records)[0]["command"] == [0, 1, 0, 0, 0, 0]
+    assert errors(records) == [
+        "2 dx commands (lines 1-2) replaced by a newer motion command before a cycle could run them, not "
+        "executed; send at most one dx a cycle, or a velocity"
+    ]
+    assert summary.errors == 2
+    # a dx replaces a held velocity, a velocity replaces a dx not yet run (no report: nothing was lost but a dx)
+    script = [(0.0, {"v": [100, 0, 0, 0, 0, 0]}), (0.0, {"dx": DX}), (0.01, {"dx": DX}), (0.01, {"v": [0] * 6})]
+    records, _, _ = run(controller, script, max_cycles=3)
+    assert [(c["source"], c["command"][0]) for c in cycles(records)[:2]] == [("dx", 1.0), ("v", 0.0)]
+    assert len(errors(records)) == 1 and errors(records)[0].startswith("1 dx command (lines 3-3) replaced")
 
 
 def test_dead_man_after_the_timeout(controller: ccmc.Controller) -> None:
@@ -166,26 +191,59 @@ def test_velocity_is_held_integrated_and_expires(controller: ccmc.Controller) ->
 def test_stale_messages_are_skipped(controller: ccmc.Controller) -> None:
     script = [(0.0, {"v": DX, "t": 5.0}), (0.0, {"v": [0] * 6, "t": 4.0})]
     records, _, _ = run(controller, script, max_cycles=2)
-    assert errors(records) == ["stale: time stamp 4 s is older than the last one (5 s)"]
+    assert errors(records) == [
+        "stale: time stamp 4 s is older than the last one (5 s), received less than the timeout before it; "
+        "a reordered message is not executed"
+    ]
     assert cycles(records)[0]["command"] == [0.01, 0, 0, 0, 0, 0]
 
-    # dx messages that waited longer than the timeout are never executed
-    script = [(0.0, {"dx": DX})] * 8
-    records, _, _ = run(controller, script, end=0.0, timeout_s=0.035)
-    assert [c["status"] for c in cycles(records)] == ["ok"] * 4 + ["stopped"]
-    assert len(errors(records)) == 4 and errors(records)[0].startswith("stale: this dx waited 40 ms")
+    # a motion command that arrived longer than the timeout before its cycle is never executed
+    # (here it arrived 100 ms before the loop's first cycle), nor one whose arrival is unknown
+    script = [(-0.1, {"dx": DX}), (0.01, {"v": [1, 0, 0, 0, 0, 0]}), (0.05, {"dx": DX})]
+    records, _, _ = run(controller, script, end=0.05, timeout_s=0.035)
+    assert [c["status"] for c in cycles(records)] == ["dead-man", "ok", "ok", "ok", "ok", "ok", "stopped"]
+    assert errors(records) == [
+        "stale: this dx arrived 100 ms before its cycle, more than the timeout (35 ms); it is not executed"
+    ]
+
+
+class Aged(CommandSource):
+    """Returns its messages once, each with the arrival time given."""
+
+    def __init__(self, messages: Sequence[tuple[float, Any]]) -> None:
+        self.messages = list(messages)
+
+    def poll(self) -> list[Received]:
+        out = [Received(m, at, i + 1) for i, (at, m) in enumerate(self.messages)]
+        self.messages = []
+        self.exhausted = True
+        return out
+
+
+def test_a_command_of_unknown_age_never_moves(controller: ccmc.Controller) -> None:
+    clock = FakeClock()
+    records: list[dict[str, Any]] = []
+    loop = TeleopLoop(
+        controller, Aged([(-math.inf, {"v": DX})]), records.append, clock=clock, sleep=clock.sleep, warm_up=False
+    )
+    assert loop.run().reason == "eof"
+    assert [c["status"] for c in cycles(records)] == ["stopped"]
+    assert errors(records) == [
+        "stale: this v was waiting before ccmc teleop began reading its input, so its age is unknown; it is not "
+        "executed (send motion commands after the ready record)"
+    ]
 
 
 @pytest.mark.parametrize(
     ("line", "message"),
     [
         ("not json", "not JSON (Expecting value"),
-        ("[1, 2]", "a message is a JSON object"),
-        ('{"dx": [1, 2, 3]}', "dx must be a list of 6 numbers, got [1, 2, 3]"),
-        ('{"dx": [1, 0, 0, 0, 0, true]}', "dx must be a list of 6 numbers"),
-        ('{"dx": [NaN, 0, 0, 0, 0, 0]}', "NaN is not a number"),
-        ('{"dx": [1e999, 0, 0, 0, 0, 0]}', "dx must be finite numbers"),
-        ('{"v": [0, 0, 0, 0, 0, 0], "t": "now"}', "t must be a time stamp in seconds"),
+        ("[1, 2]", "a message is a JSON object such as"),
+        ('{"dx": [1, 2, 3]}', "dx must be a list of 6 numbers (mm, rad), got a list of 3 items"),
+        ('{"dx": [1, 0, 0, 0, 0, true]}', "dx[5] must be a number, got true"),
+        ('{"dx": [NaN, 0, 0, 0, 0, 0]}', "dx[0] is NaN; send finite numbers of magnitude at most 1e12"),
+        ('{"dx": [1e999, 0, 0, 0, 0, 0]}', "dx[0] is not finite"),
+        ('{"v": [0, 0, 0, 0, 0, 0], "t": "now"}', "t must be a number, got a string of 3 characters"),
         (
             '{"weight": {"gaze": "H"}}',
             "unknown key 'weight' (did you mean 'weights'?); keys: dx, v, t, weights, q, stop",
@@ -193,9 +251,10 @@ def test_stale_messages_are_skipped(controller: ccmc.Controller) -> None:
         ('{"dx": [0, 0, 0, 0, 0, 0], "v": [0, 0, 0, 0, 0, 0]}', "either dx (a displacement) or v"),
         ('{"t": 1}', "the message has nothing to do"),
         ('{"stop": "yes"}', "stop must be true or false"),
-        ('{"q": [0, 0]}', "q must be a list of 8 numbers"),
+        ('{"q": [0, 0]}', "q must be a list of 8 numbers (mm, rad, one a joint), got a list of 2 items"),
         ('{"weights": "HHH"}', "weights must map objective names to weights"),
-        ("[" * 100000 + "]" * 100000, "nested too deeply"),
+        ("[" * 1000 + "]" * 1000, "the message has 1000 lists and objects (at most 300)"),
+        ("[" * 100000 + "]" * 100000, "the message is longer than 65536 characters"),
     ],
 )
 def test_malformed_messages_are_explained(line: str, message: str) -> None:
@@ -209,9 +268,10 @@ def test_malformed_lines_are_reported_and_skipped(controller: ccmc.Controller) -
     records, summary, _ = run(controller, script, end=0.01)
     assert [c["status"] for c in cycles(records)] == ["ok", "ok", "stopped"]
     assert len(errors(records)) == 3 and summary.errors == 3
-    assert "the line is not UTF-8 text" in errors(records)
+    assert "the line is not UTF-8 text (byte 1 of 2)" in errors(records)
     bad = [r for r in records if r["type"] == "error"]
-    assert [r["line"] for r in bad] == [1, 2, 4] and bad[0]["input"] == "{oops"
+    assert [r["line"] for r in bad] == [1, 2, 4]
+    assert all("input" not in r for r in bad)  # the input is never echoed: its line number says which
 
 
 def test_weights_change_between_steps_or_not_at_all(controller: ccmc.Controller) -> None:
@@ -219,9 +279,7 @@ def test_weights_change_between_steps_or_not_at_all(controller: ccmc.Controller)
     before = gaze.weights.copy()
     rejected = {"weights": {"gaze": [0, 0, 0, 0, 0, 0], "nope": 1.0}, "dx": DX}  # rejected as a whole
     records, _, _ = run(controller, [(0.0, rejected)], end=0.0)
-    assert errors(records) == [
-        "weights: objective 'nope' does not exist; objectives: gaze, joints; the message is not executed"
-    ]
+    assert errors(records) == ["weights: objective 'nope' does not exist; objectives: gaze, joints"]
     assert [c["status"] for c in cycles(records)] == ["stopped"]
     np.testing.assert_array_equal(gaze.weights, before)
 
@@ -285,12 +343,11 @@ def test_request_stop_from_another_thread(controller: ccmc.Controller) -> None:
     records: list[dict[str, Any]] = []
     source = QueueSource()
     loop = TeleopLoop(controller, source, records.append, rate_hz=200, timeout_s=0.5)
-    for _ in range(3):
-        source.put({"dx": [0.1, 0, 0, 0, 0, 0]})
+    source.put({"v": [1, 0, 0, 0, 0, 0]})  # put before run: fresh only if the loop starts within 0.5 s
     threading.Timer(0.3, loop.request_stop).start()
     summary = loop.run()
     assert summary.reason == "requested"
-    assert [c["status"] for c in cycles(records)][:3] == ["ok"] * 3
+    assert {c["status"] for c in cycles(records)} <= {"ok", "dead-man", "stopped"}
     assert cycles(records)[-1]["status"] == "stopped"
 
 
@@ -304,22 +361,29 @@ def test_a_closed_output_ends_the_loop(controller: ccmc.Controller) -> None:
     assert loop.run().reason == "output-closed"
 
 
-def test_stream_source_reads_lines_without_blocking() -> None:
-    import os
-
+def test_stream_source_reads_lines_as_they_come() -> None:
     r, w = os.pipe()
-    with open(r, "rb") as reader, open(w, "wb") as writer:
+    with open(r, "rb") as reader, open(w, "wb", buffering=0) as writer:
         source = StreamSource(reader)
-        assert source.poll() == [] and not source.exhausted  # nothing written: returns at once
+        assert source.watching.wait(30)
+        assert source.mailbox.take() == Batch() and not source.exhausted  # nothing yet: returns at once
+        before = time.monotonic()
         writer.write(b'{"dx": [1, 0, 0, 0, 0, 0]}\n\n' + b"x" * 70000 + b'\n{"stop": true}\n')
+        after = time.monotonic()
         writer.close()
-        got: list[Received] = []
-        deadline = time.monotonic() + 10
+        batches = []
+        deadline = time.monotonic() + 30
         while not source.exhausted and time.monotonic() < deadline:
-            got += source.poll()
+            batches.append(source.mailbox.take())
             time.sleep(0.01)
-    assert [g.line for g in got] == [1, 3, 4]
-    assert got[1].error == "line longer than 65536 bytes" and got[2].text == b'{"stop": true}\n'
+        batches.append(source.mailbox.take())
+        source.close()
+    motion = next(b.motion for b in batches if b.motion is not None)
+    assert motion.line == 1 and motion.message.dx is not None
+    # stamped when it arrived: never later than its last byte was written, not much earlier either
+    assert before - 1.0 < motion.arrival <= after
+    assert [r for b in batches for r in b.reports] == [Report(3, "line longer than 65536 bytes; skipped")]
+    assert next(b.stop for b in batches if b.stop is not None) == 4
 
 
 def test_loop_arguments_are_checked(controller: ccmc.Controller) -> None:
@@ -420,7 +484,9 @@ def test_cli_piped_commands_dead_man_malformed_line_and_stop(process: list[Proce
     process.append(p)
     ready = p.until(lambda r: r["type"] == "ready")
     assert ready["rate_hz"] == 100 and ready["timeout_ms"] == 300 and ready["input"] == "stdin"
-    p.send({"dx": DX}, "this is not json", {"dx": DX})
+    p.send({"dx": DX}, "this is not json")
+    p.until(lambda r: r.get("status") == "ok")
+    p.send({"dx": DX})
     second = p.until(lambda r: sum(1 for x in p.records if x.get("status") == "ok") == 2)
     assert second["command"] == DX
     assert [r["line"] for r in p.records if r["type"] == "error"] == [2]
@@ -438,27 +504,17 @@ def test_cli_piped_commands_dead_man_malformed_line_and_stop(process: list[Proce
     assert "teleop: line 2: not JSON" in p.stderr()
 
 
-def test_cli_end_of_input_after_reporting() -> None:
+def test_cli_commands_written_before_it_reads_never_move_and_eof_ends() -> None:
+    # written before the process even started: their age is unknown, so they are not executed
     lines = "\n".join(json.dumps({"dx": [0.2, 0, 0, 0, 0, 0]}) for _ in range(3)) + "\n"
-    cmd = [
-        sys.executable,
-        "-m",
-        "ccmc.cli.main",
-        "teleop",
-        str(TASK),
-        "--robot",
-        str(ROBOT),
-        "--rate",
-        "100",
-        "--timeout",
-        "2000",
-    ]
+    cmd = [sys.executable, "-m", "ccmc.cli.main", "teleop", str(TASK), "--robot", str(ROBOT), "--timeout", "2000"]
     done = subprocess.run(cmd, cwd=ROOT, input=lines, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     records = [json.loads(line) for line in done.stdout.splitlines()]
-    # before the first line and before the end of input is seen, cycles may be dead-man / idle
-    assert [c["status"] for c in cycles(records) if c["status"] in ("ok", "stopped")] == ["ok"] * 3 + ["stopped"]
-    assert {c["status"] for c in cycles(records)} <= {"ok", "stopped", "dead-man", "idle"}
+    assert {c["status"] for c in cycles(records)} <= {"dead-man", "stopped"}
+    assert cycles(records)[-1]["status"] == "stopped" and all(c["dq"] == [0.0] * 8 for c in cycles(records))
+    assert errors(records)[0].startswith("2 dx commands (lines 1-2) replaced")
+    assert "its age is unknown" in errors(records)[1]
     assert records[-1]["type"] == "end" and records[-1]["reason"] == "eof"
 
 

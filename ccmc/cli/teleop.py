@@ -2,33 +2,93 @@
 
 from __future__ import annotations
 
+import contextlib
+import math
+import os
+import signal
 import sys
-from typing import Annotated
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from ccmc.backends import DEFAULT_BACKEND
 from ccmc.cli.app import app, cli_errors
 from ccmc.cli.fk import parse_vector
+from ccmc.errors import InputError
+from ccmc.limits import MAX_MESSAGE_NUMBER, MAX_TELEOP_SECONDS
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ccmc.teleop import TeleopLoop
+
+
+def check_options(rate: float, timeout_ms: float, deadline_ms: float | None, max_cycles: int | None) -> None:
+    """Every numeric option finite and in its range, before anything is loaded; InputError otherwise."""
+    from ccmc.teleop import check_timing
+
+    try:
+        check_timing(rate, timeout_ms / 1e3)
+    except InputError as exc:
+        raise InputError(f"--rate / --timeout: {exc}") from None
+    if deadline_ms is not None and not (math.isfinite(deadline_ms) and 0 < deadline_ms <= MAX_TELEOP_SECONDS * 1e3):
+        raise InputError(
+            f"--deadline must be a step time budget in (0, {MAX_TELEOP_SECONDS * 1e3:g}] ms, got {deadline_ms}"
+        )
+    if max_cycles is not None and max_cycles < 1:
+        raise InputError(f"--max-cycles must be >= 1, got {max_cycles}")
+
+
+def parse_q0(text: str) -> np.ndarray:
+    q = parse_vector(text, "--q0")
+    if q.size and not (abs(q) <= MAX_MESSAGE_NUMBER).all():  # also false for NaN
+        raise InputError(f"--q0 must be finite numbers of magnitude at most {MAX_MESSAGE_NUMBER:g} (mm, rad)")
+    return q
+
+
+@contextlib.contextmanager
+def _stop_on_sigterm(loop: TeleopLoop) -> Iterator[None]:
+    """SIGTERM ends the loop at its next cycle, like a stop message (then the usual last records)."""
+    previous: Any = None
+    with contextlib.suppress(ValueError, OSError):  # not the main thread, or no such signal here
+        previous = signal.signal(signal.SIGTERM, lambda *_: loop.request_stop())
+    try:
+        yield
+    finally:
+        if previous is not None:
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(signal.SIGTERM, previous)
+
+
+def _silence_stdout() -> None:
+    """After stdout broke, point it at /dev/null so that the interpreter's last flush is quiet."""
+    with contextlib.suppress(Exception):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
 
 
 @app.command()
 def teleop(
     task: Annotated[str, typer.Argument(help="task file (YAML)")],
     robot: Annotated[str, typer.Option(help="robot file (YAML)")],
-    rate: Annotated[float, typer.Option(help="control rate (Hz); the loop never runs faster")] = 100.0,
+    rate: Annotated[float, typer.Option(help="control rate (Hz), in (0, 10000]; the loop never runs faster")] = 100.0,
     input_: Annotated[str, typer.Option("--input", help="stdin, or udp://127.0.0.1:PORT (port 0: any)")] = "stdin",
-    timeout: Annotated[float, typer.Option(help="dead-man timeout (ms): zero motion without a fresh command")] = 250.0,
+    timeout: Annotated[
+        float, typer.Option(help="dead-man timeout (ms), one cycle to 10000: no motion without a fresh command")
+    ] = 250.0,
     q0: Annotated[str | None, typer.Option(help="start joints, comma-separated (mm, rad; default: home)")] = None,
     backend: Annotated[str, typer.Option(help="solver backend")] = DEFAULT_BACKEND,
     deadline: Annotated[
-        float | None, typer.Option(help="step time budget (ms): a later step holds position (status deadline)")
+        float | None,
+        typer.Option(help="step time budget (ms), in (0, 10000]: a later step holds position (status deadline)"),
     ] = None,
     max_cycles: Annotated[int | None, typer.Option(help="stop after this many cycles")] = None,
 ) -> None:
     """Read JSON-line commands, step the controller at a fixed rate, write one JSON line per cycle.
 
-    Messages and output records: docs/teleop.md. Ends on {"stop": true}, end of input or Ctrl-C.
+    Messages and output records: docs/teleop.md. Ends on {"stop": true}, end of input, SIGTERM or Ctrl-C.
     """
     from ccmc.controller import Controller
     from ccmc.robot_file import load_robot
@@ -36,21 +96,29 @@ def teleop(
     from ccmc.teleop import JsonLinesSink, TeleopLoop, open_source
 
     with cli_errors():
-        r = load_robot(robot)
-        budget = deadline / 1e3 if deadline is not None else None
-        controller = Controller(r, load_task(task), backend, deadline=budget)
-        start = parse_vector(q0, "--q0") if q0 is not None else None
+        check_options(rate, timeout, deadline, max_cycles)
+        start = parse_q0(q0) if q0 is not None else None
+        # the reader starts first: what arrives while the controller is built is stamped when it arrived
         source = open_source(input_)
         try:
+            r = load_robot(robot)
+            budget = deadline / 1e3 if deadline is not None else None
+            controller = Controller(r, load_task(task), backend, deadline=budget)
             sink = JsonLinesSink(sys.stdout, source, errors=sys.stderr)
             loop = TeleopLoop(
                 controller, source, sink, rate_hz=rate, timeout_s=timeout / 1e3, q0=start, max_cycles=max_cycles
             )
-            summary = loop.run()
+            with _stop_on_sigterm(loop):
+                summary = loop.run()
         finally:
             source.close()
     if summary.reason == "output-closed":
-        typer.echo("teleop: the output was closed; stopped", err=True)
+        _silence_stdout()
+        with contextlib.suppress(Exception):
+            typer.echo(f"teleop: the output was closed ({summary.message or 'no reader'}); stopped", err=True)
+        raise typer.Exit(1)
+    if summary.reason == "error":
+        typer.echo(f"teleop: internal error, the loop stopped after a zero-motion record: {summary.message}", err=True)
         raise typer.Exit(1)
     if summary.reason == "interrupt":
         raise typer.Exit(130)

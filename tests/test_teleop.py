@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -24,13 +25,13 @@ import ccmc
 from ccmc.cli.main import app
 from ccmc.errors import InputError
 from ccmc.teleop import (
-    Batch,
-    Report,
     LOOP_STATUSES,
+    Batch,
     CommandSource,
     JsonLinesSink,
     QueueSource,
     Received,
+    Report,
     StreamSource,
     TeleopLoop,
     UdpSource,
@@ -431,8 +432,16 @@ class Process:
             cmd, cwd=ROOT, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
         self.lines: queue.Queue[str | None] = queue.Queue()
+        self._stderr: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
+        self._err_reader = threading.Thread(target=self._read_stderr, daemon=True)
+        self._err_reader.start()
         self.records: list[dict[str, Any]] = []
+
+    def _read_stderr(self) -> None:  # drained all along: a full stderr pipe would block the process
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self._stderr.append(line)
 
     def _read(self) -> None:
         assert self.proc.stdout is not None
@@ -457,15 +466,32 @@ class Process:
             self.proc.stdin.write((m if isinstance(m, str) else json.dumps(m)) + "\n")
         self.proc.stdin.flush()
 
+    def send_bytes(self, data: bytes) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.flush()
+        self.proc.stdin.buffer.write(data)  # type: ignore[attr-defined]
+        self.proc.stdin.flush()
+
     def finish(self, timeout: float = 30.0) -> int:
         self.proc.wait(timeout)
         while (line := self.lines.get(timeout=10)) is not None:
             self.records.append(json.loads(line))
         return self.proc.returncode
 
+    def close(self) -> None:
+        """Kill it if it still runs, and close the pipes."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        for stream in (self.proc.stdin, self.proc.stdout, self.proc.stderr):
+            if stream is not None:
+                with contextlib.suppress(OSError):  # stdin: the process went away with data still buffered
+                    stream.close()
+
     def stderr(self) -> str:
-        assert self.proc.stderr is not None
-        return self.proc.stderr.read() if self.proc.poll() is not None else ""
+        if self.proc.poll() is not None:
+            self._err_reader.join(10)
+        return "".join(self._stderr)
 
 
 @pytest.fixture
@@ -473,9 +499,7 @@ def process() -> Iterator[list[Process]]:
     started: list[Process] = []
     yield started
     for p in started:
-        if p.proc.poll() is None:
-            p.proc.kill()
-            p.proc.wait()
+        p.close()
 
 
 def test_cli_piped_commands_dead_man_malformed_line_and_stop(process: list[Process]) -> None:

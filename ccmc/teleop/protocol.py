@@ -189,8 +189,14 @@ def _kind(value: Any) -> str:
 
 # -- values ------------------------------------------------------------------------------------------
 
+
+def _sci(x: float) -> str:
+    """1e12, not 1e+12."""
+    return f"{x:.0e}".replace("e+0", "e").replace("e+", "e")
+
+
 def _range(bound: float) -> str:
-    return "finite numbers of magnitude at most " + f"{bound:.0e}".replace("e+0", "e").replace("e+", "e")
+    return f"finite numbers of magnitude at most {_sci(bound)}"
 
 
 def _number(value: Any, what: str, bound: float = MAX_MESSAGE_NUMBER) -> float:
@@ -232,12 +238,12 @@ def _vector(value: Any, n: int | None, what: str, unit: str) -> Array:
     # the common case at flood rates: plain numbers (not bool) in range; a NaN makes the sum NaN
     if set(map(type, items)) <= _PLAIN:
         total = sum(items)
-        if total == total and -MAX_MESSAGE_NUMBER <= min(items) and max(items) <= MAX_MESSAGE_NUMBER:
+        if total == total and min(items) >= -MAX_MESSAGE_NUMBER and max(items) <= MAX_MESSAGE_NUMBER:
             return np.array(items, dtype=float)
     return np.array([_number(v, f"{what}[{i}]") for i, v in enumerate(items)], dtype=float)
 
 
-_WEIGHTS_HELP = f"H, M, L, a string of them (one a DOF, e.g. 'HHHLLH'), or numbers in [0, {MAX_WEIGHT:g}]"
+_WEIGHTS_HELP = f"H, M, L, a string of them (one a DOF, e.g. 'HHHLLH'), or numbers in [0, {_sci(MAX_WEIGHT)}]"
 
 
 def _weight(value: Any, what: str) -> float:
@@ -272,6 +278,8 @@ def _weight_value(value: Any, k: int | None, what: str) -> WeightValue:
             else:
                 out.append(_weight(item, f"{what}[{i}]"))
         return out
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.integer | np.floating | _Bad):
+        raise InputError(f"{what} must be {_WEIGHTS_HELP}, got {_kind(value)}")
     return _weight(value, what)
 
 

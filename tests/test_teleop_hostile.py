@@ -248,6 +248,27 @@ def test_a_controller_that_raises_or_returns_junk_holds_that_cycle(
     assert summary.reason == "eof"
 
 
+def test_a_command_that_goes_stale_during_its_step_does_not_move(
+    controller: ccmc.Controller, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    clock = FakeClock()
+    original = controller.step
+
+    def slow(q: Any, command: Any) -> ccmc.StepResult:
+        clock.now += 0.06  # the step takes longer than the command has left
+        return original(q, command)
+
+    monkeypatch.setattr(controller, "step", slow)
+    records: list[dict[str, Any]] = []
+    source = Scripted(clock, [(0.0, {"dx": DX})], end=0.0)
+    loop = TeleopLoop(controller, source, records.append, timeout_s=0.05, clock=clock, sleep=clock.sleep, warm_up=False)
+    summary = loop.run()
+    first = cycles(records)[0]
+    assert first["status"] == "dead-man" and first["dq"] == [0.0] * 8
+    assert first["message"] == "the command went stale during its step (60 ms after it arrived, timeout 50 ms); holding"
+    np.testing.assert_array_equal(summary.q, controller.robot.home)
+
+
 @pytest.mark.parametrize(
     "fault", [InputError("objective 'gaze' weights must be at most 1e6"), ZeroDivisionError("division by zero")]
 )

@@ -315,7 +315,7 @@ class TeleopLoop:
             dq = self._zero
             status, text = self._hold_status(now, refused)
         else:
-            dq, status, text, blocking, step_ms = self._step(command)
+            dq, status, text, blocking, step_ms = self._step(command, arrival)
         work = self._clock() - now
         record = self._cycle_record(now, status, text, dq, command, origin, previous, late, work)
         record["timing"]["step_ms"] = step_ms
@@ -355,8 +355,12 @@ class TeleopLoop:
             return "dead-man", "no motion command yet"
         return "dead-man", f"no motion command for {(now - last) * 1e3:.0f} ms (timeout {self.timeout * 1e3:g} ms)"
 
-    def _step(self, command: Array) -> tuple[Array, str, str, list[str], float]:
-        """Step the controller; anything it raises or returns that cannot be executed holds this cycle."""
+    def _step(self, command: Array, arrival: float) -> tuple[Array, str, str, list[str], float]:
+        """Step the controller; anything it raises or returns that cannot be executed holds this cycle.
+
+        The command must still be fresh when the step is done: a step that ends later than the
+        timeout after the command's arrival holds too (its dq would reach the servo too late).
+        """
         t0 = self._clock()
         try:
             result = self.controller.step(self.q, command)
@@ -374,6 +378,13 @@ class TeleopLoop:
         if q_next is None or not np.all(np.isfinite(q_next)):
             text = f"the controller's dq is not {self.robot.n} finite numbers; holding"
             return self._zero, "solver-error", text, [], step_ms
+        age = self._clock() - arrival
+        if age > self.timeout:
+            text = (
+                f"the command went stale during its step ({age * 1e3:.0f} ms after it arrived, timeout "
+                f"{self.timeout * 1e3:g} ms); holding"
+            )
+            return self._zero, "dead-man", text, [], step_ms
         self.q = q_next
         return dq, status, text, blocking, step_ms
 

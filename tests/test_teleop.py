@@ -211,14 +211,29 @@ def test_stale_messages_are_skipped(controller: ccmc.Controller) -> None:
 class Aged(CommandSource):
     """Returns its messages once, each with the arrival time given."""
 
-    def __init__(self, messages: Sequence[tuple[float, Any]]) -> None:
+    def __init__(self, messages: Sequence[tuple[float, Any]], end: bool = True) -> None:
         self.messages = list(messages)
+        self.end = end
 
     def poll(self) -> list[Received]:
         out = [Received(m, at, i + 1) for i, (at, m) in enumerate(self.messages)]
         self.messages = []
-        self.exhausted = True
+        self.exhausted = self.end
         return out
+
+
+@pytest.mark.parametrize("stamp", [1e9, math.inf, math.nan, "soon", True])
+def test_a_custom_source_cannot_stamp_a_command_into_the_future(controller: ccmc.Controller, stamp: Any) -> None:
+    clock = FakeClock()
+    records: list[dict[str, Any]] = []
+    source = Aged([(stamp, {"v": [10, 0, 0, 0, 0, 0]})], end=False)  # the held velocity must still expire
+    loop = TeleopLoop(controller, source, records.append, timeout_s=0.05, max_cycles=20, clock=clock, sleep=clock.sleep)
+    loop.run()
+    moved = [c["cycle"] for c in cycles(records) if c["source"] == "v"]
+    if stamp == 1e9:  # a future stamp counts from when it was filed: held for the timeout, 50 ms
+        assert moved[:5] == [0, 1, 2, 3, 4] and len(moved) <= 6
+    else:  # not a time: unknown, never executed
+        assert moved == []
 
 
 def test_a_command_of_unknown_age_never_moves(controller: ccmc.Controller) -> None:

@@ -26,7 +26,7 @@ from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_TELEOP_RATE_HZ, MAX_TELEOP_SECONDS
 from ccmc.result import MOVING
-from ccmc.teleop.mailbox import Batch, Entry, Mailbox
+from ccmc.teleop.mailbox import UNKNOWN, Batch, Entry, Mailbox
 from ccmc.teleop.protocol import Protocol
 from ccmc.teleop.sink import OutputClosedError, Record, Sink
 from ccmc.teleop.sources import Clock, CommandSource
@@ -235,7 +235,7 @@ class TeleopLoop:
                 if received.error is not None:
                     self.mailbox.report(received.line, received.error)
                 else:
-                    self.mailbox.put(received.text, received.arrival, received.line)
+                    self.mailbox.put(received.text, self._arrival(received.arrival), received.line)
             if self.source.exhausted:
                 self.mailbox.end()
         batch = self.mailbox.take()
@@ -255,6 +255,13 @@ class TeleopLoop:
             )
         return batch
 
+    def _arrival(self, stamp: Any) -> float:
+        """A custom source's stamp, trusted no further than the loop's clock: not a finite number
+        means unknown, and a stamp in the future counts as now (it cannot make a command last longer)."""
+        if isinstance(stamp, bool) or not isinstance(stamp, int | float) or math.isnan(stamp) or stamp == math.inf:
+            return UNKNOWN
+        return min(float(stamp), self._clock())
+
     def _cycle(self, now: float, late: float, previous: float | None) -> str | None:
         """Run one cycle starting at clock time ``now``; the reason to end, or None."""
         batch = self._collect()
@@ -263,6 +270,8 @@ class TeleopLoop:
         if self._stop_requested.is_set():
             end = "requested"
         motion = batch.motion
+        if motion is not None and motion.arrival > now:  # filed after this cycle began: it counts from now
+            motion = motion._replace(arrival=now)
         dx: Entry | None = None
         if end is None and batch.stop is not None:
             # a stop is honoured at once; only a dx in the stop message itself still runs, once

@@ -339,7 +339,7 @@ def test_a_sink_that_raises_ends_the_loop_without_an_exception(controller: ccmc.
         (["--deadline", "1e12"], "--deadline must be a step time budget in (0, 10000] ms"),
         (["--max-cycles", "0"], "--max-cycles must be >= 1, got 0"),
         (["--max-cycles", "-5"], "--max-cycles must be >= 1, got -5"),
-        (["--q0", "nan,0,0,0,0,0,0,0"], "--q0 must be finite numbers of magnitude at most 1e+12"),
+        (["--q0", "nan,0,0,0,0,0,0,0"], "--q0 must be finite numbers of magnitude at most 1e12 (mm, rad)"),
         (["--q0", "1e999,0,0,0,0,0,0,0"], "--q0 must be finite numbers"),
         (["--q0", "1e300,0,0,0,0,0,0,0"], "--q0 must be finite numbers"),
         (["--q0", "x"], "--q0 must be comma-separated numbers"),

@@ -43,7 +43,8 @@ def check_options(rate: float, timeout_ms: float, deadline_ms: float | None, max
 def parse_q0(text: str) -> np.ndarray:
     q = parse_vector(text, "--q0")
     if q.size and not (abs(q) <= MAX_MESSAGE_NUMBER).all():  # also false for NaN
-        raise InputError(f"--q0 must be finite numbers of magnitude at most {MAX_MESSAGE_NUMBER:g} (mm, rad)")
+        bound = f"{MAX_MESSAGE_NUMBER:.0e}".replace("e+", "e")
+        raise InputError(f"--q0 must be finite numbers of magnitude at most {bound} (mm, rad)")
     return q
 
 

@@ -43,3 +43,20 @@ MAX_STEPS = 100_000
 """Most steps of one simulated run (``--steps``, a protocol's ``steps``, ``ccmc bench --steps``):
 100 000 (Section V's runs have 100). A run keeps every step's result in memory, about 2 KB a
 step for the PLRCM."""
+
+MAX_MESSAGE_NUMBER = 1e12
+"""Largest magnitude of a number in a teleoperation message (``dx``, ``v``, ``q`` in mm, rad;
+``t`` in s): 1e12. Far above any real command, far below where squares overflow."""
+
+MAX_NUMBER_CHARS = 64
+"""Longest number in a teleoperation message, as written: 64 characters (a double needs 24)."""
+
+MAX_TELEOP_SECONDS = 10.0
+"""Longest teleoperation dead-man timeout and step deadline: 10 s."""
+
+MAX_TELEOP_RATE_HZ = 10_000.0
+"""Fastest teleoperation loop rate: 10 kHz."""
+
+MAX_MESSAGE_BRACKETS = 300
+"""Most ``[`` and ``{`` in one teleoperation message: 300 (a valid one has a few; weights for
+every objective of a large task stay below). A line with more is refused without parsing it."""

@@ -29,3 +29,22 @@ MAX_MESSAGE_BYTES = 65536
 MAX_WEIGHT = 1e6
 """Largest objective importance (a file's weight or ``Controller.set_weights``); 1 is ``H``.
 Squared in the objective, larger weights overflow the solvers' data."""
+
+MAX_URDF_ELEMENTS = 200_000
+"""Most XML elements in a URDF: 200 000 (a robot with meshes and inertias has a few thousand)."""
+
+MAX_URDF_DEPTH = 64
+"""Deepest nesting of XML elements in a URDF: 64 levels (a URDF uses about 5)."""
+
+MAX_URDF_ATTRIBUTES = 10_000
+"""Most ``=`` signs between two ``<`` of a URDF, so most attributes of one element: 10 000."""
+
+MAX_URDF_VALUE_CHARS = 128
+"""Longest attribute value ccmc reads from a URDF: a robot, link or joint name, or numbers such as
+an origin's ``xyz`` (and ``--name``, ``--frame`` names): 128 characters."""
+
+MAX_URDF_NUMBER = 1e6
+"""Largest magnitude of a number in a URDF origin, axis or limit (m or rad): 1e6."""
+
+MAX_URDF_FRAMES = 64
+"""Most named frames of one URDF import (``--frame``, the tip included): 64."""

@@ -238,7 +238,7 @@ REVOLUTE = '<joint name="j" type="revolute"><parent link="a"/><child link="b"/><
         (two_links(REVOLUTE.replace('"a"', '"nowhere"')), 4, "link 'nowhere' does not exist"),
         (two_links(REVOLUTE.replace('<parent link="a"/>', "")), 4, "joint 'j' has no <parent link"),
         (two_links(REVOLUTE.replace("revolute", "revolut")), 4, "did you mean 'revolute'"),
-        (two_links(REVOLUTE.replace('"-1"', '"x"')), 4, 'lower="x" is not a finite number'),
+        (two_links(REVOLUTE.replace('"-1"', '"x"')), 4, 'lower="x" must be a number'),
         (two_links(REVOLUTE.replace('"-1"', '"2"')), 4, "lower (2) is above upper (1)"),
         (two_links(REVOLUTE.replace('<limit lower="-1" upper="1"/>', "")), 4, "a revolute joint needs <limit"),
         (two_links(REVOLUTE.replace("<limit", '<axis xyz="0 0 0"/><limit')), 4, "has a zero axis"),
@@ -322,8 +322,8 @@ def test_frames_must_hang_off_the_chain_through_fixed_joints(tmp_path: Path) -> 
 
 
 def test_size_limit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(urdf, "MAX_BYTES", 100)
-    with pytest.raises(SpecError, match="larger than 100 bytes"):
+    monkeypatch.setattr(urdf.reader, "MAX_URDF_BYTES", 100)
+    with pytest.raises(SpecError, match="is larger than 100 bytes"):
         urdf.import_urdf(write(tmp_path, ZOO), "base_link", "tool")
 
 

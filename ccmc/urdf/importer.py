@@ -1,0 +1,220 @@
+"""``import_urdf``: read a URDF, convert one chain, check the robot file reads back as that robot, write it.
+
+Three checks stand between the URDF and the file written:
+
+1. the text is parsed, validated and compared with the robot that was built (the same
+   name, joints, limits, homes, chain, frames and offsets, floats bit for bit, no lock,
+   no constant, nothing else): no name, however it is spelled, can change what the file
+   says;
+2. the robot it builds has the URDF's own forward kinematics at the home and at random
+   configurations, for every frame;
+3. the file on disk (a temporary file next to ``out``) is loaded with :func:`ccmc.load_robot`
+   and must be that same robot, FK bit for bit; only then is it renamed over ``out``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccmc.errors import CcmcError, InputError, SpecError
+from ccmc.kinematics.transforms import Array
+from ccmc.limits import MAX_SPEC_BYTES
+from ccmc.robot import Robot
+from ccmc.robot_file import build_robot, load_robot
+from ccmc.spec.loader import parse_source, validate
+from ccmc.spec.robot import RobotSpec
+from ccmc.urdf.convert import CONTINUOUS_LIMIT, Conversion, convert
+from ccmc.urdf.model import UrdfJoint, UrdfModel
+from ccmc.urdf.output import write_atomically
+from ccmc.urdf.reader import read_urdf
+from ccmc.urdf.writer import robot_yaml
+
+_CONFIGURATIONS = 3
+"""Random configurations (besides the home) at which the FK is compared."""
+
+
+@dataclass(frozen=True)
+class ImportedRobot:
+    """The result of :func:`import_urdf`: the robot file's text and the robot it builds."""
+
+    text: str
+    robot: Robot
+    joint_names: dict[str, str]
+    """ccmc joint name -> URDF joint name"""
+    frames: dict[str, str]
+    """ccmc frame name -> URDF link"""
+
+
+def import_urdf(
+    path: str | Path,
+    base: str | None,
+    tip: str,
+    frames: Mapping[str, str] | None = None,
+    *,
+    name: str | None = None,
+    out: str | Path | None = None,
+    continuous_limit: float = CONTINUOUS_LIMIT,
+) -> ImportedRobot:
+    """Convert the chain ``base`` -> ``tip`` of a URDF file into a ccmc robot (file).
+
+    ``base`` None means the root link above ``tip``. The text is read back and compared with
+    the robot built, its FK compared with the URDF's, and the file is written to ``out``
+    (atomically, then loaded again and compared) only when every check passes. Raises
+    :class:`SpecError` (located in the URDF, or naming the option), :class:`InputError` for
+    arguments of the wrong type, ``OutputError`` when ``out`` cannot be written.
+    """
+    _check_types(path, base, tip, frames, name, out, continuous_limit)
+    model = read_urdf(path)
+    model.check_link(tip, "--tip")
+    if base is not None:
+        model.check_link(base, "--base")
+    base_link = base if base is not None else model.root_of(tip)
+    conversion = convert(model, base_link, tip, frames, name=name, continuous_limit=float(continuous_limit))
+    text = robot_yaml(conversion.draft)
+    label = str(out) if out is not None else "<generated>"
+    robot = _read_back(model, text, conversion, label)
+    _check_fk(model, robot, conversion)
+    if out is not None:
+        write_atomically(out, text.encode("utf-8"), lambda written: _check_written(written, robot))
+    return ImportedRobot(text, robot, conversion.joint_names, conversion.frames)
+
+
+def _check_types(
+    path: object, base: object, tip: object, frames: object, name: object, out: object, limit: object
+) -> None:
+    def fail(arg: str, what: str, value: object) -> InputError:
+        return InputError(f"{arg} must be {what}, got {type(value).__name__}")
+
+    if not isinstance(path, str | Path):
+        raise fail("path", "a file name (str or Path)", path)
+    if base is not None and not isinstance(base, str):
+        raise fail("base", "a link name (str) or None", base)
+    if not isinstance(tip, str):
+        raise fail("tip", "a link name (str)", tip)
+    if frames is not None and not isinstance(frames, Mapping):
+        raise fail("frames", "a mapping of frame names to link names", frames)
+    if name is not None and not isinstance(name, str):
+        raise fail("name", "a robot name (str) or None", name)
+    if out is not None and not isinstance(out, str | Path):
+        raise fail("out", "a file name (str or Path) or None", out)
+    if isinstance(limit, bool) or not isinstance(limit, int | float):
+        raise fail("continuous_limit", "a number of rad", limit)
+
+
+def _internal(message: str) -> CcmcError:
+    return CcmcError(f"internal error: {message}; please report this with the URDF")
+
+
+def _canonical(value: Any) -> Any:
+    """Plain data with every float as its hex text: equal exactly when equal bit for bit, types too."""
+    if isinstance(value, dict):
+        return {("key", k): _canonical(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_canonical(v) for v in value]
+    if isinstance(value, float):
+        return ("float", value.hex())
+    return (type(value).__name__, value)
+
+
+def _read_back(model: UrdfModel, text: str, conversion: Conversion, label: str) -> Robot:
+    """The robot ``text`` builds, after checking it says exactly what the conversion built."""
+    size = len(text.encode("utf-8"))
+    if size > MAX_SPEC_BYTES:
+        raise SpecError(
+            [
+                model.issue(
+                    None,
+                    "--frame",
+                    f"the robot file would be {size} bytes, more than ccmc reads ({MAX_SPEC_BYTES}, "
+                    "ccmc.limits.MAX_SPEC_BYTES); import fewer frames",
+                )
+            ]
+        )
+    try:
+        expected = RobotSpec.model_validate(conversion.draft.spec_data())
+        source = parse_source(text, label)
+        spec = validate(RobotSpec, source)
+        if _canonical(spec.model_dump()) != _canonical(expected.model_dump()):
+            raise _internal("the generated robot file does not read back as the robot that was built")
+        return build_robot(spec, source, Path(label).stem)
+    except SpecError as exc:
+        raise _internal(f"the generated robot file is refused ({exc.issues[0]})") from None
+
+
+def _pose_of(model: UrdfModel, link: str, poses: dict[str, Array], q: Mapping[str, float]) -> Array:
+    chain: list[UrdfJoint] = []
+    at = link
+    while at not in poses:
+        joint = model.parent_joint[at]
+        chain.append(joint)
+        at = joint.parent
+    T = poses[at]
+    for j in reversed(chain):
+        T = T @ j.origin()
+        if j.movable:
+            T = T @ j.motion(q[j.name])
+        poses[j.child] = T
+    return T
+
+
+def _check_fk(model: UrdfModel, robot: Robot, conversion: Conversion) -> None:
+    """The robot's FK must equal the URDF's; a mismatch is a bug in this converter."""
+    rng = np.random.default_rng(0)
+    configurations = [robot.home] + [rng.uniform(robot.lower, robot.upper) for _ in range(_CONFIGURATIONS)]
+    # positions are compared to 1e-9 of the longest reach: every origin and prismatic stroke used
+    scale = 1.0
+    for link in _links_used(model, conversion):
+        j = model.parent_joint[link]
+        scale += sum(abs(v) for v in j.xyz) + (max(abs(j.lower), abs(j.upper)) if j.type == "prismatic" else 0.0)
+    for q in configurations:
+        q_urdf = {conversion.joint_names[n]: float(v) for n, v in zip(robot.joint_names, q, strict=True)}
+        poses: dict[str, Array] = {conversion.base: np.eye(4)}
+        for fname, link in conversion.frames.items():
+            T_urdf = _pose_of(model, link, poses, q_urdf)
+            T_ccmc = robot.fk(q, fname)
+            rotation_ok = np.allclose(T_urdf[:3, :3], T_ccmc[:3, :3], rtol=0.0, atol=1e-9)
+            position_ok = np.allclose(T_urdf[:3, 3], T_ccmc[:3, 3], rtol=0.0, atol=1e-9 * scale)
+            if not (rotation_ok and position_ok):
+                raise _internal(f"the converted FK of frame '{fname}' differs from the URDF's at q = {q.tolist()}")
+
+
+def _links_used(model: UrdfModel, conversion: Conversion) -> set[str]:
+    """Every link between the base and a frame's link (the base excluded)."""
+    used: set[str] = set()
+    for link in conversion.frames.values():
+        at = link
+        while at != conversion.base and at not in used:
+            used.add(at)
+            at = model.parent_joint[at].parent
+    return used
+
+
+def _check_written(path: Path, robot: Robot) -> None:
+    """The file at ``path``, loaded as any robot file is, must be ``robot`` (FK bit for bit)."""
+    try:
+        written = load_robot(path)
+    except SpecError as exc:
+        raise _internal(f"the robot file written is refused when read back ({exc.issues[0].message})") from None
+    same = (
+        written.name == robot.name
+        and written.joint_names == robot.joint_names
+        and written.frames == robot.frames
+        and written.lock == robot.lock
+        and written.redundant == robot.redundant
+        and all(
+            np.array_equal(getattr(written, a), getattr(robot, a))
+            for a in ("prismatic", "lower", "upper", "home", "passive")
+        )
+    )
+    rng = np.random.default_rng(1)
+    for q in [robot.home] + [rng.uniform(robot.lower, robot.upper) for _ in range(2)]:
+        if not same:
+            break
+        same = all(np.array_equal(written.fk(q, f), robot.fk(q, f)) for f in robot.frames)
+    if not same:
+        raise _internal("the robot file written does not load as the robot that was built")

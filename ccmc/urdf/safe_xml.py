@@ -1,0 +1,261 @@
+"""Safe XML reading: a bounded read of a regular file, expat with every DOCTYPE refused, located errors.
+
+A hostile file must end in a :class:`SpecError` with its file:line:col, quickly and in bounded
+memory, whatever its bytes. So:
+
+- only a regular file is opened (a FIFO is opened non-blocking and refused, so it cannot
+  block; a device, a socket or a directory is refused), and at most ``limit + 1`` bytes are
+  read from it (``/dev/zero`` behind a symlink included);
+- the text must be UTF-8 (or its ASCII subset): expat is told so, which makes it ignore an
+  ``encoding="..."`` declaration, and any other declared encoding is refused at the
+  declaration, as are UTF-16 and UTF-32 byte-order marks;
+- a DOCTYPE is refused where it starts, so no entity (internal, external, parameter,
+  billion laughs) is ever declared; only XML's five predefined entities and character
+  references are expanded;
+- elements are counted and their nesting bounded (:data:`ccmc.limits.MAX_URDF_ELEMENTS`,
+  :data:`ccmc.limits.MAX_URDF_DEPTH`), and before expat runs, the ``=`` signs between two
+  ``<`` are counted (:data:`ccmc.limits.MAX_URDF_ATTRIBUTES`): expat hands every attribute
+  of an element over at once, so that count bounds the memory of one start tag;
+- a *schema* says which elements and attributes to keep; everything else is parsed, counted
+  and dropped, so memory follows what is kept, not the file.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.parsers import expat
+
+import numpy as np
+
+from ccmc.errors import SpecError, SpecIssue
+from ccmc.limits import MAX_URDF_ATTRIBUTES, MAX_URDF_DEPTH, MAX_URDF_ELEMENTS
+from ccmc.urdf.names import shown
+
+Schema = Mapping[str, Mapping[str, Collection[str]]]
+"""Which elements to keep: ``schema[parent_tag][child_tag]`` is the set of attribute names kept
+of such a child ("" is the document, the parent of the root; a child tag ``"*"`` keeps any
+other child, without attributes). Children of kept elements that the schema does not name
+are dropped with everything inside them."""
+
+_UTF8_NAMES = ("utf-8", "utf8", "us-ascii", "ascii")
+_WIDE_MARKS = (
+    (b"\x00\x00\xfe\xff", "UTF-32"),
+    (b"\xff\xfe\x00\x00", "UTF-32"),
+    (b"\xfe\xff", "UTF-16"),
+    (b"\xff\xfe", "UTF-16"),
+    (b"\x00<", "UTF-16"),
+    (b"<\x00", "UTF-16"),
+)
+_CHUNK = 1 << 20
+
+
+@dataclass(slots=True)
+class XmlElement:
+    """One kept XML element: its tag, kept attributes and the 1-based line and column of its start tag."""
+
+    tag: str
+    attrib: dict[str, str]
+    line: int
+    column: int
+    children: list[XmlElement] = field(default_factory=list)
+
+    def child(self, tag: str) -> XmlElement | None:
+        """The first child with ``tag``, or None."""
+        return next((c for c in self.children if c.tag == tag), None)
+
+
+def _fail(file: str, line: int, column: int, message: str) -> SpecError:
+    return SpecError([SpecIssue(file, line, column, "", message)])
+
+
+def read_bytes(path: str | Path, limit: int, kind: str = "file") -> bytes:
+    """The bytes of the regular file ``path`` (at most ``limit``); :class:`SpecError` otherwise.
+
+    ``kind`` names the file in messages ("URDF file"). Nothing of the file is echoed.
+    """
+    file = str(path)
+    flags = os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise _fail(file, 0, 0, "file not found") from None
+    except OSError as exc:
+        raise _fail(file, 0, 0, f"cannot open the {kind}: {exc.strerror or exc}") from None
+    except (ValueError, UnicodeError) as exc:  # a NUL byte, an unencodable character
+        raise _fail(file, 0, 0, f"cannot use {shown(file)} as a file name: {exc}") from None
+    try:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise _fail(file, 0, 0, f"is a directory; give the path of a {kind}")
+        if not stat.S_ISREG(info.st_mode):
+            what = _special_kind(info.st_mode)
+            raise _fail(file, 0, 0, f"is not a regular file ({what}); give the path of a {kind}")
+        if info.st_size > limit:
+            raise _fail(file, 0, 0, _too_large(limit, kind))
+        chunks: list[bytes] = []
+        left = limit + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, _CHUNK))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+        if left <= 0:
+            raise _fail(file, 0, 0, _too_large(limit, kind))
+        return b"".join(chunks)
+    except OSError as exc:
+        raise _fail(file, 0, 0, f"cannot read the {kind}: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
+
+
+def _too_large(limit: int, kind: str) -> str:
+    return f"the {kind} is larger than {limit} bytes, the most ccmc reads (ccmc.limits.MAX_URDF_BYTES)"
+
+
+def _special_kind(mode: int) -> str:
+    if stat.S_ISFIFO(mode):
+        return "a FIFO"
+    if stat.S_ISCHR(mode):
+        return "a character device"
+    if stat.S_ISBLK(mode):
+        return "a block device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "a special file"
+
+
+def parse_xml(
+    data: bytes,
+    file: str = "<urdf>",
+    schema: Schema | None = None,
+    *,
+    max_elements: int = MAX_URDF_ELEMENTS,
+    max_depth: int = MAX_URDF_DEPTH,
+    max_attributes: int = MAX_URDF_ATTRIBUTES,
+) -> XmlElement:
+    """The root element of UTF-8 XML ``data``; DOCTYPE, entities and other encodings are refused.
+
+    ``schema`` None keeps every element with every attribute. Raises :class:`SpecError` with
+    the file:line:col of the problem.
+    """
+    for mark, name in _WIDE_MARKS:
+        if data.startswith(mark):
+            raise _fail(file, 1, 1, f"the file is {name}; save it as UTF-8")
+    _check_attribute_counts(data, file, max_attributes)
+    parser = expat.ParserCreate("utf-8", None, None)  # no interning: names do not accumulate
+    parser.SetParamEntityParsing(expat.XML_PARAM_ENTITY_PARSING_NEVER)
+    stack: list[XmlElement | None] = []
+    roots: list[XmlElement] = []
+    count = 0
+
+    def where() -> tuple[int, int]:
+        return parser.CurrentLineNumber, parser.CurrentColumnNumber + 1
+
+    def refuse(message: str) -> None:
+        raise _RefusedError(message, *where())
+
+    def declaration(version: str | None, encoding: str | None, standalone: int) -> None:
+        if encoding is not None and encoding.strip().lower() not in _UTF8_NAMES:
+            refuse(f'encoding {shown(encoding)} is not supported; save the file as UTF-8 and declare encoding="UTF-8"')
+
+    def start(tag: str, attrib: dict[str, str]) -> None:
+        nonlocal count
+        count += 1
+        if count > max_elements:
+            refuse(f"more than {max_elements} elements, the most ccmc reads (ccmc.limits.MAX_URDF_ELEMENTS)")
+        if len(stack) >= max_depth:
+            refuse(f"elements nested deeper than {max_depth} levels (ccmc.limits.MAX_URDF_DEPTH)")
+        element: XmlElement | None = None
+        if schema is None:
+            element = XmlElement(tag, attrib, *where())
+        elif not stack or stack[-1] is not None:
+            parent_tag = stack[-1].tag if stack else ""  # type: ignore[union-attr]
+            kept = schema.get(parent_tag, {})
+            names = kept.get(tag, kept.get("*"))
+            if names is not None:
+                element = XmlElement(tag, {k: attrib[k] for k in names if k in attrib}, *where())
+        if element is not None:
+            parent = stack[-1] if stack else None
+            (parent.children if parent is not None else roots).append(element)
+        stack.append(element)
+
+    def end(tag: str) -> None:
+        stack.pop()
+
+    parser.XmlDeclHandler = declaration
+    parser.StartElementHandler = start
+    parser.EndElementHandler = end
+    parser.StartDoctypeDeclHandler = lambda *args: refuse(
+        "a DOCTYPE is not allowed in a URDF (its entities could expand without bound); remove it"
+    )
+    parser.EntityDeclHandler = lambda *args: refuse("an ENTITY declaration is not allowed in a URDF; remove it")
+    parser.ExternalEntityRefHandler = lambda *args: refuse(  # type: ignore[assignment]
+        "an external entity is not allowed in a URDF; remove it"
+    )
+    try:
+        parser.Parse(data, True)
+    except _RefusedError as exc:
+        raise _fail(file, exc.line, exc.column, str(exc)) from None
+    except expat.ExpatError as exc:
+        message = expat.ErrorString(exc.code) if exc.code else str(exc)
+        raise _fail(file, exc.lineno, exc.offset + 1, f"XML syntax error: {message}") from None
+    except (LookupError, ValueError, OverflowError) as exc:  # a backstop: expat's own refusals
+        line, column = where()
+        raise _fail(file, line, column, f"cannot read the XML: {type(exc).__name__}") from None
+    if not roots:
+        raise _fail(file, 1, 1, "the file has no XML element")
+    return roots[0]
+
+
+class _RefusedError(Exception):
+    def __init__(self, message: str, line: int, column: int) -> None:
+        super().__init__(message)
+        self.line, self.column = line, column
+
+
+def _check_attribute_counts(data: bytes, file: str, limit: int) -> None:
+    """Refuse more than ``limit`` ``=`` between two ``<`` (no start tag can hold more attributes).
+
+    An attribute value cannot hold ``<``, so every start tag lies between two of them. Counted
+    by numpy in 1 MiB chunks: a few ms a MiB, and only when the whole file has more ``=``.
+    """
+    if data.count(b"=") <= limit:
+        return
+    carry = 0  # '=' since the last '<'
+    segment_start = 0  # offset of that '<'
+    for offset in range(0, len(data), _CHUNK):
+        chunk = np.frombuffer(data, np.uint8, count=min(_CHUNK, len(data) - offset), offset=offset)
+        equals = np.cumsum(chunk == 61, dtype=np.int64)  # '='
+        opens = np.flatnonzero(chunk == 60)  # '<'
+        if opens.size == 0:
+            carry += int(equals[-1])
+            if carry > limit:
+                raise _too_many_equals(data, file, limit, segment_start)
+            continue
+        at = equals[opens]
+        if carry + int(at[0]) > limit:
+            raise _too_many_equals(data, file, limit, segment_start)
+        over = np.flatnonzero(np.diff(at) > limit)
+        if over.size:
+            raise _too_many_equals(data, file, limit, offset + int(opens[int(over[0])]))
+        carry = int(equals[-1] - at[-1])
+        segment_start = offset + int(opens[-1])
+    if carry > limit:
+        raise _too_many_equals(data, file, limit, segment_start)
+
+
+def _too_many_equals(data: bytes, file: str, limit: int, at: int) -> SpecError:
+    line = data.count(b"\n", 0, at) + 1
+    column = at - (data.rfind(b"\n", 0, at) + 1) + 1
+    return _fail(
+        file,
+        line,
+        column,
+        f"more than {limit} '=' before the next '<' (an element with more than {limit} attributes?); "
+        "ccmc reads at most that many (ccmc.limits.MAX_URDF_ATTRIBUTES)",
+    )

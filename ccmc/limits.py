@@ -30,8 +30,8 @@ MAX_WEIGHT = 1e6
 """Largest objective importance (a file's weight or ``Controller.set_weights``); 1 is ``H``.
 Squared in the objective, larger weights overflow the solvers' data."""
 
-MAX_URDF_ELEMENTS = 200_000
-"""Most XML elements in a URDF: 200 000 (a robot with meshes and inertias has a few thousand)."""
+MAX_URDF_ELEMENTS = 50_000
+"""Most XML elements in a URDF: 50 000 (a robot with meshes and inertias has about 20 a link)."""
 
 MAX_URDF_DEPTH = 64
 """Deepest nesting of XML elements in a URDF: 64 levels (a URDF uses about 5)."""

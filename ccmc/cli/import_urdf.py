@@ -7,18 +7,20 @@ from typing import Annotated
 import typer
 
 from ccmc.cli.app import app, cli_errors
-from ccmc.errors import InputError
+from ccmc.errors import CcmcError, InputError
 
 
 def parse_frames(items: list[str]) -> dict[str, str]:
     """``["tool=tool_link", ...]`` -> ``{"tool": "tool_link"}``; InputError otherwise."""
+    from ccmc.urdf.names import shown
+
     out: dict[str, str] = {}
     for item in items:
         name, sep, link = item.partition("=")
         if not sep or not name.strip() or not link.strip():
-            raise InputError(f"--frame must be NAME=LINK, e.g. --frame tool=tool_link; got {item!r}")
+            raise InputError(f"--frame must be NAME=LINK, e.g. --frame tool=tool_link; got {shown(item)}")
         if name.strip() in out:
-            raise InputError(f"--frame {name.strip()} is given twice")
+            raise InputError(f"--frame {shown(name.strip())} is given twice")
         out[name.strip()] = link.strip()
     return out
 
@@ -39,16 +41,21 @@ def import_urdf(
 ) -> None:
     """Convert the chain --base .. --tip of a URDF into a robot file; its FK is checked against the URDF's."""
     from ccmc.urdf import import_urdf as convert
+    from ccmc.urdf.names import listing, plain_or_shown, shown
 
     with cli_errors():
         result = convert(
             urdf, base, tip, parse_frames(frame or []), name=name, out=out, continuous_limit=continuous_limit
         )
-        if out is None:
-            typer.echo(result.text, nl=False)
-            return
         r = result.robot
-        typer.echo(
-            f"wrote {out}: robot '{r.name}', {r.n} joints ({', '.join(r.joint_names)}), "
-            f"frames {', '.join(r.frames)}; FK checked against the URDF"
-        )
+        if out is None:
+            message = result.text
+        else:
+            message = (
+                f"wrote {plain_or_shown(out, 200)}: robot {shown(r.name)}, {r.n} joints ({listing(r.joint_names)}), "
+                f"frames {listing(r.frames)}; FK checked against the URDF\n"
+            )
+        try:
+            typer.echo(message, nl=False)
+        except OSError as exc:  # a full or closed standard output
+            raise CcmcError(f"cannot write to standard output: {exc.strerror or exc}") from None

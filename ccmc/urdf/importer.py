@@ -8,12 +8,13 @@ Three checks stand between the URDF and the file written:
    says;
 2. the robot it builds has the URDF's own forward kinematics at the home and at random
    configurations, for every frame;
-3. the file on disk (a temporary file next to ``out``) is loaded with :func:`ccmc.load_robot`
-   and must be that same robot, FK bit for bit; only then is it renamed over ``out``.
+3. the file on disk (a temporary file next to ``out``) is read back and must hold exactly
+   the text checked in 1; only then is it renamed over ``out``.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,12 +26,12 @@ from ccmc.errors import CcmcError, InputError, SpecError
 from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_SPEC_BYTES
 from ccmc.robot import Robot
-from ccmc.robot_file import build_robot, load_robot
+from ccmc.robot_file import build_robot
 from ccmc.spec.loader import parse_source, validate
 from ccmc.spec.robot import RobotSpec
 from ccmc.urdf.convert import CONTINUOUS_LIMIT, Conversion, convert
 from ccmc.urdf.model import UrdfJoint, UrdfModel
-from ccmc.urdf.output import write_atomically
+from ccmc.urdf.output import OutputError, write_atomically
 from ccmc.urdf.reader import read_urdf
 from ccmc.urdf.writer import robot_yaml
 
@@ -64,7 +65,7 @@ def import_urdf(
 
     ``base`` None means the root link above ``tip``. The text is read back and compared with
     the robot built, its FK compared with the URDF's, and the file is written to ``out``
-    (atomically, then loaded again and compared) only when every check passes. Raises
+    (atomically, read back and compared) only when every check passes. Raises
     :class:`SpecError` (located in the URDF, or naming the option), :class:`InputError` for
     arguments of the wrong type, ``OutputError`` when ``out`` cannot be written.
     """
@@ -80,7 +81,8 @@ def import_urdf(
     robot = _read_back(model, text, conversion, label)
     _check_fk(model, robot, conversion)
     if out is not None:
-        write_atomically(out, text.encode("utf-8"), lambda written: _check_written(written, robot))
+        data = text.encode("utf-8")
+        write_atomically(out, data, lambda written: _check_written(written, data))
     return ImportedRobot(text, robot, conversion.joint_names, conversion.frames)
 
 
@@ -110,15 +112,9 @@ def _internal(message: str) -> CcmcError:
     return CcmcError(f"internal error: {message}; please report this with the URDF")
 
 
-def _canonical(value: Any) -> Any:
-    """Plain data with every float as its hex text: equal exactly when equal bit for bit, types too."""
-    if isinstance(value, dict):
-        return {("key", k): _canonical(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_canonical(v) for v in value]
-    if isinstance(value, float):
-        return ("float", value.hex())
-    return (type(value).__name__, value)
+def _canonical(value: Any) -> str:
+    """Plain data as JSON: equal texts mean equal data, keys in order, floats bit for bit (by repr), types too."""
+    return json.dumps(value, ensure_ascii=True, allow_nan=True)
 
 
 def _read_back(model: UrdfModel, text: str, conversion: Conversion, label: str) -> Robot:
@@ -194,27 +190,11 @@ def _links_used(model: UrdfModel, conversion: Conversion) -> set[str]:
     return used
 
 
-def _check_written(path: Path, robot: Robot) -> None:
-    """The file at ``path``, loaded as any robot file is, must be ``robot`` (FK bit for bit)."""
+def _check_written(path: Path, data: bytes) -> None:
+    """The file at ``path`` must hold exactly ``data``: the text read back and checked above."""
     try:
-        written = load_robot(path)
-    except SpecError as exc:
-        raise _internal(f"the robot file written is refused when read back ({exc.issues[0].message})") from None
-    same = (
-        written.name == robot.name
-        and written.joint_names == robot.joint_names
-        and written.frames == robot.frames
-        and written.lock == robot.lock
-        and written.redundant == robot.redundant
-        and all(
-            np.array_equal(getattr(written, a), getattr(robot, a))
-            for a in ("prismatic", "lower", "upper", "home", "passive")
-        )
-    )
-    rng = np.random.default_rng(1)
-    for q in [robot.home] + [rng.uniform(robot.lower, robot.upper) for _ in range(2)]:
-        if not same:
-            break
-        same = all(np.array_equal(written.fk(q, f), robot.fk(q, f)) for f in robot.frames)
-    if not same:
-        raise _internal("the robot file written does not load as the robot that was built")
+        written = path.read_bytes()
+    except OSError as exc:
+        raise OutputError(f"--out: cannot read back the file written: {exc.strerror or exc}") from None
+    if written != data:
+        raise OutputError("--out: the file written does not read back as the text that was checked")

@@ -38,7 +38,7 @@ _REFUSED = {
 }
 _SHOWN_CHARS = 64
 _LISTED = 20
-_SUGGESTED_FROM = 2000
+_SUGGESTED_FROM = 300
 
 
 def name_problem(name: str) -> str | None:
@@ -50,6 +50,8 @@ def name_problem(name: str) -> str | None:
             f"is {len(name)} characters long; names have at most {MAX_URDF_VALUE_CHARS} "
             "(ccmc.limits.MAX_URDF_VALUE_CHARS)"
         )
+    if name.isprintable():  # (C speed) no character of a category below, nor any space but U+0020
+        return None
     for i, ch in enumerate(name):
         what = _REFUSED.get(unicodedata.category(ch))
         if what is not None:
@@ -80,9 +82,9 @@ def shown(text: str, limit: int = _SHOWN_CHARS, quote: str = "'") -> str:
     return f"{quote}{out}{more}{quote}"
 
 
-def plain_or_shown(text: str) -> str:
+def plain_or_shown(text: str, limit: int = _SHOWN_CHARS) -> str:
     """A name in running text: as it is when plain (``base_link``), else as :func:`shown` gives it."""
-    return text if len(text) <= _SHOWN_CHARS and PLAIN.fullmatch(text) else shown(text)
+    return text if len(text) <= limit and PLAIN.fullmatch(text) else shown(text, limit)
 
 
 def listing(names: Collection[str]) -> str:

@@ -18,7 +18,7 @@ from ccmc.limits import MAX_URDF_BYTES
 from ccmc.urdf.model import MOVABLE, URDF_JOINT_TYPES, UrdfJoint, UrdfModel
 from ccmc.urdf.names import name_problem, shown, suggest, unknown
 from ccmc.urdf.numbers import metres_to_mm, read_numbers
-from ccmc.urdf.safe_xml import Schema, XmlElement, parse_xml, read_bytes
+from ccmc.urdf.safe_xml import Schema, XmlElement, parse_xml, paused_gc, read_bytes
 
 _JOINT_PARTS = ("parent", "child", "origin", "axis", "limit", "mimic")
 _SCHEMA: Schema = {
@@ -73,6 +73,11 @@ def read_urdf(path: str | Path) -> UrdfModel:
 
 def parse_urdf(data: bytes | str, file: str = "<urdf>") -> UrdfModel:
     """Parse URDF text into a :class:`UrdfModel`: every link and joint checked, tree verified."""
+    with paused_gc():
+        return _parse_urdf(data, file)
+
+
+def _parse_urdf(data: bytes | str, file: str) -> UrdfModel:
     if isinstance(data, str):
         try:
             data = data.encode("utf-8")
@@ -152,10 +157,10 @@ def _read_link(el: XmlElement, links: dict[str, tuple[int, int]], add: _Add) -> 
         add(el, "link", 'a <link> needs a name attribute, e.g. <link name="base_link"/>')
         return
     problem = name_problem(name)
-    if problem is not None:
+    if problem is not None:  # still declared: joints that name it are not reported as well
         add(el, "link", f"link name {shown(name)} {problem}")
-    elif name in links:
-        add(el, f"link[{name}]", f"link {shown(name)} is declared twice (first at line {links[name][0]})")
+    if name in links:
+        add(el, f"link[{shown(name)[1:-1]}]", f"link {shown(name)} is declared twice (first at line {links[name][0]})")
     else:
         links[name] = (el.line, el.column)
 

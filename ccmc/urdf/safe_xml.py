@@ -22,9 +22,11 @@ memory, whatever its bytes. So:
 
 from __future__ import annotations
 
+import gc
 import os
 import stat
-from collections.abc import Collection, Mapping
+from collections.abc import Collection, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.parsers import expat
@@ -51,6 +53,7 @@ _WIDE_MARKS = (
     (b"<\x00", "UTF-16"),
 )
 _CHUNK = 1 << 20
+_NOTHING: Mapping[str, Collection[str]] = {}
 
 
 @dataclass(slots=True)
@@ -70,6 +73,22 @@ class XmlElement:
 
 def _fail(file: str, line: int, column: int, message: str) -> SpecError:
     return SpecError([SpecIssue(file, line, column, "", message)])
+
+
+@contextmanager
+def paused_gc() -> Iterator[None]:
+    """No cyclic garbage collection inside (the trees built here hold no cycles).
+
+    Building tens of thousands of small objects otherwise triggers collections whose cost
+    grows with the objects alive: quadratic time on a large file.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def read_bytes(path: str | Path, limit: int, kind: str = "file") -> bytes:
@@ -149,15 +168,16 @@ def parse_xml(
     _check_attribute_counts(data, file, max_attributes)
     parser = expat.ParserCreate("utf-8", None, None)  # no interning: names do not accumulate
     parser.SetParamEntityParsing(expat.XML_PARAM_ENTITY_PARSING_NEVER)
-    stack: list[XmlElement | None] = []
-    roots: list[XmlElement] = []
+    document = XmlElement("", {}, 0, 0)
+    # per open element: (the element, the schema of its children; None: keep all) or None (dropped)
+    stack: list[tuple[XmlElement, Mapping[str, Collection[str]] | None] | None] = [
+        (document, None if schema is None else schema.get("", _NOTHING))
+    ]
+    push, pop = stack.append, stack.pop
     count = 0
 
-    def where() -> tuple[int, int]:
-        return parser.CurrentLineNumber, parser.CurrentColumnNumber + 1
-
     def refuse(message: str) -> None:
-        raise _RefusedError(message, *where())
+        raise _RefusedError(message, parser.CurrentLineNumber, parser.CurrentColumnNumber + 1)
 
     def declaration(version: str | None, encoding: str | None, standalone: int) -> None:
         if encoding is not None and encoding.strip().lower() not in _UTF8_NAMES:
@@ -168,24 +188,31 @@ def parse_xml(
         count += 1
         if count > max_elements:
             refuse(f"more than {max_elements} elements, the most ccmc reads (ccmc.limits.MAX_URDF_ELEMENTS)")
-        if len(stack) >= max_depth:
+        if len(stack) > max_depth:
             refuse(f"elements nested deeper than {max_depth} levels (ccmc.limits.MAX_URDF_DEPTH)")
-        element: XmlElement | None = None
-        if schema is None:
-            element = XmlElement(tag, attrib, *where())
-        elif not stack or stack[-1] is not None:
-            parent_tag = stack[-1].tag if stack else ""  # type: ignore[union-attr]
-            kept = schema.get(parent_tag, {})
-            names = kept.get(tag, kept.get("*"))
-            if names is not None:
-                element = XmlElement(tag, {k: attrib[k] for k in names if k in attrib}, *where())
-        if element is not None:
-            parent = stack[-1] if stack else None
-            (parent.children if parent is not None else roots).append(element)
-        stack.append(element)
+        top = stack[-1]
+        if top is None:
+            push(None)
+            return
+        parent, rules = top
+        if rules is None:
+            element = XmlElement(tag, attrib, parser.CurrentLineNumber, parser.CurrentColumnNumber + 1)
+            parent.children.append(element)
+            push((element, None))
+            return
+        names = rules.get(tag)
+        if names is None:
+            names = rules.get("*")
+            if names is None:
+                push(None)
+                return
+        kept = {k: attrib[k] for k in names if k in attrib}
+        element = XmlElement(tag, kept, parser.CurrentLineNumber, parser.CurrentColumnNumber + 1)
+        parent.children.append(element)
+        push((element, schema.get(tag, _NOTHING)))  # type: ignore[union-attr]
 
     def end(tag: str) -> None:
-        stack.pop()
+        pop()
 
     parser.XmlDeclHandler = declaration
     parser.StartElementHandler = start
@@ -198,18 +225,19 @@ def parse_xml(
         "an external entity is not allowed in a URDF; remove it"
     )
     try:
-        parser.Parse(data, True)
+        with paused_gc():
+            parser.Parse(data, True)
     except _RefusedError as exc:
         raise _fail(file, exc.line, exc.column, str(exc)) from None
     except expat.ExpatError as exc:
         message = expat.ErrorString(exc.code) if exc.code else str(exc)
         raise _fail(file, exc.lineno, exc.offset + 1, f"XML syntax error: {message}") from None
     except (LookupError, ValueError, OverflowError) as exc:  # a backstop: expat's own refusals
-        line, column = where()
+        line, column = parser.CurrentLineNumber, parser.CurrentColumnNumber + 1
         raise _fail(file, line, column, f"cannot read the XML: {type(exc).__name__}") from None
-    if not roots:
+    if not document.children:  # pragma: no cover - expat refuses a document without an element
         raise _fail(file, 1, 1, "the file has no XML element")
-    return roots[0]
+    return document.children[0]
 
 
 class _RefusedError(Exception):

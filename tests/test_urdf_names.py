@@ -227,9 +227,9 @@ def test_frame_names_are_ccmc_names_or_refused_with_a_reason(frame: str) -> None
         except SpecError as exc:
             assert not fine, str(exc)
             assert exc.issues[0].field == "--frame"
-            assert any(
-                r in str(exc) for r in ("must be letters, digits", "characters long", "is also a joint name")
-            ), str(exc)
+            assert any(r in str(exc) for r in ("must be letters, digits", "characters long", "is also a joint name")), (
+                str(exc)
+            )
             return
         assert fine, frame
         assert frame in ccmc.load_robot(Path(tmp) / "r.yaml").frames

@@ -62,24 +62,29 @@ class _Chain:
 
 
 def _axis_rotation(axis: tuple[float, float, float]) -> list[tuple[str, float]]:
-    """Elementary rotations C with C z = axis (empty for +z)."""
+    """Elementary rotations C with C z = axis (empty for +z): ``R_z(phi) R_y(theta)``.
+
+    ``theta`` by atan2 (not acos of z, which loses half the digits near the poles).
+    """
     ax, ay, az = axis
-    if az > 1 - _AXIS_TOL:
-        return []
-    if az < -1 + _AXIS_TOL:
-        return [("rx", math.pi)]
-    theta = math.acos(max(-1.0, min(1.0, az)))
-    phi = math.atan2(ay, ax)
-    return [("rz", phi), ("ry", theta)]
+    off = math.hypot(ax, ay)
+    if off <= _AXIS_TOL:
+        return [] if az > 0 else [("rx", math.pi)]
+    return [("rz", math.atan2(ay, ax)), ("ry", math.atan2(off, az))]
 
 
 def _joint_elements(axis: tuple[float, float, float], prismatic: bool) -> tuple[list[tuple[str, float]], str]:
-    """(constant rotations before the joint, the joint's transform kind); undo after with -angles."""
+    """(constant rotations before the joint, the joint's transform kind); undo after with -angles.
+
+    An axis is +-x, +-y or +-z when its other two components are within 1e-12 of 0 (an angle
+    of 1e-12 rad: that close, the FK differs by less than the check's tolerance).
+    """
     kind_prefix = "t" if prismatic else "r"
     for i, name in enumerate("xyz"):
-        if axis[i] > 1 - _AXIS_TOL:
-            return [], kind_prefix + name
-        if axis[i] < -1 + _AXIS_TOL:
+        others = [axis[k] for k in range(3) if k != i]
+        if math.hypot(*others) <= _AXIS_TOL:
+            if axis[i] > 0:
+                return [], kind_prefix + name
             # R_z(pi) maps x to -x and y to -y; R_x(pi) maps z to -z
             return [("rx" if name == "z" else "rz", math.pi)], kind_prefix + name
     return _axis_rotation(axis), kind_prefix + "z"

@@ -29,14 +29,18 @@ def _error(out: str, message: str) -> OutputError:
     return OutputError(f"--out {shown(out, _SHOWN_PATH)}: {message}")
 
 
-def target_of(out: str | Path) -> Path:
-    """The file ``out`` names (symlinks followed), checked writable in kind; :class:`OutputError` otherwise."""
+def target_of(out: str | Path) -> tuple[Path, os.stat_result | None]:
+    """The file ``out`` names (symlinks followed) and its status if it exists; :class:`OutputError`
+    for a directory, a special file, a missing directory or a path the system refuses."""
     text = str(out)
     if not text.strip():
         raise _error(text, "give the name of the robot file to write, e.g. --out robot.yaml")
     try:
         target = Path(os.path.realpath(out))
-        info = os.stat(target) if os.path.lexists(target) else None
+        try:
+            info: os.stat_result | None = os.stat(target)
+        except FileNotFoundError:
+            info = None
         parent = os.stat(target.parent)
     except FileNotFoundError:
         raise _error(text, f"directory {shown(str(Path(text).parent), _SHOWN_PATH)} does not exist") from None
@@ -53,7 +57,7 @@ def target_of(out: str | Path) -> Path:
         )
     if not stat.S_ISDIR(parent.st_mode):
         raise _error(text, f"{shown(str(target.parent), _SHOWN_PATH)} is not a directory")
-    return target
+    return target, info
 
 
 def write_atomically(out: str | Path, data: bytes, check: Callable[[Path], None]) -> Path:
@@ -64,8 +68,7 @@ def write_atomically(out: str | Path, data: bytes, check: Callable[[Path], None]
     error, or what ``check`` raised; in both cases no file is left behind.
     """
     text = str(out)
-    target = target_of(out)
-    existing = os.stat(target) if target.exists() else None
+    target, existing = target_of(out)
     temporary = target.parent / f".{target.name[:64]}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
     try:
         fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666)

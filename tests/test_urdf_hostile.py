@@ -642,3 +642,23 @@ def test_the_written_text_is_plain_yaml_of_the_draft(tmp_path: Path) -> None:
     assert "\\xa0" in imported.text  # a space other than U+0020 is escaped, so it shows
     for line in imported.text.splitlines():
         assert line.isprintable() or line == ""
+
+
+def test_the_attribute_count_scan_agrees_with_a_plain_count(monkeypatch: pytest.MonkeyPatch) -> None:
+    import random
+
+    from ccmc.urdf import safe_xml
+
+    rng = random.Random(3)
+    for _ in range(300):
+        data = bytes(rng.choice(b"<=ab\n") for _ in range(rng.randint(0, 2000)))
+        limit = rng.randint(0, 30)
+        monkeypatch.setattr(safe_xml, "_CHUNK", rng.choice([1, 7, 64, 1 << 20]))  # gaps across chunks too
+        expected = max(segment.count(b"=") for segment in data.split(b"<")) > limit
+        try:
+            safe_xml._check_attribute_counts(data, "x", limit)
+            refused = False
+        except SpecError as exc:
+            refused = True
+            assert exc.issues[0].line >= 1
+        assert refused == expected

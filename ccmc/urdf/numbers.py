@@ -26,16 +26,21 @@ def read_numbers(attr: str, text: str, count: int, example: str) -> tuple[float,
             f"{attr}= is {len(text)} characters long; at most {MAX_URDF_VALUE_CHARS} (ccmc.limits.MAX_URDF_VALUE_CHARS)"
         )
     parts = text.split()
-    if len(parts) != count or not all(_NUMBER.fullmatch(p) for p in parts):
+    values: list[float] = []
+    for part in parts if len(parts) == count else ():
+        if _NUMBER.fullmatch(part) is None:
+            break
+        value = float(part)
+        if not -MAX_URDF_NUMBER <= value <= MAX_URDF_NUMBER:  # inf (1e999) is refused here too
+            return (
+                f"{attr}={shown(text, quote=chr(34))} is larger than {MAX_URDF_NUMBER:g} in magnitude "
+                "(ccmc.limits.MAX_URDF_NUMBER)"
+            )
+        values.append(value)
+    if len(values) != count:
         what = f"{count} numbers separated by spaces" if count > 1 else "a number"
         return f'{attr}={shown(text, quote=chr(34))} must be {what}, e.g. "{example}"'
-    values = tuple(float(p) for p in parts)
-    if not all(abs(v) <= MAX_URDF_NUMBER for v in values):  # inf (1e999) is refused here too
-        return (
-            f"{attr}={shown(text, quote=chr(34))} is larger than {MAX_URDF_NUMBER:g} in magnitude "
-            "(ccmc.limits.MAX_URDF_NUMBER)"
-        )
-    return values
+    return tuple(values)
 
 
 def metres_to_mm(text: str) -> float:

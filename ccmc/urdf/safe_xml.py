@@ -249,32 +249,30 @@ class _RefusedError(Exception):
 def _check_attribute_counts(data: bytes, file: str, limit: int) -> None:
     """Refuse more than ``limit`` ``=`` between two ``<`` (no start tag can hold more attributes).
 
-    An attribute value cannot hold ``<``, so every start tag lies between two of them. Counted
-    by numpy in 1 MiB chunks: a few ms a MiB, and only when the whole file has more ``=``.
+    An attribute value cannot hold ``<``, so every start tag lies between two of them. Only
+    when the whole file has more ``=``: per 1 MiB chunk, the positions of ``<`` and ``=``
+    (numpy), each ``=`` counted in the gap it falls in; a few ms a MiB, memory per chunk.
     """
     if data.count(b"=") <= limit:
         return
-    carry = 0  # '=' since the last '<'
+    carry = 0  # '=' since the last '<' of the chunks before
     segment_start = 0  # offset of that '<'
     for offset in range(0, len(data), _CHUNK):
         chunk = np.frombuffer(data, np.uint8, count=min(_CHUNK, len(data) - offset), offset=offset)
-        equals = np.cumsum(chunk == 61, dtype=np.int64)  # '='
+        equals = np.flatnonzero(chunk == 61)  # '='
         opens = np.flatnonzero(chunk == 60)  # '<'
-        if opens.size == 0:
-            carry += int(equals[-1])
-            if carry > limit:
-                raise _too_many_equals(data, file, limit, segment_start)
+        if equals.size == 0:
+            if opens.size:
+                carry, segment_start = 0, offset + int(opens[-1])
             continue
-        at = equals[opens]
-        if carry + int(at[0]) > limit:
-            raise _too_many_equals(data, file, limit, segment_start)
-        over = np.flatnonzero(np.diff(at) > limit)
-        if over.size:
-            raise _too_many_equals(data, file, limit, offset + int(opens[int(over[0])]))
-        carry = int(equals[-1] - at[-1])
-        segment_start = offset + int(opens[-1])
-    if carry > limit:
-        raise _too_many_equals(data, file, limit, segment_start)
+        counts = np.bincount(np.searchsorted(opens, equals), minlength=opens.size + 1)
+        counts[0] += carry  # the gap before the chunk's first '<' continues the carried one
+        worst = int(np.argmax(counts))
+        if int(counts[worst]) > limit:
+            raise _too_many_equals(data, file, limit, segment_start if worst == 0 else offset + int(opens[worst - 1]))
+        carry = int(counts[-1])
+        if opens.size:
+            segment_start = offset + int(opens[-1])
 
 
 def _too_many_equals(data: bytes, file: str, limit: int, at: int) -> SpecError:

@@ -1,6 +1,6 @@
 """Fuzz campaign of ``ccmc.urdf.import_urdf``: hostile URDFs, arguments and special files.
 
-Every input must end, within 1 s, in a robot (whose file reads back as the robot) or in a
+Every input must end, within 1 s of CPU time, in a robot (whose file reads back as the robot) or in a
 located error: a :class:`ccmc.SpecError` whose issues name the URDF with a line and column
 >= 1 (or, for the whole file, say what is wrong with it; for an option, name it), an
 ``OutputError`` naming ``--out``, an ``InputError`` naming the argument. Anything else (an
@@ -53,7 +53,11 @@ ROOT = Path(__file__).resolve().parent.parent
 PLRCM = (ROOT / "robots" / "urdf" / "plrcm.urdf").read_bytes()
 PLRCM_FRAMES = {"tool": "instrument", "camera": "camera", "gaze": "gaze"}
 TIME_LIMIT = 1.0
-"""Seconds an input may take (the campaign's bound; the test suite's sample allows more)."""
+"""CPU seconds an input may take (the campaign's bound; the test suite's sample allows more).
+
+CPU time, because the machine is shared: its wall time grows with the load of other jobs.
+An input must also end within ``WALL_LIMIT`` seconds of wall time (a block on a FIFO, say)."""
+WALL_LIMIT = 5.0
 
 WHOLE_FILE = (
     "file not found",
@@ -109,7 +113,9 @@ class Outcome:
     kind: str
     """robot, refused or failure"""
     seconds: float
+    """CPU time of the import"""
     message: str
+    wall: float = 0.0
 
 
 # -- generators ------------------------------------------------------------------------------
@@ -531,11 +537,12 @@ def run(case: Case, work: Path, time_limit: float = TIME_LIMIT, hang: int = 30) 
     old = signal.signal(signal.SIGALRM, _alarm)
     signal.alarm(hang)
     start = time.perf_counter()
+    cpu = time.process_time()
     try:
         imported = urdf.import_urdf(
             path, case.base, case.tip, case.frames, name=case.name, out=out, continuous_limit=case.continuous_limit
         )
-        seconds = time.perf_counter() - start
+        seconds, wall = time.process_time() - cpu, time.perf_counter() - start
         kind, message = "robot", f"{imported.robot.n} joints"
         if out is not None:
             written = ccmc.load_robot(out)
@@ -544,9 +551,9 @@ def run(case: Case, work: Path, time_limit: float = TIME_LIMIT, hang: int = 30) 
         if any(not line.isprintable() for line in imported.text.splitlines()):
             kind, message = "failure", "a line of the robot file is not printable"
     except _HungError:
-        return Outcome("failure", time.perf_counter() - start, f"still running after {hang} s")
+        return Outcome("failure", time.process_time() - cpu, f"still running after {hang} s", hang)
     except Exception as exc:  # every exception is classified; a traceback is kept for failures
-        seconds = time.perf_counter() - start
+        seconds, wall = time.process_time() - cpu, time.perf_counter() - start
         problem = check_refusal(exc, path)
         if problem is None:
             kind, message = "refused", str(exc).splitlines()[0][:200]
@@ -556,8 +563,10 @@ def run(case: Case, work: Path, time_limit: float = TIME_LIMIT, hang: int = 30) 
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old)
     if kind != "failure" and seconds > time_limit:
-        kind, message = "failure", f"took {seconds:.2f} s (more than {time_limit} s): {message}"
-    return Outcome(kind, seconds, message)
+        kind, message = "failure", f"took {seconds:.2f} s of CPU (more than {time_limit} s): {message}"
+    if kind != "failure" and wall > WALL_LIMIT:
+        kind, message = "failure", f"took {wall:.2f} s of wall time (more than {WALL_LIMIT} s): {message}"
+    return Outcome(kind, seconds, message, wall)
 
 
 @dataclass
@@ -565,6 +574,8 @@ class Report:
     counts: Counter[tuple[str, str]] = field(default_factory=Counter)
     failures: list[tuple[int, str, str]] = field(default_factory=list)
     slowest: tuple[float, int, str] = (0.0, -1, "")
+    """CPU seconds, input number, what it was"""
+    slowest_wall: tuple[float, int, str] = (0.0, -1, "")
     seconds: float = 0.0
 
 
@@ -581,8 +592,11 @@ def campaign(seed: int, n: int, time_limit: float = TIME_LIMIT) -> Report:
         report.counts[(case.kind, outcome.kind)] += 1
         if outcome.kind == "failure":
             report.failures.append((i, case.kind, outcome.message))
+        label = f"{case.kind}: {outcome.message.splitlines()[0][:120]}"
         if outcome.seconds > report.slowest[0]:
-            report.slowest = (outcome.seconds, i, f"{case.kind}: {outcome.message.splitlines()[0][:120]}")
+            report.slowest = (outcome.seconds, i, label)
+        if outcome.wall > report.slowest_wall[0]:
+            report.slowest_wall = (outcome.wall, i, label)
     report.seconds = time.perf_counter() - start
     return report
 
@@ -608,7 +622,9 @@ def main() -> int:
         )
         print(f"  {kind}: {row}")
     seconds, index, label = report.slowest
-    print(f"slowest input: #{index} ({label}) {seconds:.3f} s")
+    print(f"slowest input (CPU): #{index} ({label}) {seconds:.3f} s")
+    seconds, index, label = report.slowest_wall
+    print(f"slowest input (wall): #{index} ({label}) {seconds:.3f} s; load average {os.getloadavg()[0]:.1f}")
     print(f"peak RSS: {peak_rss_mb():.0f} MB (after importing ccmc: {baseline:.0f} MB)")
     print(f"failures: {len(report.failures)}")
     for index, kind, message in report.failures[:20]:

@@ -268,7 +268,7 @@ def random_robot(rng: random.Random) -> Case:
 def generated(rng: random.Random) -> Case:
     from ccmc.limits import MAX_URDF_ATTRIBUTES, MAX_URDF_BYTES, MAX_URDF_ELEMENTS
 
-    which = rng.randrange(12)
+    which = rng.randrange(13)
     head = PLRCM.split(b"<robot", 1)
     if which == 0:
         depth = rng.choice([63, 64, 65, 1000, 100_000])
@@ -327,8 +327,23 @@ def generated(rng: random.Random) -> Case:
             for i in range(50)
         )
         data = PLRCM.replace(b"</robot>", loop.encode() + b"</robot>")
-    else:
+    elif which == 11:
         data = PLRCM.replace(b"\n", rng.choice([b"\r\n", b"\r", b"\n\n\n", b"\x0c"]))
+    else:  # frames far down a fixed branch: long offsets
+        depth = rng.choice([10, 100, 255, 256, 300])
+        links = '<link name="a"/><link name="b"/><link name="s0"/>'
+        joints = '<joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
+        joints += '<limit lower="-1" upper="1"/></joint><joint name="f0" type="fixed"><parent link="b"/>'
+        joints += '<child link="s0"/><origin xyz="1 1 1" rpy="1 1 1"/></joint>'
+        for i in range(depth):
+            links += f'<link name="s{i + 1}"/>'
+            joints += (
+                f'<joint name="f{i + 1}" type="fixed"><parent link="s{i}"/><child link="s{i + 1}"/>'
+                '<origin xyz="1 1 1" rpy="1 1 1"/></joint>'
+            )
+        frames = {f"f{k}": f"s{rng.randrange(depth + 1)}" for k in range(rng.choice([1, 3, 10, 63]))}
+        data = f'<robot name="r">{links}{joints}</robot>'.encode()
+        return Case("generated", data, tip="b", frames=frames, out="file")
     return Case("generated", data, base=rng.choice([None, "base_link"]))
 
 

@@ -499,6 +499,26 @@ def test_a_frame_far_off_the_chain_is_refused(tmp_path: Path) -> None:
     assert "near" in imported.robot.frames
 
 
+def test_frames_whose_offsets_would_make_a_huge_file_are_refused_quickly(tmp_path: Path) -> None:
+    """Ten frames 256 fixed joints off the chain: 15 000 transforms took 20 s to read back."""
+    links = '<link name="a"/><link name="b"/><link name="s0"/>'
+    joints = '<joint name="j" type="revolute"><parent link="a"/><child link="b"/><limit lower="-1" upper="1"/></joint>'
+    joints += '<joint name="f0" type="fixed"><parent link="b"/><child link="s0"/><origin xyz="1 1 1" rpy="1 1 1"/></joint>'
+    for i in range(MAX_JOINTS - 1):
+        links += f'<link name="s{i + 1}"/>'
+        joints += (
+            f'<joint name="f{i + 1}" type="fixed"><parent link="s{i}"/><child link="s{i + 1}"/>'
+            '<origin xyz="1 1 1" rpy="1 1 1"/></joint>'
+        )
+    path = write(tmp_path, f'<robot name="r">{links}{joints}</robot>')
+    frames = {f"f{i}": f"s{MAX_JOINTS - 1 - i}" for i in range(10)}
+    start = time.perf_counter()
+    with pytest.raises(SpecError, match=r"would hold \d+ elementary transforms") as info:
+        urdf.import_urdf(path, None, "b", frames)
+    assert time.perf_counter() - start < 5.0 and info.value.issues[0].field == "--frame"
+    assert "frame" in urdf.import_urdf(path, None, "b", {"frame": f"s{MAX_JOINTS - 1}"}).robot.frames
+
+
 def off_chain_urdf(size: int) -> bytes:
     """A URDF of about ``size`` bytes: a 2-joint chain and, hanging off it, as many joints as fit."""
     head = '<?xml version="1.0"?>\n<robot name="wide"><link name="a"/><link name="b"/><link name="c"/>'

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ccmc.errors import SpecError, SpecIssue
-from ccmc.limits import MAX_JOINTS, MAX_URDF_FRAMES, MAX_URDF_NUMBER, MAX_URDF_VALUE_CHARS
+from ccmc.limits import MAX_JOINTS, MAX_LIST_ITEMS, MAX_URDF_FRAMES, MAX_URDF_NUMBER, MAX_URDF_VALUE_CHARS
 from ccmc.urdf.draft import DraftFrame, DraftJoint, Element, RobotDraft
 from ccmc.urdf.model import SUPPORTED, UrdfJoint, UrdfModel
 from ccmc.urdf.names import CCMC_NAME, PLAIN, RESERVED, ccmc_name, name_problem, plain_or_shown, shown
@@ -238,6 +238,15 @@ def convert(
         mount_of_link[j.child] = (last, list(chain.pending))
 
     draft_frames = [_frame(model, base, tip, fname, link, mount_of_link) for fname, link in wanted.items()]
+    transforms = len(chain.elements) + sum(len(f.offset) for f in draft_frames)
+    if transforms > MAX_LIST_ITEMS:  # each is a line to read back: bounded, like every list of a spec file
+        raise _arg_error(
+            model,
+            "--frame",
+            f"the robot file would hold {transforms} elementary transforms (the chain {len(chain.elements)}, "
+            f"the frames' offsets the rest); ccmc writes at most {MAX_LIST_ITEMS} (ccmc.limits.MAX_LIST_ITEMS): "
+            "import fewer frames, or frames nearer the chain",
+        )
 
     draft_joints = []
     for j in path:

@@ -624,11 +624,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--time-limit", type=float, default=TIME_LIMIT, help="CPU seconds an input may take")
     args = parser.parse_args()
     with contextlib.suppress(ImportError):
         import ccmc.urdf  # noqa: F401  (the import's own memory is part of the baseline)
     baseline = peak_rss_mb()
-    report = campaign(args.seed, args.cases)
+    report = campaign(args.seed, args.cases, args.time_limit)
     kinds = sorted({k for k, _ in report.counts})
     print(f"fuzz_urdf: {args.cases} inputs (seed {args.seed}) in {report.seconds:.1f} s")
     for kind in kinds:

@@ -2,12 +2,14 @@
 
 Every input (mutated and generated URDFs, hostile arguments, special files and ``--out``
 targets) must end in a robot whose file reads back as that robot, or in a located error
-(see ``fuzz_urdf.check_refusal``); nothing else, no hang, bounded memory.
+(see ``fuzz_urdf.check_refusal``); nothing else, no hang, bounded memory. The sample runs in
+a fresh process, so that its peak memory is its own.
 """
 
 from __future__ import annotations
 
-import resource
+import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -18,12 +20,20 @@ import fuzz_urdf  # noqa: E402
 
 
 def test_a_seeded_sample_ends_in_robots_or_located_errors() -> None:
-    report = fuzz_urdf.campaign(seed=20261217, n=400, time_limit=5.0)  # generous: the campaign's bound is 1 s
-    assert not report.failures, "\n".join(f"#{i} {kind}: {message}" for i, kind, message in report.failures[:5])
-    outcomes = {o: sum(n for (_, oo), n in report.counts.items() if oo == o) for o in ("robot", "refused")}
-    assert outcomes["robot"] >= 20 and outcomes["refused"] >= 200, report.counts  # both sides are exercised
-    assert len({kind for kind, _ in report.counts}) == 6
-    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 < 500
+    script = str(ROOT / "benchmarks" / "fuzz_urdf.py")
+    run = subprocess.run(  # a generous time limit: the campaign's bound is 1 s of CPU
+        [sys.executable, script, "--cases", "400", "--seed", "20261217", "--time-limit", "5"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
+    assert run.returncode == 0 and "failures: 0" in run.stdout, run.stdout[-5000:] + run.stderr[-3000:]
+    counts = {o: sum(int(n) for n in re.findall(rf"{o} (\d+)", run.stdout)) for o in ("robot", "refused")}
+    assert counts["robot"] >= 20 and counts["refused"] >= 200, run.stdout  # both sides are exercised
+    assert len(re.findall(r"^  \S", run.stdout, re.MULTILINE)) == 6, run.stdout  # every kind of input
+    peak = float(re.search(r"peak RSS: (\d+) MB", run.stdout).group(1))  # type: ignore[union-attr]
+    assert peak < 500, run.stdout
 
 
 def test_the_checker_is_not_vacuous(tmp_path: Path) -> None:

@@ -7,13 +7,15 @@ in a robot file that reads back as exactly the robot built.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
-import resource
 import subprocess
 import sys
 import threading
 import time
+import tracemalloc
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -68,8 +70,23 @@ def chain(n: int, kind: str = "revolute", extra: str = "") -> str:
     return f'<?xml version="1.0"?>\n<robot name="chain">{links}{joints}{extra}</robot>\n'
 
 
-def peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+def traced_peak_mb(fn: Callable[[], object]) -> float:
+    """Peak of the memory Python allocates (numpy's arrays included) while ``fn`` runs, in MB."""
+    tracemalloc.start()
+    try:
+        with contextlib.suppress(CcmcError):
+            fn()
+        return tracemalloc.get_traced_memory()[1] / 1e6
+    finally:
+        tracemalloc.stop()
+
+
+def child_peak_rss_mb(code: str) -> float:
+    """Peak RSS (MB) of a fresh Python that runs ``code``: the process's whole memory, C included."""
+    script = f"{code}\nimport resource\nprint(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    return float(run.stdout.split()[-1])
 
 
 # -- 10: names cannot change the structure of the robot file --------------------------------------
@@ -446,10 +463,9 @@ def test_a_file_over_the_limit_is_refused_without_reading_it(tmp_path: Path) -> 
     path = tmp_path / "sparse.urdf"
     with open(path, "wb") as f:
         f.truncate(64 * MAX_URDF_BYTES)  # a sparse 1 GiB: reading it whole would take the memory
-    before = peak_rss_mb()
     with pytest.raises(SpecError, match=f"larger than {MAX_URDF_BYTES} bytes"):
         urdf.import_urdf(path, None, "a")
-    assert peak_rss_mb() - before < 100
+    assert traced_peak_mb(lambda: urdf.import_urdf(path, None, "a")) < 10
 
 
 def test_dev_zero_on_the_command_line(tmp_path: Path) -> None:
@@ -470,11 +486,11 @@ def test_dev_zero_on_the_command_line(tmp_path: Path) -> None:
 def test_a_chain_over_max_joints_is_refused_before_anything_is_built(tmp_path: Path) -> None:
     assert urdf.import_urdf(write(tmp_path, chain(MAX_JOINTS)), None, f"l{MAX_JOINTS}").robot.n == MAX_JOINTS
     path = write(tmp_path, chain(2000))
-    before = peak_rss_mb()
     start = time.perf_counter()
     with pytest.raises(SpecError, match=f"has 2000 joints \\(2000 movable\\); ccmc reads at most {MAX_JOINTS}") as info:
         urdf.import_urdf(path, None, "l2000")
-    assert time.perf_counter() - start < 5.0 and peak_rss_mb() - before < 200
+    assert time.perf_counter() - start < 5.0
+    assert traced_peak_mb(lambda: urdf.import_urdf(path, None, "l2000")) < 50  # it used 4.7 GB
     assert info.value.issues[0].field == "--tip" and info.value.issues[0].line == 2  # at <link name="l2000">
     # fixed joints count too: each is up to six elementary transforms in the chain
     fixed = chain(MAX_JOINTS + 1, kind="fixed").replace("</robot>", "")
@@ -551,7 +567,8 @@ def test_a_urdf_of_the_largest_size_with_many_joints_off_the_chain(tmp_path: Pat
     imported = urdf.import_urdf(path, None, "c")
     assert time.perf_counter() - start < 10.0
     assert imported.robot.n == 2
-    assert peak_rss_mb() < 500
+    code = f"from ccmc import urdf\nassert urdf.import_urdf({str(path)!r}, None, 'c').robot.n == 2"
+    assert child_peak_rss_mb(code) < 500  # importing ccmc alone peaks at 160 to 250 MB
     with pytest.raises(SpecError, match="larger than"):
         urdf.import_urdf(write(tmp_path, data + b" " * 200), None, "c")
 

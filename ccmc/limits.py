@@ -60,3 +60,22 @@ MAX_TELEOP_RATE_HZ = 10_000.0
 MAX_MESSAGE_BRACKETS = 300
 """Most ``[`` and ``{`` in one teleoperation message: 300 (a valid one has a few; weights for
 every objective of a large task stay below). A line with more is refused without parsing it."""
+
+MAX_URDF_ELEMENTS = 50_000
+"""Most XML elements in a URDF: 50 000 (a robot with meshes and inertias has about 20 a link)."""
+
+MAX_URDF_DEPTH = 64
+"""Deepest nesting of XML elements in a URDF: 64 levels (a URDF uses about 5)."""
+
+MAX_URDF_ATTRIBUTES = 10_000
+"""Most ``=`` signs between two ``<`` of a URDF, so most attributes of one element: 10 000."""
+
+MAX_URDF_VALUE_CHARS = 128
+"""Longest attribute value ccmc reads from a URDF: a robot, link or joint name, or numbers such as
+an origin's ``xyz`` (and ``--name``, ``--frame`` names): 128 characters."""
+
+MAX_URDF_NUMBER = 1e6
+"""Largest magnitude of a number in a URDF origin, axis or limit (m or rad): 1e6."""
+
+MAX_URDF_FRAMES = 64
+"""Most named frames of one URDF import (``--frame``, the tip included): 64."""

@@ -29,3 +29,23 @@ MAX_MESSAGE_BYTES = 65536
 MAX_WEIGHT = 1e6
 """Largest objective importance (a file's weight or ``Controller.set_weights``); 1 is ``H``.
 Squared in the objective, larger weights overflow the solvers' data."""
+
+MAX_SPEC_VALUES = 100_000
+"""Most values (scalars, lists and mappings, aliases expanded) in a robot or task file; for a
+robot file, in it and the files it ``extend``s together (the 256-joint robot is about 2 000)."""
+
+MAX_SPEC_DEPTH = 64
+"""Deepest nesting of lists and mappings in a spec file: 64 levels (the shipped files use 5)."""
+
+MAX_EXTEND_DEPTH = 16
+"""Longest ``extend`` chain of robot files: a file and at most 16 files it extends, in turn."""
+
+MAX_FRAMES = 256
+"""Most named frames in a robot: 256 (each costs kinematics memory and time per joint)."""
+
+MAX_SPEC_NUMBER = 1e300
+"""Largest magnitude of a number in a spec file, after units ('1e300 deg' is fine, '1e301' is
+not); larger ones are refused, so that no arithmetic of the loader overflows to inf."""
+
+MAX_NUMBER_CHARS = 400
+"""Longest number written in a spec file (digits, sign, point, exponent): 400 characters."""

@@ -12,51 +12,122 @@ import numpy as np
 from ccmc.errors import SpecError, SpecIssue, did_you_mean, unknown_name
 from ccmc.kinematics.chain import Chain, FrameMount, JointElement
 from ccmc.kinematics.transforms import AXES, Array, elementary
+from ccmc.limits import MAX_EXTEND_DEPTH, MAX_FRAMES, MAX_JOINTS, MAX_LIST_ITEMS, MAX_SPEC_BYTES
 from ccmc.robot import RESERVED_FRAMES, Robot
-from ccmc.spec.loader import Source, load_source, validate
+from ccmc.spec.loader import (
+    MAX_ISSUES,
+    Budget,
+    Source,
+    capped,
+    check_kind,
+    cut,
+    format_path,
+    load_source,
+    shown,
+    validate,
+)
 from ccmc.spec.quantity import looks_like_quantity, parse_quantity
 from ccmc.spec.robot import RobotSpec
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 _MERGED_KEYS = ("constants", "joints", "frames", "lock")
+_SUGGEST_FROM = 512
+"""Did-you-mean looks among at most this many names (joints first, then constants)."""
 
 
 def load_robot(path: str | Path) -> Robot:
     """Read, validate and build a robot file. Raises :class:`SpecError` with file:line:col."""
-    source = _load_with_extends(Path(path), ())
+    source = read_robot_source(path)
     spec = validate(RobotSpec, source)
     default_name = Path(path).stem
     return build_robot(spec, source, default_name)
 
 
-def _load_with_extends(path: Path, seen: tuple[Path, ...]) -> Source:
-    """Load ``path`` and, recursively, the files it extends; ``seen``: the files extending it."""
-    source = load_source(path)
-    base = source.data.get("extend")
-    if base is None:
-        return source
-    if not isinstance(base, str) or not base.strip():
-        raise SpecError([source.issue(("extend",), f"extend must be a file name, got {base!r}")])
-    # shown as the user would write it (relative to the extending file), compared resolved
-    base_path = Path(os.path.normpath(path.parent / base))
+def read_robot_source(path: str | Path) -> Source:
+    """A robot file merged over the files it ``extend``s (each value keeps its file and place)."""
+    chain = extend_chain(path)
+    source = chain[-1][0]
+    for child, _ in reversed(chain[:-1]):
+        source = _merge(child, source)
+    return source
+
+
+def robot_files(path: str | Path) -> list[Path]:
+    """The robot file and the files it ``extend``s, in order, as :func:`load_robot` reads them."""
+    return [file for _, file in extend_chain(path)]
+
+
+def extend_chain(path: str | Path) -> list[tuple[Source, Path]]:
+    """Read a robot file and, in turn, the files it extends: (source, resolved path) of each.
+
+    An ``extend`` names a file relative to the extending file, in its folder or below it
+    (after resolving symlinks: ``..`` or a link out of the folder is refused); the chain is
+    at most ``MAX_EXTEND_DEPTH`` files beyond the first, has no cycle, and all its files
+    together hold at most ``MAX_SPEC_BYTES`` bytes and ``MAX_SPEC_VALUES`` values. Each
+    file must be a robot file (some top-level key a robot key), so that no message ever
+    shows the content of another kind of file.
+    """
+    budget = Budget(MAX_SPEC_BYTES)
+    first = load_source(path, budget)
+    check_kind(RobotSpec, first)
     try:
-        here = (*seen, path.resolve())
-        resolved = base_path.resolve()
-        found = base_path.is_file()
-    except (OSError, ValueError) as exc:  # too long, NUL or unencodable characters, ...
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise SpecError([source.issue(("extend",), f"cannot use {base!r} as a file name: {reason}")]) from None
-    if resolved in here:
-        names = [p.name for p in here[here.index(resolved) :]]
-        cycle = " -> ".join([*names, base_path.name])
-        raise SpecError([source.issue(("extend",), f"the files extend each other in a cycle: {cycle}")])
-    if not found:
-        raise SpecError([source.issue(("extend",), f"file '{base}' not found (looked for {base_path})")])
-    parent = _load_with_extends(base_path, here)
-    return _merge(parent, source)
+        resolved = Path(path).resolve()
+    except (OSError, ValueError, RuntimeError):
+        resolved = Path(os.path.abspath(path))
+    chain = [(first, resolved)]
+    while True:
+        source, file = chain[-1]
+        base = source.data.get("extend")
+        if base is None:
+            return chain
+        chain.append(_extended(source, file, base, [f for _, f in chain], budget))
 
 
-def _merge(parent: Source, child: Source) -> Source:
+def _extended(source: Source, file: Path, base: object, seen: list[Path], budget: Budget) -> tuple[Source, Path]:
+    """The file that ``source`` (read from the resolved ``file``) extends, read and checked."""
+
+    def fail(message: str) -> SpecError:
+        return SpecError([source.issue(("extend",), message)])
+
+    if not isinstance(base, str) or not base.strip():
+        raise fail(f"extend must be a file name, got {shown(base)}")
+    if len(seen) > MAX_EXTEND_DEPTH:
+        raise fail(f"the extend chain is longer than {MAX_EXTEND_DEPTH} files (ccmc.limits.MAX_EXTEND_DEPTH)")
+    # shown as the user would write it (relative to the extending file's place), read resolved
+    label = os.path.normpath(Path(source.file).parent / base)
+    try:
+        folder = file.parent
+        target = (folder / base).resolve()
+    except (OSError, ValueError, RuntimeError) as exc:  # too long, NUL, unencodable characters, a symlink loop
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc) or type(exc).__name__
+        raise fail(f"cannot use {shown(base)} as a file name: {reason}") from None
+    if not target.is_relative_to(folder):
+        raise fail(
+            f"{shown(base)} is outside this file's folder: extend names a robot file in the same folder or "
+            "below it (no '..', no absolute path, no symlink out of the folder)"
+        )
+    if target in seen:
+        names = [p.name for p in seen[seen.index(target) :]]
+        raise fail(f"the files extend each other in a cycle: {' -> '.join([*names, target.name])}")
+    try:
+        parent = load_source(target, budget)
+    except SpecError as exc:
+        first = exc.issues[0]
+        if first.line == 0:  # the file could not be read: say so where it is named
+            if first.message == "file not found":
+                raise fail(f"file {shown(base)} not found (looked for {label})") from None
+            raise fail(f"cannot extend {shown(base)}: {first.message}") from None
+        if first.line == 1 and first.message.startswith("the file is larger"):
+            raise fail(f"cannot extend {shown(base)}: {first.message}") from None
+        raise SpecError([SpecIssue(label, i.line, i.column, i.field, i.message) for i in exc.issues]) from None
+    parent.file = label
+    check_kind(
+        RobotSpec, parent, fail(f"{shown(base)} is not a robot file (none of its top-level keys is a robot key)")
+    )
+    return parent, target
+
+
+def _merge(child: Source, parent: Source) -> Source:
     """The child's data over the parent's: mappings in ``_MERGED_KEYS`` merge per entry."""
     data = {k: v for k, v in parent.data.items() if k not in ("extend", "name", "description")}
     replaced: list[tuple[str | int, ...]] = []
@@ -71,6 +142,10 @@ def _merge(parent: Source, child: Source) -> Source:
     return Source(child.file, data, child.positions, parent=parent.without(replaced))
 
 
+class _TooManyIssuesError(Exception):
+    """Raised by :meth:`_Issues.add` past ``MAX_ISSUES``: the checks stop there."""
+
+
 class _Issues:
     def __init__(self, source: Source | None) -> None:
         self.source = source
@@ -78,27 +153,65 @@ class _Issues:
 
     def add(self, path: Sequence[str | int], message: str) -> None:
         if self.source is None:
-            from ccmc.spec.loader import format_path
-
             self.items.append(SpecIssue("<spec>", 0, 0, format_path(path), message))
         else:
             self.items.append(self.source.issue(path, message))
+        if len(self.items) > MAX_ISSUES:
+            raise _TooManyIssuesError
 
     def raise_if_any(self) -> None:
         if self.items:
-            raise SpecError(self.items)
+            raise SpecError(capped(self.items))
+
+
+def _check_sizes(spec: RobotSpec, issues: _Issues) -> None:
+    """The size limits, before anything is built: the kinematics' memory grows with them."""
+    sizes: list[tuple[str, list[str] | None, int, int, str, str]] = [
+        ("joints", list(spec.joints), len(spec.joints), MAX_JOINTS, "MAX_JOINTS", "the robot has {} joints"),
+        ("frames", list(spec.frames), len(spec.frames), MAX_FRAMES, "MAX_FRAMES", "the robot has {} frames"),
+        ("chain", None, len(spec.chain), MAX_LIST_ITEMS, "MAX_LIST_ITEMS", "the chain has {} transforms"),
+        ("constants", list(spec.constants), len(spec.constants), MAX_LIST_ITEMS, "MAX_LIST_ITEMS", "{} constants"),
+        ("lock", list(spec.lock), len(spec.lock), MAX_JOINTS, "MAX_JOINTS", "{} locked joints"),
+    ]
+    for key, names, count, limit, name, what in sizes:
+        if count > limit:
+            where: tuple[str | int, ...] = (key, limit) if names is None else (key, names[limit])
+            issues.add(where, f"{what.format(count)}; at most {limit} (ccmc.limits.{name})")
+    for fname, fspec in list(spec.frames.items())[:MAX_FRAMES]:
+        if len(fspec.offset) > MAX_LIST_ITEMS:
+            message = (
+                f"an offset of {len(fspec.offset)} transforms; at most {MAX_LIST_ITEMS} (ccmc.limits.MAX_LIST_ITEMS)"
+            )
+            issues.add(("frames", fname, "offset", MAX_LIST_ITEMS), message)
+    issues.raise_if_any()
+
+
+def _suggest(raw: str, names: list[str]) -> str:
+    """Did-you-mean among the first ``_SUGGEST_FROM`` names (a bounded cost per message)."""
+    return did_you_mean(raw, names[:_SUGGEST_FROM]) if len(raw) <= 100 else ""
 
 
 def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str = "robot") -> Robot:
-    """Turn a validated :class:`RobotSpec` into a :class:`Robot`; all semantic checks here."""
-    issues = _Issues(source)
+    """Turn a validated :class:`RobotSpec` into a :class:`Robot`; all semantic checks here.
 
+    The size limits (``MAX_JOINTS``, ``MAX_FRAMES``, ``MAX_LIST_ITEMS``) are checked first;
+    at most ``MAX_ISSUES`` problems are reported.
+    """
+    issues = _Issues(source)
+    try:
+        _check_sizes(spec, issues)
+        return _build(spec, source, default_name, issues)
+    except _TooManyIssuesError:
+        raise SpecError(capped(issues.items)) from None
+
+
+def _build(spec: RobotSpec, source: Source | None, default_name: str, issues: _Issues) -> Robot:
     constants: dict[str, float | str] = {}
     for cname, cvalue in spec.constants.items():
         if not _NAME.match(cname):
-            issues.add(("constants", cname), f"'{cname}' is not a valid name (letters, digits, _ and -)")
+            issues.add(("constants", cname), f"'{cut(cname)}' is not a valid name (letters, digits, _ and -)")
         if cname in spec.joints:
-            issues.add(("constants", cname), f"'{cname}' is both a constant and a joint; rename one")
+            issues.add(("constants", cname), f"'{cut(cname)}' is both a constant and a joint; rename one")
         constants[cname] = cvalue
 
     def value_of(raw: float | str, kind: str, path: tuple[str | int, ...]) -> float | None:
@@ -106,14 +219,14 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
         if isinstance(raw, str) and raw.strip() in constants:
             ref = constants[raw.strip()]
             if isinstance(ref, str) and ref.strip() in constants:
-                issues.add(path, f"constant '{raw}' refers to another constant; write its value")
+                issues.add(path, f"constant '{cut(raw)}' refers to another constant; write its value")
                 return None
         try:
             return parse_quantity(ref, kind)
         except ValueError as exc:
             if isinstance(raw, str) and not looks_like_quantity(raw):
-                names = list(constants) + list(spec.joints)
-                issues.add(path, f"'{raw}' is not a number, a constant or a joint{did_you_mean(raw, names)}")
+                names = list(spec.joints) + list(constants)
+                issues.add(path, f"'{cut(raw)}' is not a number, a constant or a joint{_suggest(raw, names)}")
             else:
                 issues.add(path, str(exc))
             return None
@@ -131,13 +244,13 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
 
     def parse_element(entry: dict[str, float | str], path: tuple[str | int, ...]) -> tuple[str, float | str] | None:
         if len(entry) != 1:
-            keys = ", ".join(entry) or "nothing"
+            keys = ", ".join(cut(k) for k in list(entry)[:8]) or "nothing"
             issues.add(path, f"each transform has exactly one key (one of {', '.join(AXES)}), got {keys}")
             return None
         ((kind, raw),) = entry.items()
         if kind not in AXES:
             hint = _suggest_axis(kind)
-            issues.add((*path, kind), f"unknown transform '{kind}'{hint}; transforms: {', '.join(AXES)}")
+            issues.add((*path, kind), f"unknown transform '{cut(kind)}'{hint}; transforms: {', '.join(AXES)}")
             if isinstance(raw, str) and raw.strip() in spec.joints:
                 referenced.add(raw.strip())  # its place is wrong, not missing: say it once
             return None
@@ -149,7 +262,7 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
             return np.eye(4)
         kind, raw = parsed
         if isinstance(raw, str) and raw.strip() in spec.joints:
-            issues.add((*path, kind), f"joint '{raw}' cannot be used here; offsets are fixed transforms")
+            issues.add((*path, kind), f"joint '{cut(raw)}' cannot be used here; offsets are fixed transforms")
             return np.eye(4)
         value = value_of(raw, "length" if kind[0] == "t" else "angle", (*path, kind))
         return elementary(kind, value) if value is not None else np.eye(4)
@@ -168,7 +281,7 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
             jname = raw.strip()
             j = joint_names.index(jname)
             if used[j]:
-                issues.add((*path, kind), f"joint '{jname}' is used twice in the chain; each joint moves one axis")
+                issues.add((*path, kind), f"joint '{cut(jname)}' is used twice in the chain; each joint moves one axis")
                 continue
             used[j] = True
             prismatic[j] = kind[0] == "t"
@@ -182,10 +295,12 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
     for j, (jname, jspec) in enumerate(spec.joints.items()):
         jpath: tuple[str | int, ...] = ("joints", jname)
         if not _NAME.match(jname):
-            issues.add(jpath, f"'{jname}' is not a valid joint name (letters, digits, _ and -)")
+            issues.add(jpath, f"'{cut(jname)}' is not a valid joint name (letters, digits, _ and -)")
         if not used[j]:
             if jname not in referenced:
-                issues.add(jpath, f"joint '{jname}' is not used in the chain; add e.g. {{rz: {jname}}} or remove it")
+                issues.add(
+                    jpath, f"joint '{cut(jname)}' is not used in the chain; add e.g. {{rz: {cut(jname)}}} or remove it"
+                )
             continue  # its type (mm or rad) is unknown, so its limits cannot be read
         kind = "length" if prismatic[j] else "angle"
         lo = value_of(jspec.lower, kind, (*jpath, "lower"))
@@ -205,7 +320,7 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
     for fname, fspec in spec.frames.items():
         fpath: tuple[str | int, ...] = ("frames", fname)
         if fname in RESERVED_FRAMES or not _NAME.match(fname):
-            issues.add(fpath, f"'{fname}' cannot be a frame name ('joints' is reserved for joint space)")
+            issues.add(fpath, f"'{cut(fname)}' cannot be a frame name ('joints' is reserved for joint space)")
         offset = np.eye(4)
         for k, entry in enumerate(fspec.offset):
             offset = offset @ constant_transform(entry, (*fpath, "offset", k))
@@ -216,10 +331,10 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
         elif fspec.after in joint_segment:
             mounts[fname] = FrameMount(joint_segment[fspec.after], offset)
         elif fspec.after not in spec.joints:
-            hint = did_you_mean(fspec.after, ["base", "end", *joint_names])
+            hint = _suggest(fspec.after, ["base", "end", *joint_names])
             issues.add(
                 (*fpath, "after"),
-                f"'{fspec.after}' is not a position in the chain{hint}; use base, end or a joint name",
+                f"'{cut(fspec.after)}' is not a position in the chain{hint}; use base, end or a joint name",
             )
     if not spec.frames:
         issues.add(("frames",), "no frames; name at least one, e.g. {tool: {after: end}}")
@@ -228,7 +343,8 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
     for jname, band in spec.lock.items():
         lpath: tuple[str | int, ...] = ("lock", jname)
         if jname not in spec.joints:
-            issues.add(lpath, unknown_name("joint", jname, joint_names))
+            listing = joint_names if len(joint_names) <= 32 else [*joint_names[:32], "..."]
+            issues.add(lpath, unknown_name("joint", cut(jname), listing))
             continue
         j = joint_names.index(jname)
         value = value_of(band, "length" if prismatic[j] else "angle", lpath)

@@ -34,6 +34,7 @@ import ccmc
 from ccmc import SpecError
 from ccmc.compiler import compile_task
 from ccmc.robot_file import build_robot
+from ccmc.spec.compose import HAS_LIBYAML
 from ccmc.spec.loader import parse_source, validate
 from ccmc.spec.robot import RobotSpec
 from ccmc.spec.task import TaskSpec
@@ -549,6 +550,10 @@ def _load_error(tmp_path: Path, text: str, kind: str = "robot") -> SpecError:
 def test_extend_with_an_unusable_file_name(tmp_path: Path, text: str) -> None:
     """Regression: these raised ValueError / OSError / UnicodeEncodeError from pathlib."""
     (issue,) = _load_error(tmp_path, text).issues
+    if "ud800" in text and HAS_LIBYAML:  # libyaml refuses the escape of a lone surrogate itself
+        assert (issue.line, issue.column) == (1, 12)
+        assert "invalid Unicode character" in issue.message
+        return
     assert (issue.line, issue.column, issue.field) == (1, 1, "extend")
     assert "file name" in issue.message
 
@@ -583,7 +588,7 @@ def test_empty_or_unknown_typed_scalars(tmp_path: Path, value: str) -> None:
     """Regression: PyYAML's constructors raised IndexError / KeyError for these."""
     (issue,) = _load_error(tmp_path, f"name: x\nredundant: {value}\n").issues
     assert (issue.line, issue.field) == (2, "redundant")
-    assert "cannot read value" in issue.message
+    assert "cannot read this value as" in issue.message
 
 
 def test_unacceptable_character_is_located(tmp_path: Path) -> None:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from ccmc import CcmcError, InputError, Robot, SpecError, load_robot
+from ccmc.spec.compose import HAS_LIBYAML
 from ccmc.spec.quantity import parse_quantity
 
 GOOD = """\
@@ -85,7 +86,7 @@ def test_shipped_robots_load(robots_dir: Path, plrcm: Robot) -> None:
         ),
         pytest.param(
             GOOD.replace("  d: {lower: 0, upper: 50}", "  a: {lower: 0, upper: 50}"),
-            "3:3: joints.a: duplicate key 'a'",
+            "3:3: joints.a: duplicate key; each key may appear once",
             id="duplicate-joint-name",
         ),
         pytest.param(
@@ -106,17 +107,17 @@ def test_shipped_robots_load(robots_dir: Path, plrcm: Robot) -> None:
         ),
         pytest.param(
             GOOD.replace("lower: -1", "lower: -.inf"),
-            "2:7: joints.a.lower: '-.inf' is not a finite number",
+            "2:7: joints.a.lower: infinity (.inf) is refused; write a finite number",
             id="non-finite-yaml-inf",
         ),
         pytest.param(
             GOOD.replace("- tx: 10", "- tx: 1e999"),
-            "6:5: chain[1].tx: '1e999' is not a finite number",
+            "6:5: chain[1].tx: this number is too large: numbers must be at most 1e+300 in magnitude",
             id="non-finite-1e999",
         ),
         pytest.param(
             GOOD.replace("- tx: 10", "- tx: .nan"),
-            "6:5: chain[1].tx: '.nan' is not a finite number",
+            "6:5: chain[1].tx: not a number (.nan) is refused; write a finite number",
             id="non-finite-nan",
         ),
         pytest.param(
@@ -132,8 +133,9 @@ def test_shipped_robots_load(robots_dir: Path, plrcm: Robot) -> None:
         ),
         pytest.param(
             GOOD.replace("upper: 1}", "upper: 1"),
-            "3:4: YAML syntax error: expected ',' or '}', but got ':'"
-            " (while parsing a flow mapping at line 2, column 6)",
+            # libyaml's words (PyYAML's own parser: "expected ',' or '}', but got ':'")
+            f"3:4: YAML syntax error: {'did not find expected' if HAS_LIBYAML else 'expected'} ',' or '}}'"
+            f"{'' if HAS_LIBYAML else ', but got :'} (while parsing a flow mapping at line 2, column 6)",
             id="yaml-syntax-error",
         ),
         pytest.param(
@@ -241,7 +243,7 @@ def test_alias_bombs_are_stopped(tmp_path: Path) -> None:
         lines.append(f"{chr(97 + i)}: &{chr(97 + i)} [{', '.join(['*' + chr(96 + i)] * 10)}]")
     path = write(tmp_path, "\n".join(lines) + "\n")
     (line,) = load_error(path)
-    assert "the file has more than 200000 values (aliases expand too far?)" in line
+    assert "e[7]: more than 100000 values (ccmc.limits.MAX_SPEC_VALUES; aliases expand too far?)" in line
 
 
 # -- extend and lock ----------------------------------------------------------------------------
@@ -277,11 +279,11 @@ def test_extend_merges_and_errors_point_into_the_right_file(tmp_path: Path) -> N
 
 
 def test_extend_over_two_levels(tmp_path: Path) -> None:
-    grand = write(tmp_path, GOOD.replace("upper: 50", "upper: -5"), "grand.yaml")
-    write(tmp_path, "extend: grand.yaml\nname: parent\n", "parent.yaml")
-    sub = tmp_path / "sub"
-    sub.mkdir()
-    child = write(sub, "extend: ../parent.yaml\nname: child\n", "child.yaml")
+    deeper = tmp_path / "sub" / "deeper"
+    deeper.mkdir(parents=True)
+    grand = write(deeper, GOOD.replace("upper: 50", "upper: -5"), "grand.yaml")
+    write(tmp_path / "sub", "extend: deeper/grand.yaml\nname: parent\n", "parent.yaml")
+    child = write(tmp_path, "extend: sub/parent.yaml\nname: child\n", "child.yaml")
     assert load_error(child) == [f"{grand}:3:7: joints.d.lower: lower (0) is above upper (-5)"]
     grand.write_text(GOOD)
     assert load_robot(child).name == "child"

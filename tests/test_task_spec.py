@@ -70,9 +70,9 @@ def test_good_task_compiles(tmp_path: Path, plrcm: ccmc.Robot) -> None:
         ("    bound: {relative: 0.001}\n", "    bound: 1\n    upper: 2\n", "task.yaml:9:5: constraints[0]: give either bound or lower/upper, not both"),
         ("name: t\n", "name: t\nprotocol: {steps: 10, command: [1, 0]}\n", "task.yaml:2:23: protocol.command: command needs 6 numbers [x, y, z, rx, ry, rz], got 2"),
         ("    weights: L\n", "    weights: {a: 1}\n", "task.yaml:7:5: objectives[1].weights: Input should be a valid list or a valid number"),
-        ("name: t\n", "name: t\n  bad: [\n", "task.yaml:2:6: YAML syntax error: mapping values are not allowed here"),
+        ("name: t\n", "name: t\n  bad: [\n", "task.yaml:2:6: YAML syntax error: mapping values are not allowed"),
         ("name: t\n", "name: !!python/object/apply:os.system ['true']\n", "task.yaml:1:1: name: unsupported YAML tag '!!python/object/apply:os.system'"),
-        ("name: t\n", "name: t\nname: u\n", "task.yaml:2:1: name: duplicate key 'name'"),
+        ("name: t\n", "name: t\nname: u\n", "task.yaml:2:1: name: duplicate key"),
     ],
 )
 def test_file_errors(tmp_path: Path, old: str, new: str, expected: str) -> None:
@@ -89,7 +89,7 @@ def test_file_errors(tmp_path: Path, old: str, new: str, expected: str) -> None:
         ("  - frame: gaze\n", "  - frame: gazee\n", "task.yaml:4:5: objectives[0].frame: frame 'gazee' does not exist on robot 'plrcm' (did you mean 'gaze'?)"),
         ("[H, H, H, L, L, H]", "[H, H]", "task.yaml:5:5: objectives[0].weights: gaze has 6 DOF, got 2 weights"),
         ("[H, H, H, L, L, H]", "HHXLLH", "task.yaml:5:5: objectives[0].weights: weights 'HHXLLH': use letters H, M, L (e.g. 'HHHLLH') or numbers"),
-        ("[H, H, H, L, L, H]", "[H, H, H, L, L, -1]", "task.yaml:5:5: objectives[0].weights: weights must be finite and >= 0"),
+        ("[H, H, H, L, L, H]", "[H, H, H, L, L, -1]", "task.yaml:5:30: objectives[0].weights[5]: a weight is a number from 0 to 1e+06 (ccmc.limits.MAX_WEIGHT)"),
         ("dofs: [x, y]", "dofs: [x, yy]", "task.yaml:11:5: constraints[0].dofs: unknown DOF 'yy' (did you mean 'y'?); choose from x, y, z, rx, ry, rz"),
         ("dofs: [x, y]", "dofs: [x, rx]", "task.yaml:12:5: constraints[0].bound: relative bound over translation and rotation DOF: say of: translation, rotation or all"),
         ("    frame: gaze\n    dofs", "    frame: joints\n    dofs", "task.yaml:11:5: constraints[0].dofs: unknown joint 'x'"),

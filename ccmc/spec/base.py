@@ -8,13 +8,16 @@ from pydantic import BaseModel, ConfigDict, model_validator
 from pydantic_core import PydanticCustomError
 
 from ccmc.errors import did_you_mean
+from ccmc.spec.text import MAX_SHOWN, cut
 
 
 class Spec(BaseModel):
     """A pydantic model for file content: ``extra="forbid"`` with helpful messages."""
 
-    # allow_inf_nan=False: the loader rejects .inf / .nan, and 'nan' / 'inf' text must not pass as floats
-    model_config = ConfigDict(extra="forbid", populate_by_name=True, frozen=False, allow_inf_nan=False)
+    # allow_inf_nan=False: the loader rejects .inf / .nan, and 'nan' / 'inf' text must not pass as floats.
+    # strict=True: no coercion between types, for every field of every model at once: a YAML
+    # boolean (yes, off, on) is not a number, a number is not a boolean, '1.5' in quotes is text.
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, frozen=False, allow_inf_nan=False, strict=True)
 
     @model_validator(mode="before")
     @classmethod
@@ -23,9 +26,11 @@ class Spec(BaseModel):
             valid = [f.alias or name for name, f in cls.model_fields.items()]
             for key in data:
                 if key not in valid and key not in cls.model_fields:
+                    name = str(key)
+                    hint = did_you_mean(name, valid) if len(name) <= MAX_SHOWN else ""
                     raise PydanticCustomError(
                         "unknown_key",
-                        "unknown key '{key}'{hint}; valid keys: {valid}",
-                        {"key": str(key), "hint": did_you_mean(str(key), valid), "valid": ", ".join(valid)},
+                        "unknown key '{shown}'{hint}; valid keys: {valid}",
+                        {"key": name, "shown": cut(name), "hint": hint, "valid": ", ".join(valid)},
                     )
         return data

@@ -1,14 +1,14 @@
 """YAML loading that remembers where every value came from.
 
-Files are composed with PyYAML's *safe* loader into a node tree and turned into
-plain Python data (dict, list, str, int, float, bool, None) by hand, so that no tag
-can construct an arbitrary object and every value keeps its line and column.
+A file is read by :func:`ccmc.spec.files.read_bounded` (regular files only, at most
+``MAX_SPEC_BYTES``), checked to be UTF-8 (a bad byte is reported at its line and column),
+and turned into plain Python data by :mod:`ccmc.spec.compose` from the YAML parser's events,
+so that no tag can construct an object and every value keeps its line and column.
 pydantic errors are then mapped back to ``file:line:col: field: message``.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,20 +18,33 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from ccmc.errors import SpecError, SpecIssue, did_you_mean
+from ccmc.limits import MAX_SPEC_BYTES, MAX_SPEC_DEPTH, MAX_SPEC_VALUES
+from ccmc.spec.compose import C_LOADER, PY_LOADER, Budget, ComposeError, Composer
+from ccmc.spec.files import UnreadableFileError, read_bounded
+from ccmc.spec.text import MAX_SHOWN, cut, shown
 
 PathKey = tuple[str | int, ...]
 M = TypeVar("M", bound=BaseModel)
 
-MAX_DEPTH = 64
-MAX_NODES = 200_000
+MAX_DEPTH = MAX_SPEC_DEPTH
+"""(The name this limit had here first; ``ccmc.limits.MAX_SPEC_DEPTH``.)"""
+MAX_NODES = MAX_SPEC_VALUES
+"""(The name this limit had here first; ``ccmc.limits.MAX_SPEC_VALUES``.)"""
+MAX_ISSUES = 50
+"""Most issues one SpecError lists; the rest are counted in a last issue."""
 
-_SAFE_SCALAR_TAGS = {
-    "tag:yaml.org,2002:str",
-    "tag:yaml.org,2002:int",
-    "tag:yaml.org,2002:float",
-    "tag:yaml.org,2002:bool",
-    "tag:yaml.org,2002:null",
-}
+__all__ = [
+    "Budget",
+    "Source",
+    "capped",
+    "check_kind",
+    "cut",
+    "format_path",
+    "load_source",
+    "parse_source",
+    "shown",
+    "validate",
+]
 
 
 @dataclass
@@ -67,152 +80,154 @@ class Source:
 
     def without(self, prefixes: Sequence[PathKey]) -> Source:
         """A copy that (with its parents) no longer knows positions under ``prefixes``."""
-        cut = [tuple(p) for p in prefixes]
-        kept = {k: v for k, v in self.positions.items() if not any(k[: len(p)] == p for p in cut)}
-        parent = self.parent.without(cut) if self.parent is not None else None
+        cut = {tuple(p) for p in prefixes}
+        sizes = sorted({len(p) for p in cut})
+        kept = {k: v for k, v in self.positions.items() if not any(k[:n] in cut for n in sizes)}
+        parent = self.parent.without(list(cut)) if self.parent is not None else None
         return Source(self.file, self.data, kept, parent)
 
 
 def format_path(path: Sequence[str | int]) -> str:
-    """``('joints', 'd3', 'lower')`` -> ``joints.d3.lower``; list indices as ``[i]``."""
+    """``('joints', 'd3', 'lower')`` -> ``joints.d3.lower``; list indices as ``[i]``; long keys and paths cut."""
     out = ""
     for part in path:
         if isinstance(part, int):
             out += f"[{part}]"
         else:
-            out += f".{part}" if out else str(part)
+            out += f".{cut(part)}" if out else cut(part)
+        if len(out) > 2 * MAX_SHOWN:
+            return out[: 2 * MAX_SHOWN - 3] + "..."
     return out
 
 
-def _tag_message(tag: str) -> str:
-    shown = "!!" + tag.removeprefix("tag:yaml.org,2002:") if tag.startswith("tag:yaml.org,2002:") else tag
-    return f"unsupported YAML tag '{shown}'; only plain mappings, lists, numbers, strings and booleans are allowed"
+def _error(file: str, line: int, column: int, message: str, path: PathKey = ()) -> SpecError:
+    return SpecError([SpecIssue(file, line, column, format_path(path), message)])
 
 
-class _Builder:
-    """Turns a composed YAML node tree into plain data, recording positions."""
+def load_source(path: str | Path, budget: Budget | None = None) -> Source:
+    """Read a YAML file into a :class:`Source`; raise :class:`SpecError` on any problem.
 
-    def __init__(self, file: str) -> None:
-        self.file = file
-        self.positions: dict[PathKey, tuple[int, int]] = {}
-        self.nodes = 0
-        self._scalars = yaml.SafeLoader("")
-
-    def fail(self, node: yaml.Node, path: PathKey, message: str, at_node: bool = False) -> SpecError:
-        """An error at the entry of ``path`` (its key, like every issue), or at ``node`` itself."""
-        mark = node.start_mark
-        line, column = (mark.line + 1, mark.column + 1)
-        if not at_node and path in self.positions:
-            line, column = self.positions[path]
-        return SpecError([SpecIssue(self.file, line, column, format_path(path), message)])
-
-    def build(self, node: yaml.Node, path: PathKey) -> Any:
-        self.nodes += 1
-        if self.nodes > MAX_NODES:
-            raise self.fail(node, path, f"the file has more than {MAX_NODES} values (aliases expand too far?)")
-        if len(path) > MAX_DEPTH:
-            raise self.fail(node, path, f"nesting is deeper than {MAX_DEPTH} levels")
-        mark = node.start_mark
-        self.positions.setdefault(path, (mark.line + 1, mark.column + 1))
-        if isinstance(node, yaml.MappingNode):
-            if node.tag != "tag:yaml.org,2002:map":
-                raise self.fail(node, path, _tag_message(node.tag))
-            out: dict[str, Any] = {}
-            for key_node, value_node in node.value:
-                if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
-                    raise self.fail(key_node, path, "mapping keys must be plain names", at_node=True)
-                key = str(self._scalar(key_node, path))
-                if key in out:
-                    raise self.fail(key_node, (*path, key), f"duplicate key '{key}'", at_node=True)
-                kmark = key_node.start_mark
-                self.positions[(*path, key)] = (kmark.line + 1, kmark.column + 1)
-                out[key] = self.build(value_node, (*path, key))
-            return out
-        if isinstance(node, yaml.SequenceNode):
-            if node.tag != "tag:yaml.org,2002:seq":
-                raise self.fail(node, path, _tag_message(node.tag))
-            return [self.build(item, (*path, i)) for i, item in enumerate(node.value)]
-        assert isinstance(node, yaml.ScalarNode)
-        return self._scalar(node, path)
-
-    def _scalar(self, node: yaml.ScalarNode, path: PathKey) -> Any:
-        if node.tag not in _SAFE_SCALAR_TAGS:
-            raise self.fail(node, path, _tag_message(node.tag))
-        try:
-            value = self._scalars.construct_object(node, deep=True)
-        except (yaml.YAMLError, ValueError, OverflowError, LookupError) as exc:  # '!!float' of '' -> IndexError
-            raise self.fail(node, path, f"cannot read value {node.value!r}: {exc}") from None
-        if isinstance(value, float) and not math.isfinite(value):
-            raise self.fail(node, path, f"{node.value!r} is not a finite number")
-        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 1e300:
-            raise self.fail(node, path, f"{node.value!r} is too large")
-        return value
-
-
-def load_source(path: str | Path) -> Source:
-    """Read a YAML file into a :class:`Source`; raise :class:`SpecError` on any problem."""
+    ``budget``: bytes and values left to read (shared by a robot file and the files it
+    extends); default ``MAX_SPEC_BYTES`` and ``MAX_SPEC_VALUES`` for this file alone.
+    """
     file = str(path)
+    budget = budget if budget is not None else Budget(MAX_SPEC_BYTES)
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError([SpecIssue(file, 0, 0, "", "file not found")]) from None
-    except (OSError, ValueError) as exc:  # ValueError: not UTF-8, or a NUL byte in the path
-        raise SpecError([SpecIssue(file, 0, 0, "", f"cannot read file: {exc}")]) from None
-    return parse_source(text, file)
+        raw = read_bounded(path, budget.bytes)
+    except UnreadableFileError as problem:
+        if not problem.too_large:
+            raise _error(file, 0, 0, problem.message) from None
+        if budget.bytes >= MAX_SPEC_BYTES:
+            message = f"the file is larger than {MAX_SPEC_BYTES} bytes (ccmc.limits.MAX_SPEC_BYTES)"
+        else:
+            message = (
+                f"the file is larger than the {budget.bytes} bytes left of ccmc.limits.MAX_SPEC_BYTES "
+                f"({MAX_SPEC_BYTES} bytes for a robot file and the files it extends together)"
+            )
+        raise _error(file, 1, 1, message) from None
+    budget.bytes -= len(raw)
+    return parse_source(raw, file, budget)
 
 
-def parse_source(text: str, file: str = "<string>") -> Source:
-    """Parse YAML text into a :class:`Source`."""
-    builder = _Builder(file)
+def parse_source(text: str | bytes, file: str = "<string>", budget: Budget | None = None) -> Source:
+    """Parse YAML text (``str``, or UTF-8 ``bytes``) into a :class:`Source`."""
+    budget = budget if budget is not None else Budget(MAX_SPEC_BYTES)
+    if isinstance(text, str):
+        try:
+            raw = text.encode("utf-8")
+        except UnicodeEncodeError as exc:  # a lone surrogate, from Python (a file is checked below)
+            line, column = _line_column(text, exc.start)
+            raise _error(file, line, column, "a lone surrogate character is not allowed; remove it") from None
+    else:
+        raw = text
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            line, column = _line_column_bytes(raw, exc.start)
+            message = f"byte 0x{raw[exc.start]:02x} is not UTF-8 text; save the file as UTF-8"
+            raise _error(file, line, column, message) from None
+    composed = _compose(raw, text, file, budget)
+    if composed is None:
+        raise _error(file, 1, 1, "the file is empty")
+    data, positions = composed
+    if not isinstance(data, dict):
+        line, column = positions.get((), (1, 1))
+        raise _error(file, line, column, "the top level must be a mapping of keys to values")
+    return Source(file, data, positions)
+
+
+def _compose(raw: bytes, text: str, file: str, budget: Budget) -> Any:
+    """Composer(...).compose() on the text, every problem a located SpecError."""
+    stream: str | bytes = raw if C_LOADER is not None else text
+    loader = (C_LOADER or PY_LOADER)(stream)
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        return Composer(loader, budget).compose()
+    except ComposeError as exc:
+        raise _error(file, exc.line + 1, exc.column + 1, exc.message, exc.path) from None
+    except yaml.reader.ReaderError as exc:  # a control character, located by its offset in what was parsed
+        if isinstance(stream, bytes):
+            line, column = _line_column_bytes(raw, exc.position)
+        else:
+            line, column = _line_column(text, exc.position)
+        problem = f"character #x{exc.character:04x} is not allowed in YAML; remove it"
+        raise _error(file, line, column, problem) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
-        line, col = (mark.line + 1, mark.column + 1) if mark else (0, 0)
-        problem = exc.problem or exc.context or "invalid YAML"
+        line, col = (mark.line + 1, mark.column + 1) if mark else (1, 1)
+        if exc.problem == _LIBYAML_TOO_DEEP and mark is not None:
+            raise _too_deep(text, file, budget, mark.line, mark.column) from None
+        problem = _cut(exc.problem or exc.context or "invalid YAML")
         if exc.problem and exc.context and exc.context_mark and exc.context_mark is not mark:
             cm = exc.context_mark
-            problem += f" ({exc.context} at line {cm.line + 1}, column {cm.column + 1})"
-        raise SpecError([SpecIssue(file, line, col, "", f"YAML syntax error: {problem}")]) from None
-    except yaml.reader.ReaderError as exc:  # a control character: located by its offset in the text
-        line = text.count("\n", 0, exc.position) + 1
-        col = exc.position - text.rfind("\n", 0, exc.position)
-        problem = f"character #x{exc.character:04x} is not allowed in YAML; remove it"
-        raise SpecError([SpecIssue(file, line, col, "", problem)]) from None
-    except yaml.YAMLError as exc:
-        raise SpecError([SpecIssue(file, 0, 0, "", f"YAML error: {exc}")]) from None
-    except RecursionError:
-        raise _too_deep(text, file) from None
-    if node is None:
-        raise SpecError([SpecIssue(file, 1, 1, "", "the file is empty")])
-    try:
-        data = builder.build(node, ())
-    except RecursionError:
-        raise SpecError([SpecIssue(file, 0, 0, "", f"nesting is deeper than {MAX_DEPTH} levels")]) from None
-    if not isinstance(data, dict):
-        raise builder.fail(node, (), "the top level must be a mapping of keys to values")
-    return Source(file, data, builder.positions)
+            problem += f" ({_cut(exc.context)} at line {cm.line + 1}, column {cm.column + 1})"
+        raise _error(file, line, col, f"YAML syntax error: {problem}") from None
+    except yaml.YAMLError as exc:  # not raised by PyYAML's parsers; kept so that nothing else escapes
+        raise _error(file, 1, 1, f"YAML error: {type(exc).__name__}") from None
+    finally:
+        loader.dispose()
 
 
-def _too_deep(text: str, file: str) -> SpecError:
-    """Nesting too deep for the (recursive) composer: located at the first level past MAX_DEPTH.
+_LIBYAML_TOO_DEEP = "exceeded maximum nesting depth"
+"""libyaml's scanner stops at 1000 levels, before it gives the events of the first 64."""
 
-    PyYAML's event parser keeps its own stack, so streaming events finds the place without recursion.
+
+def _too_deep(text: str, file: str, budget: Budget, line: int, column: int) -> SpecError:
+    """libyaml refused nesting over 1000 levels at (line, column), 0-based: find the level past 64.
+
+    The text up to that place nests less than 1000 deep, so composing it stops at the first
+    level past ``MAX_SPEC_DEPTH`` (or, if it does not, the error stays at libyaml's place).
     """
-    message = f"nesting is deeper than {MAX_DEPTH} levels"
-    depth = 0
+    start = 0
+    for _ in range(line):
+        start = text.find("\n", start) + 1
+        if start == 0:
+            break
+    prefix = text[: start + column]
     try:
-        for event in yaml.parse(text, Loader=yaml.SafeLoader):
-            if isinstance(event, yaml.CollectionStartEvent):
-                depth += 1
-                mark = event.start_mark
-                if depth > MAX_DEPTH + 1 and mark is not None:  # the top-level mapping is depth 1, at path ()
-                    return SpecError([SpecIssue(file, mark.line + 1, mark.column + 1, "", message)])
-            elif isinstance(event, yaml.CollectionEndEvent):
-                depth -= 1
-    except yaml.YAMLError:
-        pass
-    return SpecError([SpecIssue(file, 0, 0, "", message)])
+        _compose(prefix.encode("utf-8"), prefix, file, Budget(budget.bytes, budget.values))
+    except SpecError as exc:
+        if "deeper than" in exc.issues[0].message:
+            return exc
+    return _error(
+        file, line + 1, column + 1, f"nesting is deeper than {MAX_SPEC_DEPTH} levels (ccmc.limits.MAX_SPEC_DEPTH)"
+    )
+
+
+def _cut(text: str, limit: int = 200) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _line_column(text: str, index: int) -> tuple[int, int]:
+    """1-based line and column of the character ``text[index]``."""
+    line = text.count("\n", 0, index) + 1
+    return line, index - text.rfind("\n", 0, index)
+
+
+def _line_column_bytes(raw: bytes, offset: int) -> tuple[int, int]:
+    """1-based line and column (in characters) of the byte ``raw[offset]`` of UTF-8 text."""
+    offset = max(0, min(offset, len(raw)))
+    start = raw.rfind(b"\n", 0, offset) + 1
+    return raw.count(b"\n", 0, offset) + 1, len(raw[start:offset].decode("utf-8", "replace")) + 1
 
 
 def _error_path(error: Any, data: Any) -> PathKey:
@@ -237,6 +252,25 @@ def _error_path(error: Any, data: Any) -> PathKey:
     return tuple(path)
 
 
+def _got(value: Any) -> str:
+    """The ``(got ...)`` tail of a type error, with a hint for the YAML surprises."""
+    if isinstance(value, bool):
+        return f"(got {value}: YAML reads true/false, yes/no and on/off as booleans; write a number or quote text)"
+    if isinstance(value, str) and _is_number_text(value):
+        return f"(got {shown(value)}: a number in quotes is text; write it without quotes)"
+    return f"(got {shown(value)})"
+
+
+def _is_number_text(text: str) -> bool:
+    if len(text) > 40:
+        return False
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def _message(error: Any) -> str:
     kind = error["type"]
     msg = str(error["msg"])
@@ -247,15 +281,15 @@ def _message(error: Any) -> str:
         tags = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",")]
         tag = str(ctx.get("tag", ""))
         what = str(ctx.get("discriminator", "kind")).strip("'")
-        return f"unknown {what} '{tag}'{did_you_mean(tag, tags)}; choose from {', '.join(tags)}"
+        return f"unknown {what} {shown(tag)}{did_you_mean(tag, tags)}; choose from {', '.join(tags)}"
     if kind == "union_tag_not_found":
         what = str(ctx.get("discriminator", "kind")).strip("'")
         return f"required key '{what}' is missing"
     if kind in {"literal_error", "enum"}:
         got = error.get("input")
-        return f"{msg} (got {got!r})" if got is not None and "got" not in msg else msg
+        return f"{msg} {_got(got)}" if got is not None and "got" not in msg else msg
     if kind.endswith("_type") or kind.endswith("_parsing"):
-        return f"{msg} (got {error.get('input')!r})"
+        return f"{msg} {_got(error.get('input'))}"
     if msg.startswith("Value error, "):
         return msg[len("Value error, ") :]
     if msg.startswith("Assertion failed, "):
@@ -263,24 +297,58 @@ def _message(error: Any) -> str:
     return msg
 
 
+def check_kind(model: type[BaseModel], source: Source, error: SpecError | None = None) -> None:
+    """Refuse (with ``error``, or a general one) a file none of whose top-level keys is a key of ``model``.
+
+    A key close to one (a misspelling, with a did-you-mean) counts: the file is then meant as one
+    of ours, and its messages may quote it. Another kind of file is refused without a word of it.
+    """
+    valid = [f.alias or name for name, f in model.model_fields.items()]
+    if any(key in valid for key in source.data):
+        return
+    if any(len(key) <= MAX_SHOWN and did_you_mean(key, valid) for key in source.data):
+        return
+    kind = model.__name__.removesuffix("Spec").lower()
+    line, column = source.positions.get((), (1, 1))
+    message = f"not a {kind} file: none of its top-level keys is a {kind} key ({', '.join(valid)})"
+    raise error or SpecError([SpecIssue(source.file, line, column, "", message)])
+
+
 def validate(model: type[M], source: Source) -> M:
-    """Validate ``source.data`` against a pydantic model; map errors to file positions."""
+    """Validate ``source.data`` against a pydantic model; map errors to file positions.
+
+    A file with none of the model's keys is refused first (:func:`check_kind`). At most
+    ``MAX_ISSUES`` issues are listed (a last one counts the rest).
+    """
+    check_kind(model, source)
     try:
         return model.model_validate(source.data)
     except ValidationError as exc:
         messages: dict[PathKey, list[str]] = {}
+        refused: set[PathKey] = set()  # paths where a union member took the type and refused the value
         for err in exc.errors(include_url=False):
             path = _error_path(err, source.data)
             message = _message(err)
+            if err["type"] == "value_error" and path not in refused:
+                refused.add(path)
+                messages[path] = []  # that member explains it: drop the others' "should be a ..."
+            elif path in refused and err["type"] != "value_error":
+                continue
             if message not in messages.setdefault(path, []):
                 messages[path].append(message)
         # a union reports every member; where a deeper error explains a value, drop the shallow one
-        specific = {
-            path: found
-            for path, found in messages.items()
-            if not any(len(other) > len(path) and other[: len(path)] == path for other in messages)
-        }
-        raise SpecError(source.issue(path, _join_union(found)) for path, found in specific.items()) from None
+        explained = {path[:k] for path in messages for k in range(len(path))}
+        specific = [(path, found) for path, found in messages.items() if path not in explained]
+        raise SpecError(capped([source.issue(path, _join_union(found)) for path, found in specific])) from None
+
+
+def capped(issues: list[SpecIssue]) -> list[SpecIssue]:
+    """``issues``, or the first ``MAX_ISSUES`` of them and one that counts the others."""
+    if len(issues) <= MAX_ISSUES:
+        return issues
+    last = issues[MAX_ISSUES]
+    more = f"{len(issues) - MAX_ISSUES} more problems like the ones above are not listed; fix those first"
+    return [*issues[:MAX_ISSUES], SpecIssue(last.file, last.line, last.column, last.field, more)]
 
 
 def _join_union(messages: list[str]) -> str:

@@ -12,9 +12,11 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import Discriminator, Field, Tag, field_validator, model_validator
+from pydantic import AfterValidator, Discriminator, Field, Tag, field_validator, model_validator
 
+from ccmc.limits import MAX_WEIGHT
 from ccmc.spec.base import Spec
+from ccmc.spec.text import cut, shown
 
 CARTESIAN_DOFS = ("x", "y", "z", "rx", "ry", "rz")
 """DOF names of a Cartesian frame: translation (mm) and rotation (rad) in its own axes."""
@@ -26,9 +28,37 @@ DIMENSION_SCALE = math.pi / 180.0
 """Default dimensional scale of translational / prismatic DOF (eq. 21): 1 mm weighs like 1 deg."""
 
 When = Literal["always", "redundant", "deficient"]
-Weight = float | Literal["H", "M", "L"]
-Weights = list[Weight] | Weight | str
+
+
+def _importance(value: float) -> float:
+    if not 0 <= value <= MAX_WEIGHT:
+        raise ValueError(
+            f"a weight is a number from 0 to {MAX_WEIGHT:g} (ccmc.limits.MAX_WEIGHT) or H, M, L; got {value:g}"
+        )
+    return value
+
+
+def _letters(value: str) -> str:
+    if not value or any(c not in IMPORTANCE for c in value):
+        raise ValueError(
+            f"weights '{cut(value)}': use letters H, M, L (e.g. 'HHHLLH') or numbers from 0 to {MAX_WEIGHT:g}"
+        )
+    return value
+
+
+def _scale(value: float) -> float:
+    if not 0 <= value <= MAX_WEIGHT:
+        raise ValueError(f"a scale is a number from 0 to {MAX_WEIGHT:g} (ccmc.limits.MAX_WEIGHT); got {value:g}")
+    return value
+
+
+Importance = Annotated[float, AfterValidator(_importance)]
+"""A numeric weight: 0 to ``MAX_WEIGHT`` (H is 1)."""
+Weight = Importance | Literal["H", "M", "L"]
+Weights = list[Weight] | Weight | Annotated[str, AfterValidator(_letters)]
 """Per-DOF importance: a list (one per DOF), one value for all, or letters such as 'HHHLLH'."""
+Scale = Annotated[float, AfterValidator(_scale)]
+"""A dimensional scale (eq. 21): 0 to ``MAX_WEIGHT``."""
 TargetName = Literal["command", "carried", "zero"]
 Target = TargetName | list[float]
 Dofs = list[str] | str | None
@@ -68,7 +98,7 @@ class ObjectiveSpec(_FrameTerm):
     """Minimize ``||W (dx_f - target)||`` (eq. 6, 9, 13, 16)."""
 
     weights: Weights = Field(description="importance per DOF: H, M, L (1.0, 0.5, 0.1) or numbers")
-    scale: float | list[float] | None = Field(
+    scale: Scale | list[Scale] | None = Field(
         None, description="dimensional scale per DOF (default pi/180 for mm DOF, 1 for rad DOF, eq. 21)"
     )
 
@@ -155,7 +185,7 @@ class _UprightTerm(_Term):
     @classmethod
     def _up(cls, v: list[float]) -> list[float]:
         if len(v) != 3 or not all(math.isfinite(x) for x in v) or math.hypot(*v) < 1e-9:
-            raise ValueError(f"up must be a non-zero direction [x, y, z] in base coordinates, got {v}")
+            raise ValueError(f"up must be a non-zero direction [x, y, z] in base coordinates, got {shown(v)}")
         return v
 
 
@@ -203,7 +233,7 @@ class RcmSpec(_Term):
     @classmethod
     def _port(cls, v: str | list[float]) -> str | list[float]:
         if isinstance(v, list) and (len(v) != 3 or not all(math.isfinite(x) for x in v)):
-            raise ValueError(f"port must be a frame name or 3 numbers [x, y, z] (mm, base), got {v}")
+            raise ValueError(f"port must be a frame name or 3 numbers [x, y, z] (mm, base), got {shown(v)}")
         return v
 
 

@@ -30,9 +30,10 @@ MAX_WEIGHT = 1e6
 """Largest objective importance (a file's weight or ``Controller.set_weights``); 1 is ``H``.
 Squared in the objective, larger weights overflow the solvers' data."""
 
-MAX_SPEC_VALUES = 100_000
+MAX_SPEC_VALUES = 20_000
 """Most values (scalars, lists and mappings, aliases expanded) in a robot or task file; for a
-robot file, in it and the files it ``extend``s together (the 256-joint robot is about 2 000)."""
+robot file, in it and the files it ``extend``s together (the shipped files have 30 to 300, a
+256-joint robot about 2 000)."""
 
 MAX_SPEC_DEPTH = 64
 """Deepest nesting of lists and mappings in a spec file: 64 levels (the shipped files use 5)."""
@@ -40,8 +41,9 @@ MAX_SPEC_DEPTH = 64
 MAX_EXTEND_DEPTH = 16
 """Longest ``extend`` chain of robot files: a file and at most 16 files it extends, in turn."""
 
-MAX_FRAMES = 256
-"""Most named frames in a robot: 256 (each costs kinematics memory and time per joint)."""
+MAX_FRAMES = 64
+"""Most named frames in a robot: 64 (each costs kinematics memory and time per joint; a
+256-joint robot with 64 frames builds in about 0.2 s)."""
 
 MAX_SPEC_NUMBER = 1e300
 """Largest magnitude of a number in a spec file, after units ('1e300 deg' is fine, '1e301' is

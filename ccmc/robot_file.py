@@ -31,7 +31,7 @@ from ccmc.spec.robot import RobotSpec
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 _MERGED_KEYS = ("constants", "joints", "frames", "lock")
-_SUGGEST_FROM = 512
+_SUGGEST_FROM = 128
 """Did-you-mean looks among at most this many names (joints first, then constants)."""
 
 

@@ -243,7 +243,7 @@ def test_alias_bombs_are_stopped(tmp_path: Path) -> None:
         lines.append(f"{chr(97 + i)}: &{chr(97 + i)} [{', '.join(['*' + chr(96 + i)] * 10)}]")
     path = write(tmp_path, "\n".join(lines) + "\n")
     (line,) = load_error(path)
-    assert "e[7]: more than 100000 values (ccmc.limits.MAX_SPEC_VALUES; aliases expand too far?)" in line
+    assert ": more than 20000 values (ccmc.limits.MAX_SPEC_VALUES; aliases expand too far?)" in line
 
 
 # -- extend and lock ----------------------------------------------------------------------------

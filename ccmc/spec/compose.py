@@ -114,6 +114,15 @@ def tag_message(tag: str) -> str:
     return f"unsupported YAML tag {shown}; only plain mappings, lists, numbers, strings and booleans are allowed"
 
 
+_DECIMAL = re.compile(r"[-+]?(?:[1-9][0-9]*|0)(?:\.[0-9]*)?(?:[eE][-+]?[0-9]+)?\Z")
+"""Numbers that int() or float() read exactly as PyYAML's constructors do (no octal, _ or :)."""
+_RESOLVED_CACHE = 4096
+
+
+def _node(tag: str, event: Any) -> yaml.ScalarNode:
+    return yaml.ScalarNode(tag, event.value, event.start_mark, event.end_mark)
+
+
 class Composer:
     """Builds plain data from the events of ``loader`` (a PyYAML loader made on the text)."""
 
@@ -125,6 +134,8 @@ class Composer:
         self.values = 0
         self.key: tuple[PathKey, Position] | None = None
         """The last mapping key read: its path and position."""
+        self.resolved: dict[str, str] = {}
+        """Tags of plain scalars already resolved (most values repeat: keys, small numbers)."""
 
     # -- errors ---------------------------------------------------------------------------
     def _fail(self, event: Any, message: str, path: PathKey = (), at_node: bool = False) -> ComposeError:
@@ -138,19 +149,25 @@ class Composer:
     def _count(self, event: Any, n: int, path: PathKey) -> None:
         self.values += n
         if self.values > self.budget.values:
-            raise self._fail(
-                event,
-                f"more than {self.budget.values} values (ccmc.limits.MAX_SPEC_VALUES; aliases expand too far?)",
-                path,
+            shared = ", with the files this one extends" if self.budget.values < MAX_SPEC_VALUES else ""
+            message = (
+                f"more than {MAX_SPEC_VALUES} values (ccmc.limits.MAX_SPEC_VALUES{shared}; aliases expand too far?)"
             )
+            raise self._fail(event, message, path)
 
     # -- scalars --------------------------------------------------------------------------
     def _scalar(self, event: Any, path: PathKey, at_node: bool = False) -> Any:
         tag = event.tag
         implicit = event.implicit
-        if tag is None or tag == "!":
-            tag = self.loader.resolve(yaml.ScalarNode, event.value, implicit)
         value = event.value
+        if tag is None and not implicit[0]:  # quoted or a block scalar: text
+            return value
+        if tag is None or tag == "!":
+            tag = self.resolved.get(value) if tag is None else None
+            if tag is None:
+                tag = self.loader.resolve(yaml.ScalarNode, value, implicit)
+                if event.tag is None and len(self.resolved) < _RESOLVED_CACHE and len(value) < 64:
+                    self.resolved[value] = tag
         if tag == _STR:
             return value
         if tag == _NULL:
@@ -175,9 +192,11 @@ class Composer:
         if len(value) > MAX_NUMBER_CHARS:
             message = f"a number of more than {MAX_NUMBER_CHARS} characters (ccmc.limits.MAX_NUMBER_CHARS)"
             raise self._fail(event, message, path, at_node)
-        node = yaml.ScalarNode(tag, value, event.start_mark, event.end_mark)
         try:
-            out = self.loader.construct_yaml_int(node) if tag == _INT else self.loader.construct_yaml_float(node)
+            if tag == _INT:
+                out = int(value) if _DECIMAL.match(value) else self.loader.construct_yaml_int(_node(tag, event))
+            else:
+                out = float(value) if _DECIMAL.match(value) else self.loader.construct_yaml_float(_node(tag, event))
         except (ValueError, OverflowError, LookupError):  # '!!float ""' -> IndexError, '!!int x' -> ValueError
             raise self._fail(event, f"cannot read this value as {what}", path, at_node) from None
         if isinstance(out, float) and math.isnan(out):
@@ -235,50 +254,57 @@ class Composer:
     def _document(self, get: Any) -> Any:
         stack: list[_Open] = []
         marks = self.positions
-        result: Any = None
-        done = False
-        while not done:
+        add_mark = marks.append
+        scalar = self._scalar
+        resolved = self.resolved
+        decimal = _DECIMAL.match
+        limit = self.budget.values
+        top: _Open | None = None
+        while True:
             event = get()
             cls = type(event)
-            top = stack[-1] if stack else None
             # the path of the value this event starts (or the key it is)
             if top is None:
                 path: PathKey = ()
             elif top.is_map:
                 if top.key is None:
-                    if cls is MappingEndEvent:
-                        path = top.path
-                    else:
-                        key = self._key(event, top.path)
-                        if key in top.value:
-                            raise self._fail(event, "duplicate key; each key may appear once", (*top.path, key), True)
-                        if len(top.value) >= MAX_LIST_ITEMS:
-                            message = f"a mapping of more than {MAX_LIST_ITEMS} entries (ccmc.limits.MAX_LIST_ITEMS)"
-                            raise self._fail(event, message, top.path, True)
-                        top.key = key
-                        mark = event.start_mark
-                        self.key = ((*top.path, key), (mark.line + 1, mark.column + 1))
-                        marks.append(self.key)
+                    if cls is not MappingEndEvent:
+                        self._add_key(top, event)
                         continue
+                    path = top.path
                 else:
                     path = (*top.path, top.key)
             else:
                 path = (*top.path, len(top.value))
-                if cls is not SequenceEndEvent and len(top.value) >= MAX_LIST_ITEMS:
+                if len(top.value) >= MAX_LIST_ITEMS and cls is not SequenceEndEvent:
                     message = f"a list of more than {MAX_LIST_ITEMS} entries (ccmc.limits.MAX_LIST_ITEMS)"
                     raise self._fail(event, message, top.path, True)
 
             if cls is ScalarEvent:
-                self._count(event, 1, path)
+                self.values += 1
+                if self.values > limit:
+                    self._count(event, 0, path)
                 if len(path) > MAX_SPEC_DEPTH:
                     raise self._fail(event, _TOO_DEEP, path)
                 mark = event.start_mark
-                marks.append((path, (mark.line + 1, mark.column + 1)))
-                value = self._scalar(event, path)
-                if event.anchor is not None:
-                    self._anchor_scalar(event, value)
-            elif cls is AliasEvent:
-                value = self._alias(event, path)
+                add_mark((path, (mark.line + 1, mark.column + 1)))
+                value = event.value
+                if event.tag is not None or event.anchor is not None:
+                    value = scalar(event, path)
+                    if event.anchor is not None:
+                        self._anchor_scalar(event, value)
+                elif event.implicit[0]:  # plain: most are text or short decimal numbers
+                    tag = resolved.get(value)
+                    if tag == _FLOAT and len(value) < 40 and decimal(value):
+                        value = float(value)
+                        if not -MAX_SPEC_NUMBER <= value <= MAX_SPEC_NUMBER:
+                            value = scalar(event, path)  # (to say why)
+                    elif tag == _INT and len(value) < 40 and decimal(value):
+                        value = int(value)
+                        if not -MAX_SPEC_NUMBER <= value <= MAX_SPEC_NUMBER:
+                            value = scalar(event, path)
+                    elif tag != _STR:
+                        value = scalar(event, path)
             elif cls is MappingStartEvent or cls is SequenceStartEvent:
                 self._count(event, 1, path)
                 if len(path) > MAX_SPEC_DEPTH:
@@ -292,29 +318,42 @@ class Composer:
                         raise self._fail(event, "an anchor name is used twice; rename one", path)
                     self.anchors[event.anchor] = _Anchor(None, [], 0, 0)
                 mark = event.start_mark
-                stack.append(_Open(path, is_map, event.anchor, len(marks), self.values))
-                marks.append((path, (mark.line + 1, mark.column + 1)))
+                top = _Open(path, is_map, event.anchor, len(marks), self.values)
+                stack.append(top)
+                add_mark((path, (mark.line + 1, mark.column + 1)))
                 continue
             elif cls is MappingEndEvent or cls is SequenceEndEvent:
                 assert top is not None
                 stack.pop()
                 value = top.value
-                path = top.path
                 if top.anchor is not None:
                     self._close_anchor(top)
                 top = stack[-1] if stack else None
+            elif cls is AliasEvent:
+                value = self._alias(event, path)
             else:
                 raise self._fail(event, "unexpected YAML event")
             # add the finished value to its parent
             if top is None:
-                result, done = value, True
-            elif top.is_map:
-                assert top.key is not None
+                return value
+            if top.is_map:
                 top.value[top.key] = value
                 top.key = None
             else:
                 top.value.append(value)
-        return result
+
+    def _add_key(self, top: _Open, event: Any) -> None:
+        """Read the key of the next entry of the mapping ``top``."""
+        key = self._key(event, top.path)
+        if key in top.value:
+            raise self._fail(event, "duplicate key; each key may appear once", (*top.path, key), True)
+        if len(top.value) >= MAX_LIST_ITEMS:
+            message = f"a mapping of more than {MAX_LIST_ITEMS} entries (ccmc.limits.MAX_LIST_ITEMS)"
+            raise self._fail(event, message, top.path, True)
+        top.key = key
+        mark = event.start_mark
+        self.key = ((*top.path, key), (mark.line + 1, mark.column + 1))
+        self.positions.append(self.key)
 
     def _close_anchor(self, closed: _Open) -> None:
         anchor = self.anchors[closed.anchor]  # type: ignore[index]

@@ -160,8 +160,9 @@ def _compose(raw: bytes, text: str, file: str, budget: Budget) -> Any:
     """Composer(...).compose() on the text, every problem a located SpecError."""
     stream: str | bytes = raw if C_LOADER is not None else text
     loader = (C_LOADER or PY_LOADER)(stream)
+    composer = Composer(loader, budget)
     try:
-        return Composer(loader, budget).compose()
+        return composer.compose()
     except ComposeError as exc:
         raise _error(file, exc.line + 1, exc.column + 1, exc.message, exc.path) from None
     except yaml.reader.ReaderError as exc:  # a control character, located by its offset in what was parsed
@@ -185,6 +186,7 @@ def _compose(raw: bytes, text: str, file: str, budget: Budget) -> Any:
         raise _error(file, 1, 1, f"YAML error: {type(exc).__name__}") from None
     finally:
         loader.dispose()
+        budget.values -= composer.values
 
 
 _LIBYAML_TOO_DEEP = "exceeded maximum nesting depth"
@@ -322,7 +324,7 @@ def validate(model: type[M], source: Source) -> M:
     """
     check_kind(model, source)
     try:
-        return model.model_validate(source.data)
+        return model.model_validate(source.data, context={"hints": MAX_ISSUES})
     except ValidationError as exc:
         messages: dict[PathKey, list[str]] = {}
         refused: set[PathKey] = set()  # paths where a union member took the type and refused the value

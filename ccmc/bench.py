@@ -85,9 +85,9 @@ def machine() -> dict[str, Any]:
     }
 
 
-def time_controller(
-    controller: Controller, command: Any, protocol_steps: int, steps: int, warmup: int
-) -> tuple[np.ndarray, np.ndarray, Counter[str]]:
+def time_controller(controller: Controller, command: Any, protocol_steps: int, steps: int, warmup: int) -> tuple[
+    np.ndarray, np.ndarray, Counter[str]
+]:
     """Run the protocol (restarting from q = 0 every ``protocol_steps``); time ``steps`` steps."""
     n = controller.robot.n
     cmd = np.asarray(command, dtype=float)

@@ -88,10 +88,14 @@ class Controller:
                 frame_dofs = rows.dofs if getattr(rows, "frame_dofs", True) else rows.dofs[:0]
                 dofs.setdefault(con.frame, set()).update(int(d) for d in frame_dofs)
         # rank is checked where it can be full: constrained rows no more than free joints
-        self._constrained_dofs = {f: np.array(sorted(d)) for f, d in dofs.items() if 0 < len(d) <= len(self._free)}
+        self._constrained_dofs = {
+            f: np.array(sorted(d)) for f, d in dofs.items() if 0 < len(d) <= len(self._free)
+        }
         self._constraint_frames = tuple(sorted(dofs))
         # flat indices of the constrained rows x free columns in a frame's (6, n) Jacobian
-        self._rank_index = {f: (d[:, None] * robot.n + self._free[None, :]) for f, d in self._constrained_dofs.items()}
+        self._rank_index = {
+            f: (d[:, None] * robot.n + self._free[None, :]) for f, d in self._constrained_dofs.items()
+        }
         self._linear_terms = [c for c in self.compiled.constraints if isinstance(c, RowsConstraint | NormConstraint)]
         """The constraints whose rows the unverifiable-dq check reads (per-term path)."""
         self._last: tuple[Array, Array] | None = None

@@ -71,7 +71,9 @@ class Robot:
         except (TypeError, ValueError):
             raise InputError(f"q must be {self.n} numbers ({', '.join(self.joint_names)}), got {q!r}") from None
         if arr.shape != self._q_shape:
-            raise InputError(f"q must have {self.n} entries ({', '.join(self.joint_names)}), got shape {arr.shape}")
+            raise InputError(
+                f"q must have {self.n} entries ({', '.join(self.joint_names)}), got shape {arr.shape}"
+            )
         # hot path: a float sum in Python (no numpy warnings) is finite when every entry is;
         # when it is not (or it overflowed), look closer
         if not math.isfinite(sum(arr.tolist())) and not np.isfinite(arr).all():

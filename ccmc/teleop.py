@@ -131,6 +131,7 @@ class QueueSource(_QueuedSource):
         self._queue.put(None)
 
 
+
 class StreamSource(_QueuedSource):
     """JSON lines from a binary stream (stdin), read by a daemon thread into a queue.
 
@@ -192,6 +193,7 @@ class StreamSource(_QueuedSource):
 
     def _put(self, raw: bytes, line: int, error: str | None = None) -> None:
         self._queue.put(Received(raw, self._clock(), line, error))
+
 
 
 class UdpSource(CommandSource):

@@ -45,7 +45,11 @@ def file_kind(path: Path) -> str:
     if keys & TASK_KEYS:
         return "task"
     raise SpecError(
-        [SpecIssue(str(path), 1, 1, "", "neither a robot file (chain/joints or extend) nor a task file (command)")]
+        [
+            SpecIssue(
+                str(path), 1, 1, "", "neither a robot file (chain/joints or extend) nor a task file (command)"
+            )
+        ]
     )
 
 

@@ -24,7 +24,6 @@ class CvxpyBackend(Backend):
         self.compiled = compiled
         self.solver = solver
         self.options = {**CLARABEL_SETTINGS, **options} if solver == cp.CLARABEL else options
-
     def solve(self) -> SolveOutcome:
         problem = self.compiled.problem
         try:

@@ -105,7 +105,6 @@ def simulate(
         n_steps = steps if steps is not None else (t.spec.protocol.steps if t.spec.protocol else None)
         echo = (lambda _text: None) if quiet else typer.echo
         show_bar = not quiet and n_steps is not None and n_steps >= PROGRESS_MIN_STEPS
-
         def go(on_step: StepCallback) -> Trajectory:
             return run_simulation(
                 r, t, steps=steps, command=cmd, mode=mode, controller=ctrl, backend=backend, on_step=on_step

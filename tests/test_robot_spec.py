@@ -200,7 +200,9 @@ def test_bad_robot_file_gives_one_clear_error(tmp_path: Path, text: str, expecte
 def test_the_readme_example_errors(robots_dir: Path, tmp_path: Path) -> None:
     text = (robots_dir / "plrcm.yaml").read_text()
     text = text.replace("d3: {lower: -100, upper: 100}", "d3: {lower: 120, upper: 100}")
-    text = text.replace("  - rx: theta4", "  - rotz: theta4").replace("camera: {after: theta8,", "camera: {after: theta9,")
+    text = text.replace("  - rx: theta4", "  - rotz: theta4").replace(
+        "camera: {after: theta8,", "camera: {after: theta9,"
+    )
     path = write(tmp_path, text, "x.yaml")
     assert load_error(path) == [
         f"{path}:30:5: chain[3].rotz: unknown transform 'rotz' (did you mean 'rz'?); transforms: tx, ty, tz, rx, ry, rz",
@@ -298,6 +300,143 @@ def test_passive_and_redundant_flags(tmp_path: Path) -> None:
     text = GOOD.replace("d: {lower: 0, upper: 50}", "d: {lower: 0, upper: 50, passive: true}")
     robot = load_robot(write(tmp_path, text + "redundant: true\n"))
     assert robot.passive.tolist() == [False, True] and robot.n_free == 1 and robot.redundant is True
+
+
+# -- sizes, booleans and huge numbers -------------------------------------------------------------
+
+
+def _robot_text(joints: int, frames: int = 1) -> str:
+    lines = ["joints:"] + [f"  j{i}: {{lower: -1, upper: 1}}" for i in range(joints)]
+    lines += ["chain:"] + [f"  - rz: j{i}" for i in range(joints)]
+    lines += ["frames:"] + [f"  f{i}: {{after: end}}" for i in range(frames)]
+    return "\n".join(lines) + "\n"
+
+
+def test_too_many_joints_is_refused_before_the_chain_is_built(tmp_path: Path) -> None:
+    """Regression: a 5 000-joint robot (200 KB) made numpy allocate 8.9 GiB for the chain."""
+    import time
+    import tracemalloc
+
+    path = write(tmp_path, _robot_text(5000))
+    tracemalloc.start()
+    start = time.perf_counter()
+    (line,) = load_error(path)
+    seconds = time.perf_counter() - start
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert ": joints: a mapping of more than 4096 entries (ccmc.limits.MAX_LIST_ITEMS)" in line
+    assert seconds < 5 and peak < 200e6, (seconds, peak)  # generous: about 0.2 s and 30 MB
+    path = write(tmp_path, _robot_text(300))
+    assert load_error(path) == [
+        f"{path}:258:3: joints.j256: the robot has 300 joints; at most 256 (ccmc.limits.MAX_JOINTS)"
+    ]
+    assert load_robot(write(tmp_path, _robot_text(256))).n == 256
+
+
+def test_too_many_frames(tmp_path: Path) -> None:
+    path = write(tmp_path, _robot_text(2, frames=65))
+    assert load_error(path) == [
+        f"{path}:72:3: frames.f64: the robot has 65 frames; at most 64 (ccmc.limits.MAX_FRAMES)"
+    ]
+
+
+def test_size_limits_of_a_spec_built_in_python() -> None:
+    """build_robot checks the limits itself (a RobotSpec made in Python, not read from a file)."""
+    from ccmc.robot_file import build_robot
+    from ccmc.spec.robot import RobotSpec
+
+    spec = RobotSpec(
+        joints={f"j{i}": {"lower": -1, "upper": 1} for i in range(257)},  # type: ignore[misc]
+        chain=[{"rz": f"j{i}"} for i in range(257)],
+        frames={"tip": {"after": "end"}},  # type: ignore[dict-item]
+    )
+    with pytest.raises(SpecError, match=r"joints.j256: the robot has 257 joints; at most 256"):
+        build_robot(spec)
+
+
+ROBOT_SINK = """\
+constants: {c: 2, angle: -31 deg}
+joints:
+  a: {lower: -1, upper: 1, home: 0.5}
+  d: {lower: 0, upper: 50, home: 1}
+chain:
+  - rz: a
+  - tx: 10
+  - ry: 0.5 rad
+  - tz: d
+frames:
+  tip: {after: d, offset: [{tz: 3}, {rx: 90 deg}]}
+lock: {d: 0.001}
+"""
+
+
+def test_a_boolean_is_never_a_number_in_a_robot() -> None:
+    """Regression: {lower: off, upper: yes} loaded as limits [0, 1] and 'rz: on' as a 1 rad turn.
+
+    Every number (plain or with a unit) of a robot file using every numeric field is
+    replaced by a YAML boolean in turn: each is an error at that value.
+    """
+    from ccmc.robot_file import build_robot
+    from ccmc.spec.loader import format_path, parse_source, validate
+    from ccmc.spec.robot import RobotSpec
+
+    base = parse_source(ROBOT_SINK, "sink.yaml")
+    build_robot(validate(RobotSpec, base), base)
+    lines = ROBOT_SINK.splitlines()
+    checked = 0
+    for path, (line, column) in base.positions.items():
+        value: object = base.data
+        for part in path:
+            value = value[part]  # type: ignore[index]
+        is_number = isinstance(value, int | float) or (isinstance(value, str) and value[0] in "-0123456789")
+        if not path or isinstance(value, bool) or not is_number:
+            continue
+        for word in ("on", "no"):
+            text_line = lines[line - 1]
+            start = text_line.index(":", column - 1) + 2
+            end = start
+            while end < len(text_line) and text_line[end] not in ",}":
+                end += 1
+            changed = [*lines[: line - 1], text_line[:start] + word + text_line[end:], *lines[line:]]
+            source = parse_source("\n".join(changed) + "\n", "sink.yaml")
+            with pytest.raises(SpecError) as info:
+                build_robot(validate(RobotSpec, source), source)
+            assert any(
+                i.field == format_path(path) and "YAML reads true/false" in i.message for i in info.value.issues
+            ), (
+                path,
+                [str(i) for i in info.value.issues],
+            )
+            checked += 1
+    assert checked == 2 * 13
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        (
+            "- tx: 10",
+            "- tx: 1e308 mm",
+            "chain[1].tx: '1e308 mm' is too large: numbers must be finite and at most 1e+300",
+        ),
+        ("- tx: 10", "- tx: 1.5e300", "chain[1].tx: this number is too large: numbers must be at most 1e+300"),
+        ("- tx: 10", "- tx: 1e300/1e-300", "chain[1].tx: '1e300/1e-300' is too large"),
+        ("- tx: 10", f"- tx: {10**400}", "chain[1].tx: a number of more than 400 characters"),
+        ("{after: d}", "{after: d, offset: [{rx: 1e308 deg}]}", "'1e308 deg' is too large"),
+        ("lower: -1,", "lower: -1e301,", "joints.a.lower: this number is too large"),
+    ],
+)
+def test_huge_numbers_in_a_robot(tmp_path: Path, old: str, new: str, message: str) -> None:
+    """Nothing overflows to inf inside the loader: numbers beyond 1e300 are a located error."""
+    (line,) = load_error(write(tmp_path, GOOD.replace(old, new)))
+    assert message in line, line
+
+
+def test_huge_finite_limits_load(tmp_path: Path) -> None:
+    """Finite joint limits up to 1e300 are accepted (huge limits behave as unbounded at run time)."""
+    robot = load_robot(write(tmp_path, GOOD.replace("{lower: -1, upper: 1}", "{lower: -1e20, upper: 1e300}")))
+    assert robot.lower[0] == -1e20 and robot.upper[0] == 1e300
+    assert np.all(np.isfinite(robot.fk(robot.home, "tip")))
 
 
 # -- numbers with units -----------------------------------------------------------------------------

@@ -202,7 +202,7 @@ def build_robot(spec: RobotSpec, source: Source | None = None, default_name: str
         _check_sizes(spec, issues)
         return _build(spec, source, default_name, issues)
     except _TooManyIssuesError:
-        raise SpecError(capped(issues.items)) from None
+        raise SpecError(capped(issues.items, more=True)) from None
 
 
 def _build(spec: RobotSpec, source: Source | None, default_name: str, issues: _Issues) -> Robot:

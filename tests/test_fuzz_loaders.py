@@ -5,22 +5,32 @@ file) and, when it loads, a little further (FK at home for a robot, compiling fo
 a bug anywhere between the YAML reader and the compiled problem shows up. The only exception
 allowed is :class:`ccmc.SpecError`, and each of its issues names the file and, when the
 input is text with lines, a line and column >= 1. No tag may run code: the inputs that try
-(``!!python/object/apply:os.system`` and friends) would create a sentinel file.
+(``!!python/object/apply:os.system`` and friends) would create a sentinel file. No message may
+show the content of a file that is not a ccmc file (the corpus plants a secret in such files).
 
 The corpus is seeded and reproducible; a failure prints the input's generator, index and
-text. Sizes (10^4 inputs in all, under a minute on one core):
+text. The suite runs a sample (about 4 000 inputs, 20-30 s on one core):
 
 - truncations and character / byte mutations of every shipped robot and task file,
 - the parsed shipped files with random subtrees replaced by values of the wrong type,
 - hand-written hostile documents (tags, huge numbers, deep nesting, alias bombs),
-- hypothesis-generated YAML-like text.
+- hypothesis-generated YAML-like text,
+- the hostile corpus (:func:`hostile_corpus`): huge numbers, booleans, pathological strings,
+  deep nesting, special files (devices, FIFOs, directories, symlinks), files over the size
+  limit, hostile ``extend`` chains, inputs at every size limit,
+
+and ``benchmarks/fuzz_loaders.py`` runs 10^4 inputs of the same generators, timing each and
+measuring the peak memory (docs/reliability.md, "Loader fuzzing").
 """
 
 from __future__ import annotations
 
+import os
 import random
 import shutil
+import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,15 +52,18 @@ from ccmc.task import Task
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = sorted((ROOT / "robots").glob("*.yaml")) + sorted((ROOT / "tasks").glob("*.yaml"))
-TEXT_MUTATIONS = 7200
-WRONG_TYPES = 2500
-HYPOTHESIS_EXAMPLES = 400
+TEXT_MUTATIONS = 2400
+WRONG_TYPES = 840
+HYPOTHESIS_EXAMPLES = 200
+HOSTILE_SAMPLE = 500
+"""Inputs of the hostile corpus the suite runs (benchmarks/fuzz_loaders.py runs 10^4)."""
 FILE_EVERY = 5
 MUTATIONS_PER_FILE = -(-TEXT_MUTATIONS // len(SHIPPED))
 WRONG_TYPES_PER_FILE = -(-WRONG_TYPES // len(SHIPPED))
-TOTAL = len(SHIPPED) * (MUTATIONS_PER_FILE + WRONG_TYPES_PER_FILE) + HYPOTHESIS_EXAMPLES
-# plus ~200 hostile documents and the regressions
-assert TOTAL >= 10_000, f"the corpus has {TOTAL} inputs; the issue asks for at least 10^4"
+SECRET = "SECRET-7f3a"
+"""Planted in files that are not ccmc files: no message may ever show it."""
+HANG = 10.0
+"""Seconds after which an input counts as a hang in the suite (the benchmark holds them to 1 s)."""
 
 _PLRCM = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
 
@@ -199,6 +212,7 @@ def _check_located(exc: SpecError, text: str | None, label: str, raw: bytes) -> 
     assert exc.issues, f"{label}: SpecError without issues\ninput: {_show(raw)}"
     message = str(exc)
     assert message, f"{label}: SpecError with an empty message"
+    assert SECRET not in message, f"{label}: the message shows a file that is not a ccmc file: {message[:300]}"
     for issue in exc.issues:
         where = f"{label}: issue {issue!s} of\ninput: {_show(raw)}"
         assert issue.file, where
@@ -599,69 +613,68 @@ def test_unacceptable_character_is_located(tmp_path: Path) -> None:
 
 # -- hypothesis: YAML-like text ------------------------------------------------------------
 
-_fragments = st.sampled_from(
-    [
-        "name",
-        "joints",
-        "chain",
-        "frames",
-        "lock",
-        "constants",
-        "extend",
-        "command",
-        "objectives",
-        "constraints",
-        "protocol",
-        "kind",
-        "interval",
-        "norm",
-        "polygon",
-        "linear",
-        "joint-limits",
-        "frame",
-        "weights",
-        "bound",
-        "dofs",
-        "target",
-        "tx",
-        "rz",
-        "d1",
-        "lower",
-        "upper",
-        "after",
-        "end",
-        "base",
-        "gaze",
-        ": ",
-        "- ",
-        "\n",
-        "\n  ",
-        "\n    ",
-        "[",
-        "]",
-        "{",
-        "}",
-        ", ",
-        "&a ",
-        "*a",
-        "!!python/object/apply:os.system ['true']",
-        "!!float ",
-        "1e999",
-        "-31 deg",
-        "pi/2",
-        "1",
-        "0.5",
-        "'",
-        '"',
-        "#",
-        "|",
-        ">",
-        "?",
-        "~",
-        "H",
-        "L",
-    ]
-)
+_FRAGMENT_LIST = [
+    "name",
+    "joints",
+    "chain",
+    "frames",
+    "lock",
+    "constants",
+    "extend",
+    "command",
+    "objectives",
+    "constraints",
+    "protocol",
+    "kind",
+    "interval",
+    "norm",
+    "polygon",
+    "linear",
+    "joint-limits",
+    "frame",
+    "weights",
+    "bound",
+    "dofs",
+    "target",
+    "tx",
+    "rz",
+    "d1",
+    "lower",
+    "upper",
+    "after",
+    "end",
+    "base",
+    "gaze",
+    ": ",
+    "- ",
+    "\n",
+    "\n  ",
+    "\n    ",
+    "[",
+    "]",
+    "{",
+    "}",
+    ", ",
+    "&a ",
+    "*a",
+    "!!python/object/apply:os.system ['true']",
+    "!!float ",
+    "1e999",
+    "-31 deg",
+    "pi/2",
+    "1",
+    "0.5",
+    "'",
+    '"',
+    "#",
+    "|",
+    ">",
+    "?",
+    "~",
+    "H",
+    "L",
+]
+_fragments = st.sampled_from(_FRAGMENT_LIST)
 
 
 @settings(max_examples=HYPOTHESIS_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -686,3 +699,452 @@ def test_loaded_mutants_are_finite(workdir: Path) -> None:
         assert np.all(np.isfinite(robot.lower)) and np.all(np.isfinite(robot.upper))
         assert np.all(np.isfinite(robot.home))
     assert loaded > 0
+
+
+# -- the hostile corpus: files of every hostile class, through the loaders and validate ------------
+
+
+@dataclass
+class Case:
+    """One hostile input: a file to load as ``kind`` (written by its generator)."""
+
+    label: str
+    kind: str
+    path: Path
+
+
+class Corpus:
+    """The setting of the hostile corpus under ``directory``: shipped files, secrets, special files.
+
+    ``robots/`` and ``tasks/`` are copies of the shipped ones (so that ``extend: plrcm.yaml``
+    resolves); ``outside/secret.yaml`` is outside ``robots/``; ``robots/notes.yaml`` and
+    ``robots/notes.txt`` are files of another kind inside it; all three hold :data:`SECRET`.
+    ``robots/`` also has a FIFO, symlinks (to /dev/zero, out of the folder, dangling, a loop),
+    a folder, and ``extend`` chains of 16, 17, 40 and 1 500 files.
+    """
+
+    CHAINS = (16, 17, 40, 1500)
+
+    def __init__(self, directory: Path, sentinel: Sentinel) -> None:
+        self.directory = directory
+        self.sentinel = sentinel
+        self.robots = directory / "robots"
+        self.tasks = directory / "tasks"
+        for sub in ("robots", "tasks"):
+            if not (directory / sub).exists():
+                shutil.copytree(ROOT / sub, directory / sub)
+        self.shipped = {p.name: p.read_text(encoding="utf-8") for p in SHIPPED}
+        outside = directory / "outside"
+        outside.mkdir(exist_ok=True)
+        (outside / "secret.yaml").write_text(f"{SECRET}: 1\nchain: [{SECRET}]\n")
+        (self.robots / "notes.yaml").write_text(f"password: {SECRET}\n{SECRET}: [1, 2]\n")
+        (self.robots / "notes.txt").write_bytes(f"{SECRET}\tis here\n\x00\xff{SECRET}\n".encode("latin-1"))
+        (self.robots / "folder").mkdir(exist_ok=True)
+        self.special: list[Path] = [
+            Path(p) for p in ("/dev/zero", "/dev/null", "/dev/full", "/dev/urandom") if Path(p).exists()
+        ]
+        self.special += [self.robots / "folder", Path("/proc/self/status")]
+        links = {"zero.yaml": "/dev/zero", "dangling.yaml": "nowhere.yaml", "loop.yaml": "loop.yaml"}
+        for name, target in links.items():
+            link = self.robots / name
+            if not link.is_symlink():
+                link.symlink_to(target)
+            self.special.append(link)
+        # a link out of the folder to a file that looks like a robot file: only ever extended
+        if not (self.robots / "out.yaml").is_symlink():
+            (self.robots / "out.yaml").symlink_to("../outside/secret.yaml")
+        if hasattr(os, "mkfifo"):
+            fifo = self.robots / "fifo.yaml"
+            if not fifo.exists():
+                os.mkfifo(fifo)
+            self.special.append(fifo)
+        for n in self.CHAINS:
+            folder = self.robots / f"chain{n}"
+            if not folder.exists():
+                folder.mkdir()
+                for i in range(n):
+                    text = (
+                        f"extend: r{i + 1}.yaml\nconstants: {{c{i}: {i}}}\n" if i < n - 1 else "extend: ../plrcm.yaml\n"
+                    )
+                    (folder / f"r{i}.yaml").write_text(text)
+        self.count = 0
+
+    def write(self, kind: str, data: str | bytes, label: str) -> Case:
+        """A case of ``data`` written to a fresh file beside the shipped ones of ``kind``."""
+        self.count += 1
+        folder = self.robots if kind == "robot" else self.tasks
+        path = folder / f"case-{self.count % 7}.yaml"
+        raw = data.encode("utf-8", "surrogatepass") if isinstance(data, str) else data
+        path.write_bytes(raw)
+        return Case(label, kind, path)
+
+
+def _shipped_case(corpus: Corpus, rng: random.Random) -> tuple[str, str]:
+    """(kind, text) of a random shipped file."""
+    name = rng.choice(sorted(corpus.shipped))
+    kind = "robot" if (ROOT / "robots" / name).exists() else "task"
+    return kind, corpus.shipped[name]
+
+
+def _value_spots(text: str) -> list[tuple[int, int, int]]:
+    """(line, start, end) of every plain value after ': ' or '- ' (up to a comma, bracket or comment)."""
+    spots = []
+    for i, line in enumerate(text.splitlines()):
+        for sep in (": ", "- "):
+            start = line.find(sep)
+            while start >= 0:
+                start += 2
+                end = start
+                while end < len(line) and line[end] not in ",]}#":
+                    end += 1
+                if end > start and line[start:end].strip():
+                    spots.append((i, start, end))
+                start = line.find(sep, start)
+    return spots
+
+
+def _with_value(text: str, rng: random.Random, value: str, numeric_only: bool = False) -> str:
+    lines = text.splitlines()
+    spots = _value_spots(text)
+    if numeric_only:
+        spots = [s for s in spots if lines[s[0]][s[1] : s[2]].strip()[:1] in set("-+.0123456789p")] or spots
+    if not spots:
+        return text
+    i, start, end = rng.choice(spots)
+    lines[i] = lines[i][:start] + value + lines[i][end:]
+    return "\n".join(lines) + "\n"
+
+
+_HUGE = [
+    "1e300",
+    "-1e300",
+    "1.5e300",
+    "1e301",
+    "1e308",
+    "-1.7976931348623157e308",
+    "1e999",
+    "1e-400",
+    "10" + "0" * 299,
+    "1" + "0" * 400,
+    "9" * 4301,
+    "1:" + "59:" * 200 + "1",
+    "0x" + "f" * 300,
+    "'1e300 mm'",
+    "'1e308 deg'",
+    "'1e300/1e-300'",
+    "'2*pi'",
+    "'1e299 * pi'",
+    "'pi/1e-310'",
+    "'1e300 deg'",
+    "{relative: 1e300}",
+    "{relative: 1e301}",
+    "[1e300, -1e300, 1e300, 0, 0, 0]",
+]
+_BOOLEANS = [
+    "yes",
+    "no",
+    "on",
+    "off",
+    "true",
+    "false",
+    "y",
+    "n",
+    "Yes",
+    "OFF",
+    "True",
+    "[yes, off, on]",
+    "{relative: on}",
+]
+
+
+def _huge_number(corpus: Corpus, rng: random.Random) -> Case:
+    kind, text = _shipped_case(corpus, rng)
+    value = rng.choice(_HUGE)
+    return corpus.write(kind, _with_value(text, rng, value, numeric_only=True), f"huge number {value[:20]}")
+
+
+def _boolean(corpus: Corpus, rng: random.Random) -> Case:
+    kind, text = _shipped_case(corpus, rng)
+    value = rng.choice(_BOOLEANS)
+    return corpus.write(kind, _with_value(text, rng, value, numeric_only=True), f"boolean {value}")
+
+
+def pathological_strings(n: int) -> list[str]:
+    """Strings that make backtracking readers slow: long runs of one character, then a bad one."""
+    runs = [" ", "1", "1.", "0", "_", ":", "-", "+", "e", "1e", "pi", "pi ", "a", "\t", "*", "/", "1:"]
+    ends = ["!", "x", "", " ", ".", "e", ":", "-", "#"]
+    out = [f"{run * (n // len(run))}{end}" for run in runs for end in ends]
+    out += ["-" + " " * n + "!", "1" + " " * n + "deg!", "pi" + " " * n + "/", "2001-01-01 " + " " * n + "x"]
+    out += ["1" * n + "." + "0" * n + "e", "1" + ":59" * (n // 3), "." * n, "1_" * (n // 2)]
+    return out
+
+
+def _pathological(corpus: Corpus, rng: random.Random) -> Case:
+    kind, text = _shipped_case(corpus, rng)
+    n = rng.choice([40, 80, 1000, 100_000])
+    value = rng.choice(pathological_strings(n))
+    quoted = '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"' if rng.random() < 0.5 else value
+    return corpus.write(kind, _with_value(text, rng, quoted), f"pathological string {value[:12]!r} x{len(value)}")
+
+
+def _deep(corpus: Corpus, rng: random.Random) -> Case:
+    kind, text = _shipped_case(corpus, rng)
+    depth = rng.choice([63, 64, 65, 66, 100, 999, 1000, 1001, 5000, 100_000])
+    form = rng.randrange(4)
+    if form == 0:
+        value = "[" * depth + "]" * depth
+    elif form == 1:
+        value = "{a: " * depth + "1" + "}" * depth
+    elif form == 2:
+        value = "[" * depth  # unclosed
+    else:
+        value = "[{a: " * (depth // 2) + "1"
+    return corpus.write(kind, _with_value(text, rng, value), f"deep nesting {form} x{depth}")
+
+
+def _special(corpus: Corpus, rng: random.Random) -> Case:
+    return Case(
+        f"special file {corpus.special[rng.randrange(len(corpus.special))].name}",
+        rng.choice(["robot", "task"]),
+        corpus.special[rng.randrange(len(corpus.special))],
+    )
+
+
+def _hostile_extend(corpus: Corpus, rng: random.Random) -> Case:
+    targets = [
+        "/etc/passwd",
+        "/etc/shadow",
+        "/dev/zero",
+        "../outside/secret.yaml",
+        "out.yaml",
+        "zero.yaml",
+        "fifo.yaml",
+        "folder",
+        "notes.yaml",
+        "notes.txt",
+        "dangling.yaml",
+        "loop.yaml",
+        "case-0.yaml",
+        ".",
+        "..",
+        "",
+        "../robots/plrcm.yaml",
+        "./plrcm.yaml",
+        "folder/../plrcm.yaml",
+        "folder/../../outside/secret.yaml",
+        *(f"chain{n}/r0.yaml" for n in corpus.CHAINS),
+        "plrcm.yaml",
+        "big.yaml",
+        "/proc/self/environ",
+    ]
+    target = rng.choice(targets)
+    if target == "big.yaml":
+        (corpus.robots / "big.yaml").write_text("constants:\n" + "".join(f"  c{i}: {i}\n" for i in range(80_000)))
+    text = f"extend: {target!r}\nname: hostile\n" if rng.random() < 0.7 else f"extend: {target}\n"
+    return corpus.write("robot", text, f"extend {target}")
+
+
+def _chain_entry(corpus: Corpus, rng: random.Random) -> Case:
+    n = rng.choice(corpus.CHAINS)
+    start = rng.randrange(n)
+    return Case(f"extend chain of {n - start}", "robot", corpus.robots / f"chain{n}" / f"r{start}.yaml")
+
+
+def _huge_file(corpus: Corpus, rng: random.Random) -> Case:
+    from ccmc.limits import MAX_SPEC_BYTES
+
+    size = rng.choice([MAX_SPEC_BYTES - 1, MAX_SPEC_BYTES, MAX_SPEC_BYTES + 1, 2 * MAX_SPEC_BYTES, 10 * MAX_SPEC_BYTES])
+    form = rng.randrange(5)
+    head = "name: x\n"
+    if form == 0:
+        body = "#" * (size - len(head) - 1) + "\n"
+    elif form == 1:
+        body = "description: " + "x" * (size - len(head) - 14) + "\n"
+    elif form == 2:
+        items = ", ".join(["1"] * ((size - len(head)) // 3))
+        body = f"chain: [{items}]\n"
+    elif form == 3:
+        body = "constants:\n" + "".join(f"  k{i}: {i}\n" for i in range((size - len(head)) // 12))
+    else:
+        body = "chain:\n" + "  - {tx: 1}\n" * ((size - len(head)) // 14)
+    data = (head + body).encode()
+    return corpus.write(rng.choice(["robot", "task"]), data[:size], f"file of {size} bytes, form {form}")
+
+
+def _at_the_limits(corpus: Corpus, rng: random.Random) -> Case:
+    """Inputs just under and over the size limits, and the most expensive ones that are allowed."""
+    form = rng.randrange(9)
+    n = rng.choice([255, 256, 257, 4095, 4096, 4097, 19_999, 20_001])
+    if form == 0:  # joints
+        k = min(n, 5000)
+        text = "joints:\n" + "".join(f"  j{i}: {{lower: -1, upper: 1}}\n" for i in range(k))
+        text += (
+            "chain:\n"
+            + "".join(f"  - {'rz' if i % 2 else 'tx'}: j{i}\n" for i in range(k))
+            + "frames: {t: {after: end}}\n"
+        )
+    elif form == 1:  # frames on a big robot
+        frames = rng.choice([63, 64, 65, 300])
+        text = "joints:\n" + "".join(f"  j{i}: {{lower: -1, upper: 1}}\n" for i in range(256))
+        text += "chain:\n" + "".join(f"  - rz: j{i}\n  - tx: 1\n" for i in range(256))
+        text += "frames:\n" + "".join(f"  f{i}: {{after: j{i}, offset: [{{tz: 1}}]}}\n" for i in range(frames))
+    elif form == 2:  # one long list
+        text = "chain: [" + ", ".join(["{tx: 1}"] * n) + "]\n"
+    elif form == 3:  # values budget
+        rows = ", ".join(["[1, 2, 3, 4, 5, 6]"] * (n // 7))
+        text = f"command: gaze\nobjectives: [{{frame: gaze, weights: 1}}]\nconstraints: [{{kind: linear, frame: gaze, H: [{rows}], h: [0]}}]\n"
+    elif form == 4:  # aliases near the budget
+        fan = rng.choice([5, 10, 20])
+        lines = ["a0: &a0 [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]"]
+        lines += [f"a{k}: &a{k} [{', '.join([f'*a{k - 1}'] * fan)}]" for k in range(1, 6)]
+        text = "\n".join(lines) + "\n"
+    elif form == 5:  # unknown names everywhere: did-you-mean work
+        text = "constants:\n" + "".join(f"  c{i}: {i}\n" for i in range(min(n, 4096)))
+        text += "joints: {a: {lower: -1, upper: 1}}\nchain:\n  - rz: a\n" + "".join(
+            f"  - tx: c{i}x\n" for i in range(min(n, 4000))
+        )
+        text += "frames: {t: {after: end}}\n"
+    elif form == 6:  # unknown keys everywhere
+        text = "command: gaze\nobjectives:\n" + "".join(
+            f"  - {{frame: gaze, weights: 1, wieghts{i}: 2}}\n" for i in range(min(n, 4000))
+        )
+    elif form == 7:  # many issues of the robot builder
+        text = "joints:\n" + "".join(f"  j{i}: {{lower: 1, upper: -1}}\n" for i in range(256))
+        text += "chain:\n" + "".join(f"  - rz: j{i}\n" for i in range(256)) + "frames: {t: {after: nowhere}}\n"
+    else:  # a long chain of constants
+        text = "joints: {a: {lower: -1, upper: 1}}\nchain:\n  - rz: a\n" + "  - tx: 1.5\n  - rx: 2 deg\n" * (
+            min(n, 4096) // 2
+        )
+        text += "frames: {t: {after: end}}\n"
+    kind = "task" if text.startswith("command") else "robot"
+    return corpus.write(kind, text, f"at the limits form {form} n {n}")
+
+
+def _fragments_text(corpus: Corpus, rng: random.Random) -> Case:
+    parts = [rng.choice(_FRAGMENT_LIST) for _ in range(rng.randint(0, 60))]
+    return corpus.write(rng.choice(["robot", "task"]), "".join(parts), "fragments")
+
+
+def _mutated(corpus: Corpus, rng: random.Random) -> Case:
+    kind, text = _shipped_case(corpus, rng)
+    text = _strip_comments(text) if rng.random() < 0.7 else text
+    if rng.random() < 0.15:
+        return corpus.write(kind, _mutate_bytes(text.encode("utf-8"), rng), "byte mutation")
+    mutate = rng.choice(_TEXT_MUTATIONS)
+    return corpus.write(kind, mutate(text, rng, corpus.sentinel), mutate.__name__)
+
+
+def _wrong_type(corpus: Corpus, rng: random.Random) -> Case:
+    kind, text = _shipped_case(corpus, rng)
+    data = yaml.safe_load(text)
+    for _ in range(rng.randint(1, 3)):
+        data = _replaced(data, rng.choice([p for p in _paths(data) if p]), _wrong_value(rng, corpus.sentinel))
+    return corpus.write(kind, _dump(data), "wrong type")
+
+
+def _hostile_document(corpus: Corpus, rng: random.Random) -> Case:
+    label, text = rng.choice(list(_hostile(corpus.sentinel)) + list(_heavy()))
+    return corpus.write(rng.choice(["robot", "task"]), text, f"hostile document: {label[:40]}")
+
+
+GENERATORS: list[tuple[Callable[[Corpus, random.Random], Case], int]] = [
+    (_mutated, 30),
+    (_wrong_type, 12),
+    (_huge_number, 8),
+    (_boolean, 8),
+    (_pathological, 8),
+    (_deep, 5),
+    (_special, 4),
+    (_hostile_extend, 6),
+    (_chain_entry, 3),
+    (_huge_file, 3),
+    (_at_the_limits, 5),
+    (_hostile_document, 4),
+    (_fragments_text, 4),
+]
+"""The generators of the hostile corpus, with their weights."""
+
+
+def hostile_corpus(corpus: Corpus, count: int, seed: str = "hostile") -> Iterator[Case]:
+    """``count`` seeded cases drawn from :data:`GENERATORS` by weight."""
+    rng = random.Random(seed)
+    makers = [g for g, w in GENERATORS for _ in range(w)]
+    for i in range(count):
+        maker = makers[i % len(makers)] if i < len(makers) else rng.choice(makers)
+        case = maker(corpus, rng)
+        case.label = f"#{i} {maker.__name__}: {case.label}"
+        yield case
+
+
+@dataclass
+class Outcome:
+    """What loading one case gave, and how long it took (s)."""
+
+    loaded: bool
+    seconds: float
+    validate_seconds: float
+    issues: int
+
+
+def run_case(case: Case, check_validate: bool = True) -> Outcome:
+    """Load ``case`` (and run ``ccmc validate`` on it); fail on anything but a located SpecError."""
+    from ccmc.validate import validate_paths
+
+    text: str | None = None
+    raw = b""
+    try:
+        if case.path.is_file() and not case.path.is_symlink() and case.path.stat().st_size <= 2**21:
+            raw = case.path.read_bytes()
+            text = raw.decode("utf-8")
+    except (OSError, UnicodeDecodeError):
+        text = None
+    loaded, issues = False, 0
+    start = time.perf_counter()
+    try:
+        if case.kind == "robot":
+            robot = ccmc.load_robot(case.path)
+        else:
+            task = ccmc.load_task(case.path)
+        seconds = time.perf_counter() - start
+        loaded = True
+    except SpecError as exc:
+        seconds = time.perf_counter() - start
+        issues = len(exc.issues)
+        _check_located(exc, text, case.label, raw)
+    except Exception as exc:  # the finding this corpus exists for
+        pytest.fail(f"{case.label}: {type(exc).__name__}: {exc}\ninput ({case.kind}): {_show(raw)}")
+    validate_seconds = 0.0
+    if check_validate:
+        start = time.perf_counter()
+        try:
+            report = validate_paths([case.path])
+        except Exception as exc:
+            pytest.fail(f"{case.label}: ccmc validate raised {type(exc).__name__}: {exc}\ninput: {_show(raw)}")
+        validate_seconds = time.perf_counter() - start
+        for issue in report.issues:
+            assert SECRET not in str(issue), f"{case.label}: validate shows a secret: {issue}"
+    if loaded:  # a little further: nothing non-finite may have slipped through
+        try:
+            if case.kind == "robot":
+                assert np.all(np.isfinite(robot.lower)) and np.all(np.isfinite(robot.upper)), case.label
+                for frame in robot.frames:
+                    assert np.all(np.isfinite(robot.fk(robot.home, frame))), case.label
+            else:
+                compile_task(_PLRCM, task)
+        except SpecError as exc:
+            _check_located(exc, text, case.label, raw)
+        except Exception as exc:
+            pytest.fail(f"{case.label} (after loading): {type(exc).__name__}: {exc}\ninput: {_show(raw)}")
+    return Outcome(loaded, seconds, validate_seconds, issues)
+
+
+def test_hostile_corpus_sample(tmp_path: Path, sentinel: Sentinel) -> None:
+    """A seeded sample of the hostile corpus: each a located SpecError (or loads), none a hang."""
+    corpus = Corpus(tmp_path, sentinel)
+    outcomes = []
+    for case in hostile_corpus(corpus, HOSTILE_SAMPLE):
+        outcome = run_case(case, check_validate=corpus.count % 3 == 0)
+        assert outcome.seconds < HANG and outcome.validate_seconds < HANG, f"{case.label}: {outcome}"
+        outcomes.append(outcome)
+    assert sum(o.loaded for o in outcomes) > 10  # not everything fails the same trivial way
+    assert sum(not o.loaded for o in outcomes) > HOSTILE_SAMPLE // 2

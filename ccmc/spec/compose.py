@@ -344,7 +344,12 @@ class Composer:
 
     def _add_key(self, top: _Open, event: Any) -> None:
         """Read the key of the next entry of the mapping ``top``."""
-        key = self._key(event, top.path)
+        if type(event) is ScalarEvent and event.tag is None and event.anchor is None:
+            key = event.value  # a plain or quoted name (the common case), else as any scalar
+            if event.implicit[0] and self.resolved.get(key) != _STR:
+                key = self._key(event, top.path)
+        else:
+            key = self._key(event, top.path)
         if key in top.value:
             raise self._fail(event, "duplicate key; each key may appear once", (*top.path, key), True)
         if len(top.value) >= MAX_LIST_ITEMS:

@@ -328,8 +328,12 @@ def validate(model: type[M], source: Source) -> M:
     except ValidationError as exc:
         messages: dict[PathKey, list[str]] = {}
         refused: set[PathKey] = set()  # paths where a union member took the type and refused the value
+        stopped = False
         for err in exc.errors(include_url=False):
             path = _error_path(err, source.data)
+            if path not in messages and len(messages) >= 4 * MAX_ISSUES:
+                stopped = True  # enough to list MAX_ISSUES (a union gives a few per value)
+                break
             message = _message(err)
             if err["type"] == "value_error" and path not in refused:
                 refused.add(path)
@@ -341,16 +345,21 @@ def validate(model: type[M], source: Source) -> M:
         # a union reports every member; where a deeper error explains a value, drop the shallow one
         explained = {path[:k] for path in messages for k in range(len(path))}
         specific = [(path, found) for path, found in messages.items() if path not in explained]
-        raise SpecError(capped([source.issue(path, _join_union(found)) for path, found in specific])) from None
+        issues = [source.issue(path, _join_union(found)) for path, found in specific]
+        raise SpecError(capped(issues, more=stopped)) from None
 
 
-def capped(issues: list[SpecIssue]) -> list[SpecIssue]:
-    """``issues``, or the first ``MAX_ISSUES`` of them and one that counts the others."""
-    if len(issues) <= MAX_ISSUES:
+def capped(issues: list[SpecIssue], more: bool = False) -> list[SpecIssue]:
+    """``issues``, or the first ``MAX_ISSUES`` of them and one that says there are more.
+
+    ``more``: there are more problems than ``issues`` (the checks stopped early).
+    """
+    if len(issues) <= MAX_ISSUES and not more:
         return issues
-    last = issues[MAX_ISSUES]
-    more = f"{len(issues) - MAX_ISSUES} more problems like the ones above are not listed; fix those first"
-    return [*issues[:MAX_ISSUES], SpecIssue(last.file, last.line, last.column, last.field, more)]
+    last = issues[min(MAX_ISSUES, len(issues) - 1)]
+    counted = f"{len(issues) - MAX_ISSUES} more problems" if not more else "more problems"
+    note = f"{counted} like the ones above are not listed; fix those first"
+    return [*issues[:MAX_ISSUES], SpecIssue(last.file, last.line, last.column, last.field, note)]
 
 
 def _join_union(messages: list[str]) -> str:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import shutil
 import time
 from collections.abc import Callable, Iterator
@@ -1148,3 +1149,371 @@ def test_hostile_corpus_sample(tmp_path: Path, sentinel: Sentinel) -> None:
         outcomes.append(outcome)
     assert sum(o.loaded for o in outcomes) > 10  # not everything fails the same trivial way
     assert sum(not o.loaded for o in outcomes) > HOSTILE_SAMPLE // 2
+
+
+# -- regressions of the adversarial review (docs/reliability.md, "Loader fuzzing") --------------
+
+
+def _timed_error(path: Path, kind: str = "robot") -> tuple[SpecError, float]:
+    start = time.perf_counter()
+    with pytest.raises(SpecError) as info:
+        (ccmc.load_robot if kind == "robot" else ccmc.load_task)(path)
+    return info.value, time.perf_counter() - start
+
+
+def test_spaces_then_a_bang_is_read_at_once(tmp_path: Path) -> None:
+    """Regression: a 169-byte robot file with lower: "<70 spaces>!" took a minute (regex backtracking)."""
+    text = 'joints:\n  a: {lower: "' + " " * 70 + '!", upper: 1}\nchain:\n  - rz: a\nframes:\n  tip: {after: end}\n'
+    path = tmp_path / "robot.yaml"
+    path.write_text(text)
+    error, seconds = _timed_error(path)
+    assert seconds < 1, seconds  # about 1 ms; 2 s with 40 spaces and 138 s with 80 before
+    assert [(i.line, i.column, i.field) for i in error.issues] == [(2, 7, "joints.a.lower")]
+
+
+def _spec_patterns() -> list[tuple[str, re.Pattern[str]]]:
+    """Every compiled regex of the spec loaders, and the YAML resolvers they run on each plain scalar."""
+    import ccmc.robot_file
+    import ccmc.spec.base
+    import ccmc.spec.compose
+    import ccmc.spec.files
+    import ccmc.spec.loader
+    import ccmc.spec.quantity
+    import ccmc.spec.robot
+    import ccmc.spec.task
+    import ccmc.spec.text
+
+    modules = [ccmc.robot_file, ccmc.spec.base, ccmc.spec.compose, ccmc.spec.files, ccmc.spec.loader]
+    modules += [ccmc.spec.quantity, ccmc.spec.robot, ccmc.spec.task, ccmc.spec.text]
+    found = [(f"{m.__name__}.{n}", v) for m in modules for n, v in vars(m).items() if isinstance(v, re.Pattern)]
+    for loader in filter(None, [ccmc.spec.compose.C_LOADER, ccmc.spec.compose.PY_LOADER]):
+        for first, resolvers in loader.yaml_implicit_resolvers.items():  # type: ignore[attr-defined]
+            found += [(f"YAML resolver {tag} ({first!r})", pattern) for tag, pattern in resolvers]
+    return found
+
+
+def test_every_regex_of_the_loaders_is_linear() -> None:
+    """Each regex of ccmc/spec and ccmc/robot_file, and each YAML resolver, on 20 000-character
+    pathological strings: a backtracking pattern takes seconds to hours, a linear one milliseconds."""
+    patterns = _spec_patterns()
+    assert len(patterns) > 20
+    strings = pathological_strings(20_000)
+    for name, pattern in patterns:
+        start = time.perf_counter()
+        for text in strings:
+            pattern.match(text)
+        seconds = time.perf_counter() - start
+        assert seconds < 2, f"{name} took {seconds:.1f} s on {len(strings)} pathological strings"
+
+
+def test_quantities_and_files_with_pathological_strings_are_fast(tmp_path: Path) -> None:
+    """The same strings through parse_quantity, looks_like_quantity and a whole robot file."""
+    from ccmc.spec.quantity import looks_like_quantity, parse_quantity
+
+    strings = pathological_strings(100_000)
+    start = time.perf_counter()
+    for text in strings:
+        with pytest.raises(ValueError):
+            parse_quantity(text, "angle")
+        looks_like_quantity(text)
+    assert time.perf_counter() - start < 2
+    for text in pathological_strings(10_000)[::7]:
+        path = tmp_path / "robot.yaml"
+        path.write_text(
+            f"joints: {{a: {{lower: {text!r}, upper: 1}}}}\nchain: [{{rz: a}}]\nframes: {{t: {{after: end}}}}\n"
+        )
+        error, seconds = _timed_error(path)
+        assert seconds < 1 and error.issues[0].line >= 1, (text[:20], seconds)
+
+
+# sizes and special files
+
+
+def test_a_file_over_the_size_limit_is_refused_unread(tmp_path: Path) -> None:
+    """Regression: a 10 MB flat YAML list took 97 s and 3.3 GB before it was refused."""
+    from ccmc.limits import MAX_SPEC_BYTES
+
+    path = tmp_path / "robot.yaml"
+    path.write_text("chain: [" + ", ".join(["1"] * (5 * 10**6)) + "]\n")
+    error, seconds = _timed_error(path)
+    assert seconds < 1
+    (issue,) = error.issues
+    assert (issue.line, issue.column) == (1, 1)
+    assert f"larger than {MAX_SPEC_BYTES} bytes (ccmc.limits.MAX_SPEC_BYTES)" in issue.message
+    path.write_text("name: x\n" + "#" * (MAX_SPEC_BYTES - 9) + "\n")  # exactly the limit: read
+    assert "larger than" not in _timed_error(path)[0].issues[0].message
+
+
+def test_a_growing_file_is_read_up_to_the_limit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A file whose size stat does not show (it grows while read, or a /proc file) is cut at limit + 1 bytes."""
+    import ccmc.spec.files as files
+
+    path = tmp_path / "robot.yaml"
+    path.write_bytes(b"#" * 5000)
+    real = os.fstat
+
+    def small(fd: int) -> os.stat_result:
+        st = real(fd)
+        return os.stat_result((st.st_mode, st.st_ino, st.st_dev, st.st_nlink, st.st_uid, st.st_gid, 0, 0, 0, 0))
+
+    reads: list[int] = []
+    real_read = os.read
+    monkeypatch.setattr(files.os, "fstat", small)
+    monkeypatch.setattr(files.os, "read", lambda fd, n: reads.append(n) or real_read(fd, n))
+    with pytest.raises(files.UnreadableFileError, match="larger than 1000 bytes"):
+        files.read_bounded(path, 1000)
+    assert sum(reads) <= 1001
+
+
+def _in_a_thread(function: Callable[[], object], seconds: float = 10) -> object:
+    """``function()`` run in a thread; fails if it does not return within ``seconds`` (a FIFO blocking)."""
+    import threading
+
+    out: list[object] = []
+
+    def run() -> None:
+        try:
+            out.append(function())
+        except BaseException as exc:  # handed to the test
+            out.append(exc)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(seconds)
+    assert not thread.is_alive(), f"blocked for {seconds} s"
+    return out[0]
+
+
+@pytest.mark.parametrize("special", ["/dev/zero", "/dev/full", "fifo", "directory", "link-to-zero", "dangling", "loop"])
+@pytest.mark.parametrize("kind", ["robot", "task"])
+def test_special_files_are_refused_without_reading(tmp_path: Path, special: str, kind: str) -> None:
+    """Regression: 'ccmc validate --robot /dev/zero' was killed for memory; a FIFO must not block."""
+    from ccmc.validate import validate_paths
+
+    paths = {"fifo": tmp_path / "fifo.yaml", "directory": tmp_path, "link-to-zero": tmp_path / "zero.yaml"}
+    paths |= {"dangling": tmp_path / "dangling.yaml", "loop": tmp_path / "loop.yaml"}
+    path = paths.get(special, Path(special))
+    if special == "fifo":
+        if not hasattr(os, "mkfifo"):
+            pytest.skip("no FIFOs here")
+        os.mkfifo(path)
+    elif special == "link-to-zero":
+        path.symlink_to("/dev/zero")
+    elif special == "dangling":
+        path.symlink_to("nowhere.yaml")
+    elif special == "loop":
+        path.symlink_to("loop.yaml")
+    if not path.exists() and special.startswith("/dev"):
+        pytest.skip(f"no {special} here")
+    load = ccmc.load_robot if kind == "robot" else ccmc.load_task
+    error = _in_a_thread(lambda: load(path))
+    assert isinstance(error, SpecError), error
+    (issue,) = error.issues
+    expected = {
+        "/dev/zero": "is a device",
+        "/dev/full": "is a device",
+        "fifo": "is a FIFO",
+        "directory": "is a directory",
+    }
+    expected |= {"link-to-zero": "is a device", "dangling": "file not found", "loop": "cannot use this file name"}
+    assert expected[special] in issue.message and issue.file == str(path), issue
+    report = _in_a_thread(lambda: validate_paths([tmp_path / "none.yaml"], robot=path))
+    assert expected[special] in str(report.issues[0])  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("what", ["list", "mapping"])
+def test_long_lists_and_mappings_are_refused_where_they_get_too_long(tmp_path: Path, what: str) -> None:
+    from ccmc.limits import MAX_LIST_ITEMS
+
+    items = [f"  - {{tx: {i}}}\n" for i in range(MAX_LIST_ITEMS + 10)] if what == "list" else []
+    items = items or [f"  c{i}: {i}\n" for i in range(MAX_LIST_ITEMS + 10)]
+    path = tmp_path / "robot.yaml"
+    path.write_text(("chain:\n" if what == "list" else "constants:\n") + "".join(items))
+    (issue,) = _timed_error(path)[0].issues
+    assert (issue.line, issue.column) == (MAX_LIST_ITEMS + 2, 5 if what == "list" else 3)
+    assert f"a {what} of more than {MAX_LIST_ITEMS} entries (ccmc.limits.MAX_LIST_ITEMS)" in issue.message
+
+
+def test_too_many_problems_are_cut(tmp_path: Path) -> None:
+    from ccmc.spec.loader import MAX_ISSUES
+
+    path = tmp_path / "robot.yaml"
+    path.write_text("joints: {a: {lower: -1, upper: 1}}\nchain:\n  - rz: a\n" + "  - tx: nope\n" * 3000)
+    error, seconds = _timed_error(path)
+    assert len(error.issues) == MAX_ISSUES + 1 and "not listed" in error.issues[-1].message
+    assert seconds < 5
+
+
+# extend
+
+
+def _robot_files(folder: Path, files: dict[str, str]) -> None:
+    for name, text in files.items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(text)
+
+
+BASE_ROBOT = "joints: {a: {lower: -1, upper: 1}}\nchain: [{rz: a}]\nframes: {t: {after: end}}\n"
+
+
+@pytest.mark.parametrize(
+    "target",
+    ["/etc/passwd", "../outside/secret.yaml", "sub/../../outside/secret.yaml", "out.yaml", "sub/out.yaml"],
+)
+def test_extend_stays_in_the_folder(tmp_path: Path, target: str) -> None:
+    """Regression: 'extend: /etc/passwd' read any file on the machine and printed its first line."""
+    robots = tmp_path / "robots"
+    _robot_files(
+        tmp_path, {"outside/secret.yaml": f"{SECRET}: x\nchain: [{SECRET}]\n", "robots/sub/ok.yaml": BASE_ROBOT}
+    )
+    (robots / "out.yaml").symlink_to("../outside/secret.yaml")
+    (robots / "sub" / "out.yaml").symlink_to("../../outside/secret.yaml")
+    _robot_files(robots, {"robot.yaml": f"name: r\nextend: {target}\n"})
+    (issue,) = _timed_error(robots / "robot.yaml")[0].issues
+    assert (issue.line, issue.field) == (2, "extend")
+    assert "outside this file's folder" in issue.message and SECRET not in issue.message
+
+
+def test_extend_below_the_folder_and_links_inside_it(tmp_path: Path) -> None:
+    _robot_files(tmp_path, {"lib/base.yaml": BASE_ROBOT, "lib/mid.yaml": "extend: base.yaml\nlock: {a: 0.1}\n"})
+    (tmp_path / "link.yaml").symlink_to("lib/mid.yaml")
+    _robot_files(tmp_path, {"robot.yaml": "extend: lib/mid.yaml\nname: r\n", "via-link.yaml": "extend: link.yaml\n"})
+    assert ccmc.load_robot(tmp_path / "robot.yaml").lock == {"a": 0.1}
+    assert ccmc.load_robot(tmp_path / "via-link.yaml").n == 1
+    from ccmc.robot_file import robot_files
+
+    assert robot_files(tmp_path / "robot.yaml") == [
+        (tmp_path / f).resolve() for f in ("robot.yaml", "lib/mid.yaml", "lib/base.yaml")
+    ]
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (f"password: {SECRET}\n", "'notes.yaml' is not a robot file"),
+        (f"{SECRET}: [1, 2\n", "YAML syntax error"),
+        (f"a: b\n{SECRET}\tx: 1\n", "YAML syntax error|not a robot file"),  # libyaml reads the tab
+        (f"{SECRET}: !!python/object:os.system x\n", "unsupported YAML tag '!!python/object:os.system'"),
+        (f"a: *{SECRET}\n", "refers to no anchor"),
+        (f"a: &{SECRET} 1\nb: &{SECRET} 2\n", "anchor name is used twice"),
+        (f"a: !{SECRET} 1\n", "a local or unknown tag"),
+        (f"a: 1\na: {SECRET}\n", "duplicate key"),
+        (f"{SECRET}: é\xff\n", "is not UTF-8 text"),
+        (f"a: !!int {SECRET}\n", "cannot read this value as an integer"),
+        (f"- {SECRET}\n", "the top level must be a mapping"),
+        (f"%TAG !{SECRET}! tag:x,2000:\n---\na: 1\n", "not a robot file"),
+    ],
+)
+def test_no_message_shows_a_file_that_is_not_a_ccmc_file(tmp_path: Path, content: str, message: str) -> None:
+    """An extended file in the folder that is not a robot file: located, never quoted (PyYAML's
+    marks quote the line; the loader never prints them)."""
+    (tmp_path / "notes.yaml").write_bytes(content.encode("latin-1"))
+    (tmp_path / "robot.yaml").write_text("extend: notes.yaml\n")
+    error, _ = _timed_error(tmp_path / "robot.yaml")
+    text = str(error)
+    assert SECRET not in text, text
+    assert re.search(message, text), text
+    assert all(i.line >= 1 for i in error.issues), text
+    direct, _ = _timed_error(tmp_path / "notes.yaml")  # and loading it directly, as a robot or a task
+    assert SECRET not in str(direct) and SECRET not in str(_timed_error(tmp_path / "notes.yaml", "task")[0])
+
+
+def test_a_long_extend_chain_is_refused_at_the_extend_too_deep(tmp_path: Path) -> None:
+    """Regression: a 1 500-file extend chain was reported at line 0; now at the first extend too deep."""
+    from ccmc.limits import MAX_EXTEND_DEPTH
+
+    for i in range(1500):
+        text = f"name: r{i}\nextend: r{i + 1}.yaml\n" if i < 1499 else BASE_ROBOT
+        (tmp_path / f"r{i}.yaml").write_text(text)
+    error, seconds = _timed_error(tmp_path / "r0.yaml")
+    (issue,) = error.issues
+    assert seconds < 1
+    assert (issue.file, issue.line, issue.column, issue.field) == (
+        str(tmp_path / f"r{MAX_EXTEND_DEPTH}.yaml"),
+        2,
+        1,
+        "extend",
+    )
+    assert f"longer than {MAX_EXTEND_DEPTH} files (ccmc.limits.MAX_EXTEND_DEPTH)" in issue.message
+    # the deepest chain allowed: a file and MAX_EXTEND_DEPTH files it extends in turn
+    assert ccmc.load_robot(tmp_path / f"r{1499 - MAX_EXTEND_DEPTH}.yaml").n == 1
+
+
+def test_an_extend_chain_shares_one_budget(tmp_path: Path) -> None:
+    """The files of one robot hold at most MAX_SPEC_BYTES bytes and MAX_SPEC_VALUES values together."""
+    from ccmc.limits import MAX_SPEC_VALUES
+
+    constants = "".join(f"  c{i}: {i}\n" for i in range(3000))
+    for i in range(8):
+        text = f"extend: r{i + 1}.yaml\nconstants:\n" + constants.replace("  c", f"  c{i}_") if i < 7 else BASE_ROBOT
+        (tmp_path / f"r{i}.yaml").write_text(text)
+    (issue,) = _timed_error(tmp_path / "r0.yaml")[0].issues
+    assert issue.file == str(tmp_path / "r6.yaml")  # 3 001 values a file
+    assert (
+        f"more than {MAX_SPEC_VALUES} values (ccmc.limits.MAX_SPEC_VALUES, with the files this one extends"
+        in issue.message
+    )
+    big = "#" * 600_000 + "\n"
+    (tmp_path / "a.yaml").write_text(f"extend: b.yaml\n{big}")
+    (tmp_path / "b.yaml").write_text(f"{BASE_ROBOT}{big}")
+    (issue,) = _timed_error(tmp_path / "a.yaml")[0].issues
+    assert (issue.line, issue.field) == (1, "extend") and "bytes left of ccmc.limits.MAX_SPEC_BYTES" in issue.message
+
+
+# text that is not UTF-8
+
+
+@pytest.mark.parametrize(
+    ("raw", "where"),
+    [
+        (b"name: x\ndescription: caf\xe9\n", (2, 17)),
+        (b"\xff\xfen\x00a\x00", (1, 1)),  # UTF-16 with its BOM
+        (b"name: \xc3\xa9\xc3\xa9 \xed\xa0\x80\n", (1, 10)),  # an encoded lone surrogate after two e-acute
+        (b"name: x\n\x80", (2, 1)),
+    ],
+)
+def test_a_byte_that_is_not_utf8_is_located(tmp_path: Path, raw: bytes, where: tuple[int, int]) -> None:
+    """Regression: a non-UTF-8 byte was reported without a line and column."""
+    path = tmp_path / "robot.yaml"
+    path.write_bytes(raw)
+    (issue,) = _timed_error(path)[0].issues
+    assert (issue.line, issue.column) == where and "is not UTF-8 text" in issue.message
+
+
+def test_a_lone_surrogate_from_python_is_located() -> None:
+    from ccmc.spec.loader import parse_source
+
+    with pytest.raises(SpecError) as info:
+        parse_source("name: x\nb: a\ud800\n", "<text>")
+    assert (info.value.issues[0].line, info.value.issues[0].column) == (2, 5)
+
+
+# the pure-Python YAML parser (when PyYAML has no libyaml) keeps every property
+
+
+@pytest.mark.skipif(not HAS_LIBYAML, reason="libyaml is what the loader uses; nothing to compare")
+def test_libyaml_and_pure_python_read_the_same(monkeypatch: pytest.MonkeyPatch, sentinel: Sentinel) -> None:
+    """Mutants of the shipped files: where both parsers accept, the same data at the same places;
+    and with the pure-Python parser, every failure is a located SpecError too."""
+    import ccmc.spec.loader as loader
+    from ccmc.spec.loader import parse_source
+
+    rng = random.Random("parity")
+    compared = 0
+    for shipped in SHIPPED:
+        text = _strip_comments(shipped.read_text(encoding="utf-8"))
+        for i in range(40):
+            mutant = text if i == 0 else _TEXT_MUTATIONS[i % len(_TEXT_MUTATIONS)](text, rng, sentinel)
+            results = []
+            for c_loader in (loader.C_LOADER, None):
+                monkeypatch.setattr(loader, "C_LOADER", c_loader)
+                try:
+                    results.append(parse_source(mutant, "x.yaml"))
+                except SpecError as exc:
+                    _check_located(exc, mutant, f"{shipped.name} #{i}", mutant.encode("utf-8", "surrogatepass"))
+                    results.append(None)
+            fast, pure = results
+            if fast is not None and pure is not None:
+                assert (fast.data, fast.positions) == (pure.data, pure.positions), f"{shipped.name} #{i}"
+                compared += 1
+    assert compared > len(SHIPPED) * 10

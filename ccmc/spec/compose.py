@@ -134,8 +134,16 @@ class Composer:
         self.values = 0
         self.key: tuple[PathKey, Position] | None = None
         """The last mapping key read: its path and position."""
+        self.root: _Open | None = None
+        """The top-level mapping (while it is read: the keys so far say what kind of file this is)."""
         self.resolved: dict[str, str] = {}
         """Tags of plain scalars already resolved (most values repeat: keys, small numbers)."""
+
+    def top_keys(self) -> list[str]:
+        """The top-level keys read so far (with the one whose value is being read)."""
+        if self.root is None or not self.root.is_map:
+            return []
+        return [*self.root.value, *([self.root.key] if self.root.key is not None else [])]
 
     # -- errors ---------------------------------------------------------------------------
     def _fail(self, event: Any, message: str, path: PathKey = (), at_node: bool = False) -> ComposeError:
@@ -319,6 +327,8 @@ class Composer:
                     self.anchors[event.anchor] = _Anchor(None, [], 0, 0)
                 mark = event.start_mark
                 top = _Open(path, is_map, event.anchor, len(marks), self.values)
+                if not stack:
+                    self.root = top
                 stack.append(top)
                 add_mark((path, (mark.line + 1, mark.column + 1)))
                 continue

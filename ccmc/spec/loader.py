@@ -159,12 +159,16 @@ def parse_source(text: str | bytes, file: str = "<string>", budget: Budget | Non
 def _compose(raw: bytes, text: str, file: str, budget: Budget) -> Any:
     """Composer(...).compose() on the text, every problem a located SpecError."""
     stream: str | bytes = raw if C_LOADER is not None else text
-    loader = (C_LOADER or PY_LOADER)(stream)
-    composer = Composer(loader, budget)
+    loader = None
+    composer = None
     try:
+        loader = (C_LOADER or PY_LOADER)(stream)  # (PyYAML's own reader checks the characters here)
+        composer = Composer(loader, budget)
         return composer.compose()
     except ComposeError as exc:
-        raise _error(file, exc.line + 1, exc.column + 1, exc.message, exc.path) from None
+        # the field names keys of the file: shown only once the file looks like a ccmc file
+        ours = composer is not None and _looks_ours(composer.top_keys())
+        raise _error(file, exc.line + 1, exc.column + 1, exc.message, exc.path if ours else ()) from None
     except yaml.reader.ReaderError as exc:  # a control character, located by its offset in what was parsed
         if isinstance(stream, bytes):
             line, column = _line_column_bytes(raw, exc.position)
@@ -185,8 +189,23 @@ def _compose(raw: bytes, text: str, file: str, budget: Budget) -> Any:
     except yaml.YAMLError as exc:  # not raised by PyYAML's parsers; kept so that nothing else escapes
         raise _error(file, 1, 1, f"YAML error: {type(exc).__name__}") from None
     finally:
-        loader.dispose()
-        budget.values -= composer.values
+        if loader is not None:
+            loader.dispose()
+        if composer is not None:
+            budget.values -= composer.values
+
+
+def _ccmc_keys() -> list[str]:
+    from ccmc.spec.robot import RobotSpec
+    from ccmc.spec.task import TaskSpec
+
+    return sorted({f.alias or n for model in (RobotSpec, TaskSpec) for n, f in model.model_fields.items()})
+
+
+def _looks_ours(keys: list[str]) -> bool:
+    """True when some top-level key is a key of a robot or task file (or a misspelling of one)."""
+    valid = _ccmc_keys()
+    return any(k in valid for k in keys) or any(len(k) <= MAX_SHOWN and did_you_mean(k, valid) for k in keys)
 
 
 _LIBYAML_TOO_DEEP = "exceeded maximum nesting depth"

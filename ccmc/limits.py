@@ -31,9 +31,9 @@ MAX_WEIGHT = 1e6
 Squared in the objective, larger weights overflow the solvers' data."""
 
 MAX_SPEC_VALUES = 20_000
-"""Most values (scalars, lists and mappings, aliases expanded) in a robot or task file; for a
-robot file, in it and the files it ``extend``s together (the shipped files have 30 to 300, a
-256-joint robot about 2 000)."""
+"""Most values (mapping keys, scalars, lists and mappings, aliases expanded) in a robot or task
+file; for a robot file, in it and the files it ``extend``s together (the shipped files have 11
+to 222, a 256-joint robot about 2 000, a 4096-transform chain about 12 300)."""
 
 MAX_SPEC_DEPTH = 64
 """Deepest nesting of lists and mappings in a spec file: 64 levels (the shipped files use 5)."""

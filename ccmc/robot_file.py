@@ -70,21 +70,23 @@ def extend_chain(path: str | Path) -> list[tuple[Source, Path]]:
     budget = Budget(MAX_SPEC_BYTES)
     first = load_source(path, budget)
     check_kind(RobotSpec, first)
-    try:
-        resolved = Path(path).resolve()
+    try:  # the first file's folder is the one it was named in (it may be a link to elsewhere)
+        resolved, folder = Path(path).resolve(), Path(path).absolute().parent.resolve()
     except (OSError, ValueError, RuntimeError):
         resolved = Path(os.path.abspath(path))
+        folder = resolved.parent
     chain = [(first, resolved)]
     while True:
-        source, file = chain[-1]
+        source = chain[-1][0]
         base = source.data.get("extend")
         if base is None:
             return chain
-        chain.append(_extended(source, file, base, [f for _, f in chain], budget))
+        chain.append(_extended(source, folder, base, [f for _, f in chain], budget))
+        folder = chain[-1][1].parent
 
 
-def _extended(source: Source, file: Path, base: object, seen: list[Path], budget: Budget) -> tuple[Source, Path]:
-    """The file that ``source`` (read from the resolved ``file``) extends, read and checked."""
+def _extended(source: Source, folder: Path, base: object, seen: list[Path], budget: Budget) -> tuple[Source, Path]:
+    """The file that ``source`` (whose real folder is ``folder``) extends, read and checked."""
 
     def fail(message: str) -> SpecError:
         return SpecError([source.issue(("extend",), message)])
@@ -96,7 +98,6 @@ def _extended(source: Source, file: Path, base: object, seen: list[Path], budget
     # shown as the user would write it (relative to the extending file's place), read resolved
     label = os.path.normpath(Path(source.file).parent / base)
     try:
-        folder = file.parent
         target = (folder / base).resolve()
     except (OSError, ValueError, RuntimeError) as exc:  # too long, NUL, unencodable characters, a symlink loop
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc) or type(exc).__name__

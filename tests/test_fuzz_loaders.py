@@ -1387,6 +1387,13 @@ def test_extend_below_the_folder_and_links_inside_it(tmp_path: Path) -> None:
     ]
 
 
+def test_the_first_file_extends_from_the_folder_it_is_named_in(tmp_path: Path) -> None:
+    """A robot file that is a link to elsewhere extends files beside the link (as before)."""
+    _robot_files(tmp_path, {"robots/base.yaml": BASE_ROBOT, "elsewhere/mine.yaml": "extend: base.yaml\nname: mine\n"})
+    (tmp_path / "robots" / "mine.yaml").symlink_to("../elsewhere/mine.yaml")
+    assert ccmc.load_robot(tmp_path / "robots" / "mine.yaml").name == "mine"
+
+
 @pytest.mark.parametrize(
     ("content", "message"),
     [
@@ -1448,7 +1455,7 @@ def test_an_extend_chain_shares_one_budget(tmp_path: Path) -> None:
         text = f"extend: r{i + 1}.yaml\nconstants:\n" + constants.replace("  c", f"  c{i}_") if i < 7 else BASE_ROBOT
         (tmp_path / f"r{i}.yaml").write_text(text)
     (issue,) = _timed_error(tmp_path / "r0.yaml")[0].issues
-    assert issue.file == str(tmp_path / "r6.yaml")  # 3 001 values a file
+    assert issue.file == str(tmp_path / "r3.yaml")  # 6 005 keys and values a file
     assert (
         f"more than {MAX_SPEC_VALUES} values (ccmc.limits.MAX_SPEC_VALUES, with the files this one extends"
         in issue.message

@@ -324,7 +324,7 @@ def test_too_many_joints_is_refused_before_the_chain_is_built(tmp_path: Path) ->
     seconds = time.perf_counter() - start
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    assert ": joints: a mapping of more than 4096 entries (ccmc.limits.MAX_LIST_ITEMS)" in line
+    assert "(ccmc.limits.MAX_SPEC_VALUES" in line  # 5 000 joints are 30 000 keys and values
     assert seconds < 5 and peak < 200e6, (seconds, peak)  # generous: about 0.2 s and 30 MB
     path = write(tmp_path, _robot_text(300))
     assert load_error(path) == [

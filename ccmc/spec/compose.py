@@ -353,7 +353,8 @@ class Composer:
                 top.value.append(value)
 
     def _add_key(self, top: _Open, event: Any) -> None:
-        """Read the key of the next entry of the mapping ``top``."""
+        """Read the key of the next entry of the mapping ``top`` (a key counts as a value)."""
+        self._count(event, 1, top.path)
         if type(event) is ScalarEvent and event.tag is None and event.anchor is None:
             key = event.value  # a plain or quoted name (the common case), else as any scalar
             if event.implicit[0] and self.resolved.get(key) != _STR:

@@ -52,12 +52,13 @@ def _scale(value: float) -> float:
     return value
 
 
-Importance = Annotated[float, AfterValidator(_importance)]
+_RANGE = Field(json_schema_extra={"minimum": 0, "maximum": MAX_WEIGHT})  # for editors; the validators say why
+Importance = Annotated[float, AfterValidator(_importance), _RANGE]
 """A numeric weight: 0 to ``MAX_WEIGHT`` (H is 1)."""
 Weight = Importance | Literal["H", "M", "L"]
 Weights = list[Weight] | Weight | Annotated[str, AfterValidator(_letters)]
 """Per-DOF importance: a list (one per DOF), one value for all, or letters such as 'HHHLLH'."""
-Scale = Annotated[float, AfterValidator(_scale)]
+Scale = Annotated[float, AfterValidator(_scale), _RANGE]
 """A dimensional scale (eq. 21): 0 to ``MAX_WEIGHT``."""
 TargetName = Literal["command", "carried", "zero"]
 Target = TargetName | list[float]

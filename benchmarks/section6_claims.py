@@ -19,6 +19,7 @@ Run from the repository root::
 from __future__ import annotations
 
 import math
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -68,8 +69,9 @@ def upright() -> None:
 def coaxial() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         narrow = Path(tmp) / "narrow.yaml"
-        base = ROOT / "robots" / "plrcm-0deg.yaml"
-        narrow.write_text(f"extend: {base}\njoints:\n  theta8: {{lower: -0.2, upper: 0.2}}\n")
+        for base in ("plrcm.yaml", "plrcm-0deg.yaml"):  # extend names a file in the same folder
+            shutil.copy(ROOT / "robots" / base, tmp)
+        narrow.write_text("extend: plrcm-0deg.yaml\njoints:\n  theta8: {lower: -0.2, upper: 0.2}\n")
         for label, path in (("plrcm-0deg", ROOT / "robots" / "plrcm-0deg.yaml"), ("theta8 in +-0.2 rad", narrow)):
             robot = ccmc.load_robot(path)
             controller = ccmc.Controller(robot, ccmc.load_task(ROOT / "tasks" / "rotate-view.yaml"))

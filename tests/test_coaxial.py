@@ -7,6 +7,7 @@ controller compensates by assigning the entire displacement to the remaining axi
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,9 @@ SPLIT_RATIO = 0.99
 
 def robot_file(tmp_path: Path, name: str, body: str) -> Robot:
     path = tmp_path / f"{name}.yaml"
-    path.write_text(f"extend: {ROOT / 'robots' / 'plrcm-0deg.yaml'}\nname: {name}\n{body}")
+    for base in ("plrcm.yaml", "plrcm-0deg.yaml"):  # extend names a file in the same folder
+        shutil.copy(ROOT / "robots" / base, tmp_path)
+    path.write_text(f"extend: plrcm-0deg.yaml\nname: {name}\n{body}")
     return load_robot(path)
 
 

@@ -8,6 +8,7 @@ active-set QP solver; ccmc's dq (cvxpy + Clarabel) must agree to 1e-6.
 from __future__ import annotations
 
 import math
+import shutil
 import zlib
 from pathlib import Path
 
@@ -216,8 +217,9 @@ def test_joint_at_limit_pushed_through_is_infeasible_and_named(tmp_path: Path) -
 def test_all_joints_locked_is_infeasible(tmp_path: Path) -> None:
     locked = tmp_path / "locked.yaml"
     joints = ["d1", "d2", "d3", "theta4", "theta5", "d6", "theta7", "theta8"]
+    shutil.copy(ROOT / "robots" / "plrcm.yaml", tmp_path)  # extend names a file in the same folder
     locked.write_text(
-        f"extend: {ROOT / 'robots' / 'plrcm.yaml'}\nname: locked\nredundant: true\nlock:\n"
+        "extend: plrcm.yaml\nname: locked\nredundant: true\nlock:\n"
         + "".join(f"  {j}: 0.0\n" for j in joints)
     )
     robot = ccmc.load_robot(locked)

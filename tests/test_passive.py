@@ -8,6 +8,7 @@ the shaft (``settle_passive``), and compare that with the controller's predictio
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +43,8 @@ def test_task_without_fulcrum_is_refused(wrist: Robot) -> None:
 
 def test_fulcrum_on_a_frame_before_the_wrist_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "r.yaml"
-    path.write_text(f"extend: {ROOT / 'robots' / 'passive-wrist.yaml'}\nframes:\n  head: {{after: theta5}}\n")
+    shutil.copy(ROOT / "robots" / "passive-wrist.yaml", tmp_path)  # extend names a file in the same folder
+    path.write_text("extend: passive-wrist.yaml\nframes:\n  head: {after: theta5}\n")
     robot = load_robot(path)
     task = load_task(ROOT / "tasks" / "rcm-translate-gaze.yaml")
     task.spec.constraints[0].frame = "head"  # type: ignore[union-attr]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -166,8 +167,9 @@ def short_d3(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """plrcm with d3 >= -3 mm and d2 <= 8 mm, so pivot-gaze stops within a few steps (step 5)."""
     d = tmp_path_factory.mktemp("robot")
     path = d / "plrcm-short-d3.yaml"
+    shutil.copy(ROBOTS / "plrcm.yaml", d)  # extend names a file in the same folder or below it
     path.write_text(
-        f"extend: {ROBOTS / 'plrcm.yaml'}\nname: plrcm-short-d3\njoints:\n"
+        "extend: plrcm.yaml\nname: plrcm-short-d3\njoints:\n"
         "  d2: {lower: -100, upper: 8}\n  d3: {lower: -3, upper: 100}\n"
     )
     return path

@@ -51,3 +51,6 @@ not); larger ones are refused, so that no arithmetic of the loader overflows to 
 
 MAX_NUMBER_CHARS = 400
 """Longest number written in a spec file (digits, sign, point, exponent): 400 characters."""
+
+MAX_QUANTITY_CHARS = 100
+"""Longest text read as a number with a unit ('-165.464 mm' is 11); longer text is not a number."""

@@ -14,13 +14,10 @@ import math
 import re
 from dataclasses import dataclass
 
-from ccmc.limits import MAX_SPEC_NUMBER
+from ccmc.limits import MAX_QUANTITY_CHARS, MAX_SPEC_NUMBER
 
 LENGTH_UNITS = {"mm": 1.0}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
-
-MAX_QUANTITY_CHARS = 100
-"""Longest text read as a quantity ('-165.464 mm' is 11); longer text is not a number."""
 
 _TOKEN = re.compile(r"(?P<num>(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?)|(?P<word>[A-Za-z]+)|(?P<op>[-+*/])")
 _NON_FINITE = {"inf", "infinity", "nan"}

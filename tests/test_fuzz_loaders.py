@@ -1457,7 +1457,7 @@ def test_an_extend_chain_shares_one_budget(tmp_path: Path) -> None:
     (issue,) = _timed_error(tmp_path / "r0.yaml")[0].issues
     assert issue.file == str(tmp_path / "r3.yaml")  # 6 005 keys and values a file
     assert (
-        f"more than {MAX_SPEC_VALUES} values (ccmc.limits.MAX_SPEC_VALUES, with the files this one extends"
+        f"more than {MAX_SPEC_VALUES} keys and values (ccmc.limits.MAX_SPEC_VALUES, with the files this one extends"
         in issue.message
     )
     big = "#" * 600_000 + "\n"

@@ -245,7 +245,7 @@ def test_alias_bombs_are_stopped(tmp_path: Path) -> None:
         lines.append(f"{chr(97 + i)}: &{chr(97 + i)} [{', '.join(['*' + chr(96 + i)] * 10)}]")
     path = write(tmp_path, "\n".join(lines) + "\n")
     (line,) = load_error(path)
-    assert ": more than 20000 values (ccmc.limits.MAX_SPEC_VALUES; aliases expand too far?)" in line
+    assert ": more than 20000 keys and values (ccmc.limits.MAX_SPEC_VALUES); aliases expand too far" in line
 
 
 # -- extend and lock ----------------------------------------------------------------------------

@@ -154,13 +154,12 @@ class Composer:
         mark = event.start_mark
         return ComposeError(message, mark.line, mark.column, path)
 
-    def _count(self, event: Any, n: int, path: PathKey) -> None:
+    def _count(self, event: Any, n: int, path: PathKey, alias: bool = False) -> None:
         self.values += n
         if self.values > self.budget.values:
             shared = ", with the files this one extends" if self.budget.values < MAX_SPEC_VALUES else ""
-            message = (
-                f"more than {MAX_SPEC_VALUES} values (ccmc.limits.MAX_SPEC_VALUES{shared}; aliases expand too far?)"
-            )
+            why = "; aliases expand too far" if alias else ""
+            message = f"more than {MAX_SPEC_VALUES} keys and values (ccmc.limits.MAX_SPEC_VALUES{shared}){why}"
             raise self._fail(event, message, path)
 
     # -- scalars --------------------------------------------------------------------------
@@ -389,7 +388,7 @@ class Composer:
             raise self._fail(event, "an alias inside the value it refers to (a cycle)", path)
         if len(path) + anchor.depth > MAX_SPEC_DEPTH:
             raise self._fail(event, _TOO_DEEP, path)
-        self._count(event, anchor.values, path)
+        self._count(event, anchor.values, path, alias=True)
         mark = event.start_mark
         self.positions.append((path, (mark.line + 1, mark.column + 1)))
         self.positions.extend(((*path, *rel), pos) for rel, pos in anchor.positions)

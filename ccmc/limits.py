@@ -48,7 +48,7 @@ MAX_MESSAGE_NUMBER = 1e12
 """Largest magnitude of a number in a teleoperation message (``dx``, ``v``, ``q`` in mm, rad;
 ``t`` in s): 1e12. Far above any real command, far below where squares overflow."""
 
-MAX_NUMBER_CHARS = 64
+MAX_MESSAGE_NUMBER_CHARS = 64
 """Longest number in a teleoperation message, as written: 64 characters (a double needs 24)."""
 
 MAX_TELEOP_SECONDS = 10.0
@@ -79,3 +79,28 @@ MAX_URDF_NUMBER = 1e6
 
 MAX_URDF_FRAMES = 64
 """Most named frames of one URDF import (``--frame``, the tip included): 64."""
+
+MAX_SPEC_VALUES = 20_000
+"""Most values (mapping keys, scalars, lists and mappings, aliases expanded) in a robot or task
+file; for a robot file, in it and the files it ``extend``s together (the shipped files have 11
+to 222, a 256-joint robot about 2 000, a 4096-transform chain about 12 300)."""
+
+MAX_SPEC_DEPTH = 64
+"""Deepest nesting of lists and mappings in a spec file: 64 levels (the shipped files use 5)."""
+
+MAX_EXTEND_DEPTH = 16
+"""Longest ``extend`` chain of robot files: a file and at most 16 files it extends, in turn."""
+
+MAX_FRAMES = 64
+"""Most named frames in a robot: 64 (each costs kinematics memory and time per joint; a
+256-joint robot with 64 frames builds in about 0.2 s)."""
+
+MAX_SPEC_NUMBER = 1e300
+"""Largest magnitude of a number in a spec file, after units ('1e300 deg' is fine, '1e301' is
+not); larger ones are refused, so that no arithmetic of the loader overflows to inf."""
+
+MAX_SPEC_NUMBER_CHARS = 400
+"""Longest number written in a spec file (digits, sign, point, exponent): 400 characters."""
+
+MAX_QUANTITY_CHARS = 100
+"""Longest text read as a number with a unit ('-165.464 mm' is 11); longer text is not a number."""

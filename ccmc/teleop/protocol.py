@@ -1,7 +1,7 @@
 """The teleoperation message: JSON text (or a dict) in, a validated :class:`Message` or the reason out.
 
 Every value is checked before anything acts on it: numbers are real, finite, at most
-``MAX_MESSAGE_NUMBER`` in magnitude and written with at most ``MAX_NUMBER_CHARS`` characters
+``MAX_MESSAGE_NUMBER`` in magnitude and written with at most ``MAX_MESSAGE_NUMBER_CHARS`` characters
 (so a 401-digit integer is refused before Python converts it); booleans are not numbers;
 vectors have the right length; keys are known and appear once; weights name objectives of the
 task and are H, M, L or numbers in [0, ``MAX_WEIGHT``]. Errors say what is wrong and what is
@@ -26,7 +26,7 @@ from ccmc.limits import (
     MAX_MESSAGE_BRACKETS,
     MAX_MESSAGE_BYTES,
     MAX_MESSAGE_NUMBER,
-    MAX_NUMBER_CHARS,
+    MAX_MESSAGE_NUMBER_CHARS,
     MAX_WEIGHT,
 )
 from ccmc.spec.task import IMPORTANCE
@@ -129,13 +129,13 @@ def _object(pairs: list[tuple[str, Any]]) -> _Object:
 
 
 def _int(text: str) -> int | _Bad:
-    if len(text) > MAX_NUMBER_CHARS:
+    if len(text) > MAX_MESSAGE_NUMBER_CHARS:
         return _Bad(f"a {len(text.lstrip('-'))}-digit integer")
     return int(text)
 
 
 def _float(text: str) -> float | _Bad:
-    if len(text) > MAX_NUMBER_CHARS:
+    if len(text) > MAX_MESSAGE_NUMBER_CHARS:
         return _Bad(f"a number written with {len(text)} characters")
     return float(text)
 

@@ -46,18 +46,18 @@ def _extends(data: bytes, file: Path) -> Path | None:
 
 
 def describe(path: Path, kind: str) -> dict[str, Any]:
-    """The header entry of the robot or task file ``path``: it and (a robot) the files it extends."""
+    """The header entry of the robot or task file ``path``: it and (a robot) the files it extends,
+    as :func:`~ccmc.robot_file.load_robot` reads them (confined, bounded)."""
+    from ccmc.robot_file import robot_files
+
+    chain = robot_files(path)[:MAX_ROBOT_FILES] if kind == "robot" else [path]
     files: list[dict[str, str]] = []
-    current: Path | None = path
-    while current is not None and len(files) < MAX_ROBOT_FILES:
+    for i, current in enumerate(chain):
         try:
             data = read_regular(current, MAX_SPEC_BYTES)
         except UnusableFileError as exc:
             raise InputError(f"cannot record the {kind} file {current} in the step log: {exc}") from None
-        files.append({"path": str(current), "sha256": sha256(data)})
-        current = _extends(data, current) if kind == "robot" else None
-        if current is not None and any(f["path"] == str(current) for f in files):
-            current = None  # a cycle: load_robot refuses it
+        files.append({"path": str(path if i == 0 else current), "sha256": sha256(data)})
     return {"path": str(path), "files": files}
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ccmc.controller import Controller
 from ccmc.robot_file import load_robot
-from ccmc.task import load_task
+from ccmc.task_file import load_task
 
 ROOT = Path(__file__).resolve().parent.parent
 

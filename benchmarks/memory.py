@@ -22,7 +22,7 @@ from ccmc.bench import TABLE_II_ROBOTS, TABLE_II_TASKS, resolve_backends
 from ccmc.controller import Controller
 from ccmc.errors import CcmcError
 from ccmc.robot_file import load_robot
-from ccmc.task import load_task
+from ccmc.task_file import load_task
 
 WARMUP = 3000
 

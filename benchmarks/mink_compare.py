@@ -39,7 +39,7 @@ from ccmc.robot_file import load_robot
 from ccmc.spec.loader import load_source, validate
 from ccmc.spec.quantity import parse_quantity
 from ccmc.spec.robot import RobotSpec
-from ccmc.task import load_task
+from ccmc.task_file import load_task
 
 ROOT = Path(__file__).resolve().parent.parent
 TOL_KINEMATICS = 1e-9

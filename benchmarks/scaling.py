@@ -29,7 +29,7 @@ from ccmc.robot_file import build_robot
 from ccmc.spec.loader import parse_source, validate
 from ccmc.spec.robot import RobotSpec
 from ccmc.spec.task import TaskSpec
-from ccmc.task import Task
+from ccmc.task_file import Task
 
 SIZES = (8, 16, 32, 64)
 START = 0.3

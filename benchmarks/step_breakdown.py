@@ -28,7 +28,7 @@ import numpy as np
 from ccmc.bench import LEAN
 from ccmc.controller import VERIFY_TOL, Controller
 from ccmc.robot_file import load_robot
-from ccmc.task import load_task
+from ccmc.task_file import load_task
 
 NUMPY = "--numpy" in sys.argv
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,8 +12,9 @@ from ccmc.result import MOVING, STATUSES, StepResult
 from ccmc.robot import Robot
 from ccmc.robot_file import load_robot
 from ccmc.spec.task import TaskSpec
-from ccmc.task import Task, load_task, new_task
+from ccmc.task_file import Task, load_task, new_task
 from ccmc.teleop import TeleopLoop
+from ccmc.terms.registry import register_kind
 
 __version__ = "0.1.0"
 
@@ -38,4 +39,5 @@ __all__ = [
     "load_robot",
     "load_task",
     "new_task",
+    "register_kind",
 ]

@@ -20,7 +20,7 @@ from ccmc.kinematics.transforms import Array
 from ccmc.result import StepResult
 from ccmc.robot import Robot
 from ccmc.spec.task import TaskSpec
-from ccmc.task import Task
+from ccmc.task_file import Task
 
 DEFAULT_CENTRING_GAIN = 0.01
 """alpha of ``z = alpha * grad Phi``: 1% of each joint's offset from mid-range per step."""

@@ -25,7 +25,7 @@ from ccmc.controller import Controller
 from ccmc.errors import CcmcError, InputError, unknown_name
 from ccmc.robot import Robot
 from ccmc.robot_file import load_robot
-from ccmc.task import Task, load_task
+from ccmc.task_file import Task, load_task
 
 REPO = Path(__file__).resolve().parent.parent
 TABLE_II_TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")

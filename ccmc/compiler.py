@@ -25,7 +25,7 @@ from ccmc.resolve import Resolver
 from ccmc.revision import Revision
 from ccmc.robot import Robot
 from ccmc.spec.task import TaskSpec
-from ccmc.task import Task
+from ccmc.task_file import Task
 from ccmc.terms.base import Constraint, Objective, Term
 from ccmc.terms.joint_limits import JointLock
 from ccmc.terms.registry import BUILDERS, TASK_CHECKS

@@ -27,7 +27,7 @@ from ccmc.result import Status, StepResult
 from ccmc.revision import Sealed
 from ccmc.robot import Robot
 from ccmc.spec.task import TaskSpec, Weights
-from ccmc.task import Task
+from ccmc.task_file import Task
 from ccmc.terms.base import Violation
 from ccmc.values import importance, real_number, real_vector
 

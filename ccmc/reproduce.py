@@ -31,7 +31,7 @@ from ccmc.plots import PlottedLine
 from ccmc.robot import Robot
 from ccmc.robot_file import load_robot
 from ccmc.simulate import Trajectory, make_controller, simulate
-from ccmc.task import Task, load_task
+from ccmc.task_file import Task, load_task
 
 TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")
 REDUNDANT_ROBOT, DEFICIENT_ROBOT = "plrcm", "plrcm-distal"

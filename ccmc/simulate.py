@@ -33,7 +33,7 @@ from ccmc.limits import MAX_STEPS
 from ccmc.output import Outputs, strict_json
 from ccmc.result import MOVING, StepResult
 from ccmc.robot import Robot
-from ccmc.task import Task
+from ccmc.task_file import Task
 
 Mode = Literal["incremental", "closed-loop"]
 MODES: tuple[str, ...] = ("incremental", "closed-loop")

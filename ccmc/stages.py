@@ -29,7 +29,7 @@ from ccmc.result import StepResult
 from ccmc.robot import Robot
 from ccmc.spec.loader import Source
 from ccmc.spec.task import StageSpec, TaskSpec
-from ccmc.task import Task, load_task
+from ccmc.task_file import Task, load_task
 from ccmc.terms.base import Constraint
 from ccmc.terms.bound import Bound
 
@@ -84,7 +84,7 @@ class _Stage:
 class StagedController:
     """Runs a staged task: ``step(q)`` switches stages when due, then solves one step.
 
-    ``task`` is a task file, a :class:`~ccmc.task.Task` or a :class:`TaskSpec` with ``stages``.
+    ``task`` is a task file, a :class:`~ccmc.task_file.Task` or a :class:`TaskSpec` with ``stages``.
     Controller options (``backend``, ``raise_errors``, ...) apply to every compiled problem.
     """
 

@@ -58,7 +58,7 @@ def validate_paths(paths: Iterable[str | Path], robot: str | Path | None = None)
     from ccmc.compiler import compile_task
     from ccmc.robot import Robot
     from ccmc.robot_file import load_robot
-    from ccmc.task import load_task
+    from ccmc.task_file import load_task
 
     report = ValidationReport()
     robot_obj: Robot | None = None

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ccmc import Robot, load_robot, load_task
-from ccmc.task import Task
+from ccmc.task_file import Task
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -21,7 +21,7 @@ from ccmc.controller import Controller
 from ccmc.errors import CcmcError, InputError
 from ccmc.robot import Robot
 from ccmc.robot_file import load_robot
-from ccmc.task import load_task
+from ccmc.task_file import load_task
 
 ROOT = Path(__file__).resolve().parent.parent
 TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")

@@ -17,7 +17,7 @@ from ccmc.cli.main import app
 from ccmc.controller import Controller
 from ccmc.errors import InputError
 from ccmc.robot_file import load_robot
-from ccmc.task import load_task
+from ccmc.task_file import load_task
 
 ROOT = Path(__file__).resolve().parent.parent
 NEEDS_DAQP = pytest.mark.skipif(

@@ -49,7 +49,7 @@ from ccmc.spec.compose import HAS_LIBYAML
 from ccmc.spec.loader import parse_source, validate
 from ccmc.spec.robot import RobotSpec
 from ccmc.spec.task import TaskSpec
-from ccmc.task import Task
+from ccmc.task_file import Task
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = sorted((ROOT / "robots").glob("*.yaml")) + sorted((ROOT / "tasks").glob("*.yaml"))

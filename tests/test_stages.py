@@ -11,7 +11,7 @@ from ccmc import InputError, Robot, SpecError
 from ccmc.spec.loader import parse_source, validate
 from ccmc.spec.task import TaskSpec
 from ccmc.stages import StagedController
-from ccmc.task import Task
+from ccmc.task_file import Task
 from ccmc.terms import NormConstraint
 
 ROOT = Path(__file__).resolve().parents[1]

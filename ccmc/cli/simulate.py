@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from ccmc.robot import Robot
     from ccmc.simulate import StepCallback, Trajectory
     from ccmc.steplog import StepLog
-    from ccmc.task import Task
+    from ccmc.task_file import Task
 
 PROGRESS_MIN_STEPS = 200
 """Runs at least this long show a progress bar on a terminal (unless --quiet)."""
@@ -84,7 +84,7 @@ def simulate(
         from ccmc.output import Outputs
         from ccmc.robot_file import load_robot
         from ccmc.simulate import CONTROLLERS, MODES, POSE_DOFS, sidecar_path
-        from ccmc.task import load_task
+        from ccmc.task_file import load_task
 
         # the command line first: nothing is read or written for a wrong option
         check_choice("--mode", mode, MODES)

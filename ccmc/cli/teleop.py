@@ -93,7 +93,7 @@ def teleop(
     """
     from ccmc.controller import Controller
     from ccmc.robot_file import load_robot
-    from ccmc.task import load_task
+    from ccmc.task_file import load_task
     from ccmc.teleop import JsonLinesSink, TeleopLoop, open_source
 
     with cli_errors():

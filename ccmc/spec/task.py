@@ -10,10 +10,11 @@ The builder methods give the Python API of the appendix's ``rc_add_objective`` /
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Union, get_args, get_origin
 
 from pydantic import AfterValidator, Discriminator, Field, Tag, field_validator, model_validator
 
+from ccmc.errors import InputError
 from ccmc.limits import MAX_WEIGHT
 from ccmc.spec.base import Spec
 from ccmc.spec.text import cut, shown
@@ -81,12 +82,17 @@ Bound = float | str | Relative
 """Absolute (mm or rad, or text with a unit such as '0.5 deg') or relative to the command."""
 
 
-class _Term(Spec):
+class TermSpec(Spec):
+    """The fields every objective and constraint entry has: ``name`` and ``when`` (a kind of
+    one's own derives from this, or from :class:`FrameTermSpec`; see docs/extending.md)."""
+
     name: str | None = Field(None, description="name used in results and messages (default: derived)")
     when: When = Field("always", description="Table I's r,d column: redundant, deficient or always")
 
 
-class _FrameTerm(_Term):
+class FrameTermSpec(TermSpec):
+    """An entry on a task frame (``frame``, ``target``)."""
+
     frame: str = Field(description="a robot frame, or 'joints' for joint space")
     target: Target | None = Field(
         None,
@@ -95,7 +101,7 @@ class _FrameTerm(_Term):
     )
 
 
-class ObjectiveSpec(_FrameTerm):
+class ObjectiveSpec(FrameTermSpec):
     """Minimize ``||W (dx_f - target)||`` (eq. 6, 9, 13, 16)."""
 
     weights: Weights = Field(description="importance per DOF: H, M, L (1.0, 0.5, 0.1) or numbers")
@@ -104,7 +110,7 @@ class ObjectiveSpec(_FrameTerm):
     )
 
 
-class IntervalSpec(_FrameTerm):
+class IntervalSpec(FrameTermSpec):
     """Per-DOF bounds on the error e = dx_f - target (eq. 8, 10): |e_i| <= bound, or lower/upper."""
 
     kind: Literal["interval"]
@@ -122,7 +128,7 @@ class IntervalSpec(_FrameTerm):
         return self
 
 
-class NormSpec(_FrameTerm):
+class NormSpec(FrameTermSpec):
     """``||e[dofs]||_2 <= bound`` (eq. 3): an exact second-order cone."""
 
     kind: Literal["norm"]
@@ -130,7 +136,7 @@ class NormSpec(_FrameTerm):
     bound: Bound
 
 
-class PolygonSpec(_FrameTerm):
+class PolygonSpec(FrameTermSpec):
     """n half-planes approximating a 2-D norm bound (eq. 4), for QP-only solvers."""
 
     kind: Literal["polygon"]
@@ -142,7 +148,7 @@ class PolygonSpec(_FrameTerm):
     )
 
 
-class LinearSpec(_FrameTerm):
+class LinearSpec(FrameTermSpec):
     """General linear constraint ``H e[dofs] >= h`` (eq. 5, 7)."""
 
     kind: Literal["linear"]
@@ -160,7 +166,7 @@ class LinearSpec(_FrameTerm):
         return self
 
 
-class JointLimitsSpec(_Term):
+class JointLimitsSpec(TermSpec):
     """``q_lo - q <= dq <= q_hi - q`` (eq. 10-12) for the listed joints (default: all)."""
 
     kind: Literal["joint-limits"]
@@ -171,7 +177,7 @@ class JointLimitsSpec(_Term):
 # -- Section VI and beyond (docs/section6.md) -------------------------------------------------
 
 
-class _UprightTerm(_Term):
+class _UprightTerm(TermSpec):
     """The projected angle between a world "up" and a frame's y-axis, in that frame's x-y plane."""
 
     frame: str = Field(description="the view frame (z: view axis, y: image up), e.g. gaze")
@@ -204,7 +210,7 @@ class UprightSpec(_UprightTerm):
     bound: float | str = Field(description="largest error of the projected angle (rad, or '2 deg')")
 
 
-class RcmSpec(_Term):
+class RcmSpec(TermSpec):
     """A remote centre of motion (or fulcrum): the instrument shaft keeps passing through a port.
 
     The lateral displacement of the shaft at the port point after the step is bounded by eps:
@@ -238,24 +244,94 @@ class RcmSpec(_Term):
         return v
 
 
-ConstraintSpec = Annotated[
-    IntervalSpec | NormSpec | PolygonSpec | LinearSpec | JointLimitsSpec | UprightSpec | RcmSpec,
-    Field(discriminator="kind"),
-]
+CONSTRAINT_KINDS: dict[str, type[Spec]] = {
+    "interval": IntervalSpec,
+    "norm": NormSpec,
+    "polygon": PolygonSpec,
+    "linear": LinearSpec,
+    "joint-limits": JointLimitsSpec,
+    "upright": UprightSpec,
+    "rcm": RcmSpec,
+}
+"""Constraint entries by ``kind``; :func:`register_kind` adds one (docs/extending.md)."""
+
+OBJECTIVE_KINDS: dict[str, type[Spec]] = {"upright": UprightObjectiveSpec}
+"""Objective entries with a ``kind`` (an entry without one is a frame objective, :class:`ObjectiveSpec`)."""
+
+
+def _constraint_entry() -> Any:
+    return Annotated[Union[tuple(CONSTRAINT_KINDS.values())], Field(discriminator="kind")]  # noqa: UP007
 
 
 def _objective_kind(value: object) -> str:
-    # an entry with a kind is a kinded objective (only 'upright' so far): a wrong kind is then
-    # reported by that model as "kind: Input should be 'upright'", at the kind's position
-    has_kind = "kind" in value if isinstance(value, dict) else hasattr(value, "kind")
-    return "upright" if has_kind else "frame-objective"
+    # an entry with a kind is a kinded objective: a wrong kind is then reported at the kind's
+    # position, with the kinds there are
+    kind = value.get("kind") if isinstance(value, dict) else getattr(value, "kind", None)
+    if kind is None:
+        return "frame-objective"
+    return kind if isinstance(kind, str) and kind in OBJECTIVE_KINDS else next(iter(OBJECTIVE_KINDS))
 
 
-ObjectiveEntry = Annotated[
-    Annotated[ObjectiveSpec, Tag("frame-objective")] | Annotated[UprightObjectiveSpec, Tag("upright")],
-    Discriminator(_objective_kind),
-]
-"""An objective: a frame objective (no ``kind``) or ``kind: upright``."""
+def _objective_entry() -> Any:
+    tagged = [Annotated[ObjectiveSpec, Tag("frame-objective")]]
+    tagged += [Annotated[model, Tag(kind)] for kind, model in OBJECTIVE_KINDS.items()]
+    return Annotated[Union[tuple(tagged)], Discriminator(_objective_kind)]  # noqa: UP007
+
+
+if TYPE_CHECKING:  # what a type checker sees: the shipped kinds
+    ConstraintSpec = IntervalSpec | NormSpec | PolygonSpec | LinearSpec | JointLimitsSpec | UprightSpec | RcmSpec
+    ObjectiveEntry = ObjectiveSpec | UprightObjectiveSpec
+else:
+    ConstraintSpec = _constraint_entry()
+    """A constraint: one of :data:`CONSTRAINT_KINDS`, told apart by ``kind``."""
+    ObjectiveEntry = _objective_entry()
+    """An objective: a frame objective (no ``kind``) or one of :data:`OBJECTIVE_KINDS`."""
+
+
+def kind_of(model: type[Spec]) -> str:
+    """The ``kind`` a spec model stands for: its ``kind: Literal['...']`` field's one value."""
+    field = model.model_fields.get("kind")
+    values = get_args(field.annotation) if field is not None else ()
+    literal = field is not None and get_origin(field.annotation) is Literal
+    if not literal or len(values) != 1 or not isinstance(values[0], str):
+        raise InputError(f"{model.__name__} needs a field kind: Literal['<its kind>'] (one string)")
+    return values[0]
+
+
+def register_kind(model: type[Spec], *, objective: bool = False) -> None:
+    """Accept entries of ``model`` in task files and specs (constraints, or ``objective``s) from
+    now on: ``model`` is a :class:`TermSpec` subclass with a ``kind: Literal['...']`` field. Its
+    builder is registered with :func:`ccmc.terms.registry.builds` (or both at once with
+    :func:`ccmc.register_kind`)."""
+    if not (isinstance(model, type) and issubclass(model, TermSpec)):
+        raise InputError(f"a term kind's model derives from ccmc.spec.task.TermSpec, got {model!r}")
+    kinds = OBJECTIVE_KINDS if objective else CONSTRAINT_KINDS
+    kind = kind_of(model)
+    if kinds.get(kind, model) is not model:
+        what = "objective" if objective else "constraint"
+        raise InputError(f"{what} kind '{kind}' is taken by {kinds[kind].__name__}")
+    kinds[kind] = model
+    _rebuild()
+
+
+def unregister_kind(model: type[Spec], *, objective: bool = False) -> None:
+    """Undo :func:`register_kind` (for tests and plugins that go away)."""
+    kinds = OBJECTIVE_KINDS if objective else CONSTRAINT_KINDS
+    kind = kind_of(model)
+    if kinds.get(kind) is model:
+        del kinds[kind]
+        _rebuild()
+
+
+def _rebuild() -> None:
+    """TaskSpec and StageSpec take the kinds there are now."""
+    constraints, objectives = _constraint_entry(), _objective_entry()
+    globals().update(ConstraintSpec=constraints, ObjectiveEntry=objectives)
+    StageSpec.model_fields["constraints"].annotation = list[constraints]  # type: ignore[valid-type]
+    TaskSpec.model_fields["constraints"].annotation = list[constraints]  # type: ignore[valid-type]
+    TaskSpec.model_fields["objectives"].annotation = list[objectives]  # type: ignore[valid-type]
+    StageSpec.model_rebuild(force=True)
+    TaskSpec.model_rebuild(force=True)
 
 
 class UntilSpec(Spec):
@@ -362,18 +438,11 @@ class TaskSpec(Spec):
         return self
 
     def add_constraint(self, kind: str, frame: str = "joints", **fields: object) -> TaskSpec:
-        """Add a hard constraint of ``kind`` (interval, norm, polygon, linear, joint-limits)."""
-        models: dict[str, type[Spec]] = {
-            "interval": IntervalSpec,
-            "norm": NormSpec,
-            "polygon": PolygonSpec,
-            "linear": LinearSpec,
-            "joint-limits": JointLimitsSpec,
-            "upright": UprightSpec,
-            "rcm": RcmSpec,
-        }
+        """Add a hard constraint of ``kind`` (one of :data:`CONSTRAINT_KINDS`: interval, norm,
+        polygon, linear, joint-limits, upright, rcm, and any registered one)."""
+        models = CONSTRAINT_KINDS
         if kind not in models:
-            from ccmc.errors import InputError, unknown_name
+            from ccmc.errors import unknown_name
 
             raise InputError(unknown_name("constraint kind", kind, models))
         spec = models[kind].model_validate({"kind": kind, "frame": frame, **fields})

@@ -169,7 +169,7 @@ def replay(
     (no closing record, format 1) instead of raising :class:`LogIntegrityError`.
     """
     from ccmc.robot_file import load_robot
-    from ccmc.task import load_task
+    from ccmc.task_file import load_task
 
     if isinstance(tolerance, bool) or not isinstance(tolerance, int | float) or not tolerance >= 0:
         raise InputError(f"the tolerance must be a number >= 0 (mm, rad), got {tolerance!r}")

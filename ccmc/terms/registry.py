@@ -58,3 +58,21 @@ def task_check(check: Callable[[Resolver, list[Term]], None]) -> Callable[[Resol
     if check not in TASK_CHECKS:
         TASK_CHECKS.append(check)
     return check
+
+
+def register_kind(model: type, builder: Builder, *, objective: bool = False) -> None:
+    """A new term kind, in one call: task files and specs accept entries of the spec ``model``
+    (a :class:`~ccmc.spec.task.TermSpec` with ``kind: Literal['...']``), and ``builder``
+    compiles them into terms. docs/extending.md shows a whole kind."""
+    from ccmc.spec.task import register_kind as accept
+
+    accept(model, objective=objective)
+    builds(model)(builder)
+
+
+def unregister_kind(model: type, *, objective: bool = False) -> None:
+    """Undo :func:`register_kind`: entries of ``model`` are no longer accepted or built."""
+    from ccmc.spec.task import unregister_kind as refuse
+
+    refuse(model, objective=objective)
+    BUILDERS.pop(model, None)

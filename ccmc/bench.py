@@ -165,7 +165,8 @@ def _path(controller: Controller) -> str:
 
 def _shortcuts(controller: Controller) -> int:
     backend = controller.backend
-    return int(getattr(backend, "certified", 0)) + int(getattr(backend, "polished", 0))
+    warm = getattr(backend, "warm", None)
+    return (warm.taken if warm is not None else 0) + int(getattr(backend, "polished", 0))
 
 
 def resolve_backends(backend: str | Sequence[str]) -> list[str]:

@@ -12,8 +12,7 @@ and step sources, is here. The rows' words come from their terms (:meth:`Term.de
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dgesdd as _gesdd
@@ -27,9 +26,8 @@ from ccmc.terms.base import Violation
 from ccmc.terms.rows import FrameRows, StepRows
 
 
-@dataclass(frozen=True)
-class Checked:
-    """What :func:`check` found for a solver's dq."""
+class Checked(NamedTuple):
+    """What :func:`check` found for a solver's dq (a named tuple: built on every step)."""
 
     dq: Array
     """dq clipped into the joint box (a new array)."""
@@ -71,23 +69,24 @@ def check(
         d = np.empty(p.n)
         achieved = np.empty(6)
         stol = 0.0 if singular_tol is None else singular_tol
-        dq_in = np.array(dq, dtype=float)  # an owned contiguous copy (another layout makes numba compile)
+        dq_in = p._dq_in
+        dq_in[:] = dq  # an owned contiguous copy (another array layout would make numba compile anew)
         finite, gmin, count, frame = kernels.post(dq_in, p._q_in, p._F64, p._I64, d, achieved, tol, nonlinear, stol)
         if not finite:
             return None
-        slack = p._fv["slack"]
+        slack = p._slack
         if count < 0:  # the rows cannot be checked to tol in floating point at this dq
             return Checked(d, slack, True, True, {}, {}, achieved, None, None)
-        bad = gmin < -tol or any(_cone_over(c, d) > tol for c in p.cones)
-        per_objective = dict(zip([r.term.name for r in lay.objective], p._fv["res"].tolist(), strict=True))
+        bad = gmin < -tol or bool(p.cones and any(_cone_over(c, d) > tol for c in p.cones))
+        per_objective = dict(zip(p._objective_names, p._res.tolist(), strict=True))
         found: dict[str, float] = {}
         if nonlinear:
-            found = _nonlinear(p, q, d, p._fv["D"], p._fv["worst"].tolist())
-        active = p._iv["active"][:count].tolist()
+            found = _nonlinear(p, q, d, p._D, p._worst.tolist())
+        active = p._active[:count].tolist()
         singular = None
         if frame >= 0:
-            singular = _singular_text(p, p.frames[frame], float(p._fv["sv"][0]), found)
-        elif nonlinear and singular_tol is not None:
+            singular = _singular_text(p, p.frames[frame], float(p._sv[0]), found)
+        elif nonlinear and singular_tol is not None and p.cones:  # the kernel tested the general rows' frames
             singular = _singular(p, found, singular_tol, tol, skip_general=True)
         return Checked(d, slack, bad, False, per_objective, found, achieved, active, singular)
     if not np.isfinite(dq).all():
@@ -170,31 +169,23 @@ def _cone_over(cone: object, d: Array) -> float:
 
 def _source_error(p: StepProblem, rows: Rows, D: Array) -> Array:
     """The source's error after the actual motion, ``e`` (d), from the frames' displacements."""
-    blk = p.layout.blocks[rows.index]
-    src = blk.source
+    src = p.layout.blocks[rows.index].source
     i = p.layout._frame_index.get(src.frame)
     disp = D[6 * i : 6 * i + 6] if i is not None else np.zeros(6)
     if isinstance(src, StepRows):
         return src.actual_error(disp)
     assert isinstance(src, FrameRows)
-    t = np.array([p.T[p.layout.target_column(src, j)] for j in range(src.size)])
-    return disp[src.dofs] - t
+    return disp[src.dofs] - p.T.take(p.target_columns[rows.index])
 
 
 def _nonlinear(p: StepProblem, q: Array, d: Array, D: Array, worst: list[float]) -> dict[str, float]:
     """Per hard constraint, how far FK at q + d violates it (0 where it holds). ``worst``: each
     general block's largest row excess from its frame rows' coefficients (-inf for step rows)."""
-    lay = p.layout
-    out = {t.name: 0.0 for t in lay.terms if t.constraint}
-    for rows, w in zip(lay.general, worst, strict=True):
-        blk = lay.blocks[rows.index]
-        if isinstance(blk.source, StepRows):
-            w = _excess(p, rows, _source_error(p, rows, D))
+    out = p._nonlinear_zero.copy()
+    for name, w in zip(p._general_names, worst, strict=True):
         if w > 0.0:
-            out[rows.term.name] = w
-    for rows in lay.cones:
-        if lay.blocks[rows.index].source.frame == "joints":
-            continue
+            out[name] = w
+    for rows in p._nonlinear_python:  # step sources' rows and cones: from their actual error
         w = _excess(p, rows, _source_error(p, rows, D))
         if w > 0.0:
             out[rows.term.name] = w
@@ -207,7 +198,7 @@ def _excess(p: StepProblem, rows: Rows, e: Array) -> float:
     custom = rows.term.actual_violation(e)
     if custom is not None:
         return custom
-    Ce = np.asarray(blk.C).dot(e)
+    Ce = blk.C.dot(e)
     if blk.stack == "cone":
         bound = float(blk.check[0]) if blk.check is not None else float(p.V[rows.eps])
         return max(0.0, math.sqrt(float(Ce.dot(Ce))) - bound)
@@ -224,10 +215,8 @@ def bounds(p: StepProblem, rows: Rows) -> Array:
 
 def _target_part(p: StepProblem, rows: Rows) -> Array:
     """``C t`` of the rows (what V holds besides the bounds)."""
-    blk = p.layout.blocks[rows.index]
-    src = blk.source
-    t = np.array([p.T[p.layout.target_column(src, j)] for j in range(src.size)])  # type: ignore[arg-type]
-    return np.asarray(blk.C).dot(t)
+    C: Array = p.layout.blocks[rows.index].C
+    return C.dot(p.T.take(p.target_columns[rows.index]))
 
 
 def row_values(p: StepProblem, rows: Rows, dq: Array) -> tuple[Array, Array]:

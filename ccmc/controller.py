@@ -75,7 +75,7 @@ class Controller(Sealed):
         fallback: str | None = "cvxpy",
         **backend_options: Any,
     ) -> None:
-        self._lock = threading.RLock()
+        self._lock = threading.Lock()
         self.robot = robot
         self.compiled: CompiledTask = compile_task(robot, task)
         self.task = self.compiled.task

@@ -176,7 +176,8 @@ def kinematics(q, F64, I64):  # type: ignore[no-untyped-def]  # pragma: no cover
 @njit(cache=True)
 def assemble(q, cmd, F64, I64):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
     """The step's problem from its kinematics: T, B, V, the joint box, H, f. Returns whether a
-    limited joint starts outside its limits (a clamped bound below its floor)."""
+    limited joint starts outside its limits (a clamped bound below its floor), and whether every
+    number of B, V, H and f is finite."""
     dims = _i(I64, DIMS_)
     n, k, mg, mb = dims[N], dims[K], dims[M], dims[MB]
     nJ, nB, nT = dims[NJ], dims[NB], dims[NT]
@@ -252,15 +253,22 @@ def assemble(q, cmd, F64, I64):  # type: ignore[no-untyped-def]  # pragma: no co
         for r in range(k):
             acc += V[r] * B[r, i]
         f[i] = acc
-    return outside
+    finite = True
+    for x in (B.ravel(), V, H.ravel(), f):
+        for i in range(x.shape[0]):
+            if not math.isfinite(x[i]):
+                finite = False
+    return outside, finite
 
 
 @njit(cache=True)
 def load(q, cmd, F64, I64):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    """:func:`kinematics` then :func:`assemble`: (kinematics finite, a joint starts outside)."""
+    """:func:`kinematics` then :func:`assemble`: (kinematics finite, a joint starts outside,
+    the problem's data finite)."""
     if not kinematics(q, F64, I64):
-        return False, False
-    return True, assemble(q, cmd, F64, I64)
+        return False, False, False
+    outside, finite = assemble(q, cmd, F64, I64)
+    return True, outside, finite
 
 
 @njit(cache=True)

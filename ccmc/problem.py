@@ -29,7 +29,7 @@ from ccmc.kinematics.stack import FrameStack
 from ccmc.kinematics.transforms import Array, frame_map, inverse
 from ccmc.layout import INFINITY, Layout
 from ccmc.terms.base import Term
-from ccmc.terms.rows import FrameRows
+from ccmc.terms.rows import FrameRows, StepRows
 
 
 @dataclass(frozen=True)
@@ -209,9 +209,28 @@ class StepProblem:
         """True when Python writes some of a step's data (step sources, moving carried frames)."""
         self.compiled_loops = compiled_loops and kernels.AVAILABLE
         """True when :mod:`ccmc.kernels` (numba) runs the step's data and checks."""
-        self._q_in, self._cmd_in = np.zeros(n), np.zeros(6)
+        self._q_in, self._cmd_in, self._dq_in = np.zeros(n), np.zeros(6), np.zeros(n)
+        self._slack, self._D, self._worst = fv["slack"], fv["D"], fv["worst"]
+        self._res, self._sv, self._active = fv["res"], fv["sv"], iv["active"]
+        # what the checker names, fixed with the layout's shape
+        self._objective_names = [r.term.name for r in lay.objective]
+        self._general_names = [r.term.name for r in lay.general]
+        self._nonlinear_zero = {t.name: 0.0 for t in lay.terms if t.constraint}
+        self._nonlinear_python = [
+            r for r in (*lay.general, *lay.cones)
+            if isinstance(lay.blocks[r.index].source, StepRows)
+            or (r.stack == "cone" and lay.blocks[r.index].source.frame != "joints")
+        ]  # fmt: skip
+        """The rows whose FK check is Python's: step sources' rows, and cones on a frame."""
+        self.target_columns = [
+            np.array([lay.target_column(b.source, d) for d in range(b.source.size)], dtype=np.intp)  # type: ignore[arg-type]
+            for b in lay.blocks
+        ]
+        """Per term (layout order), the entries of T that hold its source's target."""
         self.outside = False
         """After a load: a limited joint started outside its limits."""
+        self._finite: bool | None = None
+        """After a compiled load: whether the problem's data are finite (None: not checked yet)."""
         self._fill_kernel_constants(rank_dofs)
         self.relayout(limits)
         if self.compiled_loops:
@@ -343,15 +362,17 @@ class StepProblem:
             q_in[:] = q
             cmd_in[:] = command
             if not self._per_step:
-                finite, self.outside = kernels.load(q_in, cmd_in, self._F64, self._I64)
+                finite, self.outside, self._finite = kernels.load(q_in, cmd_in, self._F64, self._I64)
             else:
                 finite = kernels.kinematics(q_in, self._F64, self._I64)
                 if finite:
                     self._write_step_rows(command)
-                    self.outside = kernels.assemble(q_in, cmd_in, self._F64, self._I64)
+                    self.outside, self._finite = kernels.assemble(q_in, cmd_in, self._F64, self._I64)
             if finite and self._dynamic:
                 self._add_dynamic()
+                self._finite = None  # the functions' values: checked by data_finite
             return bool(finite)
+        self._finite = None
         self.stack.update(q)
         if self._kin_frames.dot(self._kin_zero) != 0.0:  # NaN or inf anywhere makes it NaN
             return False
@@ -405,6 +426,8 @@ class StepProblem:
 
     def data_finite(self) -> bool:
         """True when every number of the loaded step's problem (B, V, H, f) is finite."""
+        if self._finite is not None:  # the compiled loops checked them as they wrote them
+            return bool(self._finite)
         return bool(self._data.dot(self._data_zero) == 0.0)  # NaN or inf anywhere makes it NaN
 
     def daqp_data(self) -> tuple[Array, Array, Array, Array, Array]:

@@ -62,7 +62,9 @@ class Sealed:
     """After :meth:`seal`, the public attributes in ``FIXED`` can no longer be reassigned.
 
     They describe structure that a compiled problem was built from (a robot's joints, a term's
-    rows); changing one means building anew, and the error says so.
+    rows); changing one means building anew, and the error says so. Every assignment to such an
+    object passes the check, so state that changes every step lives in a plain object of its own
+    (``PortRows._now``, say).
     """
 
     FIXED: ClassVar[frozenset[str]] = frozenset()
@@ -74,6 +76,6 @@ class Sealed:
         object.__setattr__(self, "_sealed", True)
 
     def __setattr__(self, name: str, value: Any) -> None:
-        if self._sealed and name in self.FIXED:
+        if name in self.FIXED and self._sealed:
             raise AttributeError(f"{type(self).__name__}.{name} is fixed once built; {self.REBUILD} to change it")
         object.__setattr__(self, name, value)

@@ -114,7 +114,7 @@ def real_vector(
     The result may be ``value`` itself when it already is a float64 array of shape (n,):
     callers that keep it make their own copy.
     """
-    if type(value) is np.ndarray and value.dtype == _FLOAT and value.shape == (n,):
+    if type(value) is np.ndarray and value.dtype is _FLOAT and value.shape == (n,):
         arr = value
     else:
         size = _length(value)

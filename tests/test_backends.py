@@ -124,11 +124,24 @@ def test_unknown_solver_option_is_an_input_error() -> None:
 def test_clarabel_updates_one_solver_in_place() -> None:
     qs, _, _ = reference_run("translate-gaze", "plrcm")
     task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
-    ctrl = Controller(robot("plrcm"), task, backend="clarabel")
+    ctrl = Controller(robot("plrcm"), task, backend="clarabel", warm_kkt=False)
     for q in qs[:10]:
         ctrl.step(q, [1, 0, 0, 0, 0, 0])
     assert ctrl.backend.rebuilds <= 2  # type: ignore[attr-defined]  # the quick and the exact solver, once
     assert ctrl.backend.iterations > 0  # type: ignore[attr-defined]
+    assert ctrl.backend.certified == 0  # type: ignore[attr-defined]
+
+
+def test_clarabel_warm_start_answers_after_the_first_step() -> None:
+    qs, _, _ = reference_run("translate-gaze", "plrcm")
+    task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
+    warm = Controller(robot("plrcm"), task, backend="clarabel")
+    cold = Controller(robot("plrcm"), task, backend="clarabel", warm_kkt=False)
+    for q in qs[:20]:
+        a, b = warm.step(q, [1, 0, 0, 0, 0, 0]), cold.step(q, [1, 0, 0, 0, 0, 0])
+        assert a.ok and b.ok
+        np.testing.assert_allclose(a.dq, b.dq, atol=1e-9)
+    assert warm.backend.certified >= 15  # type: ignore[attr-defined]
 
 
 @NEEDS_DAQP

@@ -427,29 +427,34 @@ def test_singular_frame_whose_constraints_hold_moves_on_both_paths(backend: str)
 @pytest.mark.parametrize("robot_name", SECTION_V_ROBOTS)
 @pytest.mark.parametrize("task_name", TABLE_I)
 def test_polished_clarabel_steps_equal_daqp_on_section_v_runs(task_name: str, robot_name: str) -> None:
-    """Fused clarabel (quick solve + kernels.polish) and fused daqp give the same status on
-    every step and the same dq to 1e-9 on every moving step; the polish answers > 90% of them."""
+    """Clarabel (warm start first, the default), clarabel without the warm start (quick solve +
+    polish) and daqp give the same status on every step and the same dq to 1e-9 on every moving
+    step; the polish answers > 90% of them, and the warm start most."""
     r = robot(robot_name)
     t = task(task_name)
     cmd, steps = protocol(t)
-    fast = Controller(r, t, backend="clarabel")
-    exact = Controller(r, t, backend="daqp")
-    for c in (fast, exact):
+    warm = Controller(r, t, backend="clarabel")
+    fast = Controller(r, t, backend="clarabel", warm_kkt=False)
+    exact = Controller(r, t, backend="daqp", warm_kkt=False)
+    for c in (warm, fast, exact):
         assert c.problem.compiled_loops
     q = np.zeros(r.n)
     moving = 0
     for i in range(steps):
-        a, b = fast.step(q, cmd), exact.step(q, cmd)
-        where = f"{task_name} on {robot_name}, step {i + 1}"
-        assert a.status == b.status, f"{where}: clarabel {a.status} ({a.message}), daqp {b.status} ({b.message})"
-        if b.moved:
-            moving += 1
-            err = float(np.max(np.abs(a.dq - b.dq)))
-            scale = max(1.0, float(np.linalg.norm(b.dq)))
-            assert err <= 1e-9 * scale, f"{where}: |dq_clarabel - dq_daqp| = {err:.3g}"
-            assert a.active == b.active, f"{where}: active {a.active} vs {b.active}"
+        b = exact.step(q, cmd)
+        for name, c in (("warm clarabel", warm), ("clarabel", fast)):
+            a = c.step(q, cmd)
+            where = f"{task_name} on {robot_name}, step {i + 1}, {name}"
+            assert a.status == b.status, f"{where}: {a.status} ({a.message}), daqp {b.status} ({b.message})"
+            if b.moved:
+                err = float(np.max(np.abs(a.dq - b.dq)))
+                scale = max(1.0, float(np.linalg.norm(b.dq)))
+                assert err <= 1e-9 * scale, f"{where}: |dq - dq_daqp| = {err:.3g}"
+                assert a.active == b.active, f"{where}: active {a.active} vs {b.active}"
+        moving += b.moved
         q = q + b.dq
     assert moving >= 60
+    assert warm.backend.certified > 0.5 * moving  # type: ignore[attr-defined]
     polished = fast.backend.polished  # type: ignore[attr-defined]
     assert polished > 0.9 * moving, f"polished {polished} of {moving} moving steps"
 

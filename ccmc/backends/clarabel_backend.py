@@ -13,6 +13,7 @@ from typing import Any
 import clarabel
 import numpy as np
 
+from ccmc.backends import kkt
 from ccmc.backends.base import CLARABEL_SETTINGS, Backend, SolveOutcome
 from ccmc.backends.clarabel_direct import DirectForm
 from ccmc.compiler import CompiledTask
@@ -64,7 +65,7 @@ class ClarabelBackend(Backend):
 
     name = "clarabel"
 
-    def __init__(self, compiled: CompiledTask, *, polish: bool = True, **options: Any) -> None:
+    def __init__(self, compiled: CompiledTask, *, polish: bool = True, warm_kkt: bool = True, **options: Any) -> None:
         self.compiled = compiled
         self.direct_settings = _settings({**DIRECT_SETTINGS, **options})
         """Settings of the exact solve (:data:`DIRECT_SETTINGS`, then ``options``)."""
@@ -80,6 +81,15 @@ class ClarabelBackend(Backend):
         """Without cones: quick solve, then the exact polish (``polish=False``: exact solve only)."""
         self.polished = 0
         """Steps answered by the polish (the others by the exact solve)."""
+        self.warm = kkt.WarmStart() if warm_kkt else None
+        """The first try of each step: the last step's active rows (and cones), solved by Newton
+        on the KKT conditions and kept only when they certify the optimum (``warm_kkt=False``:
+        none, Clarabel solves every step)."""
+
+    @property
+    def certified(self) -> int:
+        """Steps the warm-started active set answered (the others: Clarabel)."""
+        return 0 if self.warm is None else self.warm.taken
 
     def solve(self, problem: StepProblem) -> SolveOutcome:
         """The stacked problem in :class:`~ccmc.backends.clarabel_direct.DirectForm`.
@@ -88,7 +98,14 @@ class ClarabelBackend(Backend):
         active set (:meth:`DirectForm.polish`); when the polish does not certify the optimum,
         or the quick solve is not Solved, the exact solve (:data:`DIRECT_SETTINGS`) decides.
         With cones: the exact solve. Each is one persistent Clarabel solver updated in place.
+        Before all of them, the warm start (:class:`~ccmc.backends.kkt.WarmStart`) tries the last
+        step's active set and answers when the KKT conditions certify it.
         """
+        warm = self.warm
+        if warm is not None:
+            x = warm.solve(problem)
+            if x is not None:
+                return SolveOutcome.optimal(x, "optimal (warm-started active set, KKT conditions checked)")
         fused = problem
         try:
             form = self._direct
@@ -108,6 +125,8 @@ class ClarabelBackend(Backend):
                     x = form.polish(solution.z, solution.s)
                     if x is not None:
                         self.polished += 1
+                        if warm is not None:
+                            warm.remember(problem, x)
                         return SolveOutcome.optimal(x, "Solved (polished)")
             self._exact = solver = self._run(self._exact, form, self.direct_settings, data)
             solution = solver.solve()
@@ -116,11 +135,16 @@ class ClarabelBackend(Backend):
                 x = form.polish(solution.z, solution.s)
                 if x is not None:
                     self.polished += 1
+                    if warm is not None:
+                        warm.remember(problem, x)
                     return SolveOutcome.optimal(x, "Solved (polished)")
         except Exception as exc:  # Clarabel raises its own (Rust panic) types
             self._quick = self._exact = None
             return SolveOutcome("error", None, f"clarabel: {type(exc).__name__}: {exc}")
-        return self._outcome(solution, at)
+        outcome = self._outcome(solution, at)
+        if outcome.dq is not None and warm is not None:
+            warm.remember(problem, outcome.dq)
+        return outcome
 
     def _run(self, solver: Any, form: DirectForm, settings: Any, data: dict[str, Any]) -> Any:
         """``solver`` updated in place with ``data``, or a new one."""

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from ccmc.backends import kkt
 from ccmc.backends.base import Backend, SolveOutcome
 from ccmc.compiler import CompiledTask
@@ -71,11 +69,14 @@ class DaqpBackend(Backend):
         self._model: Any = None
         self.warm_kkt = warm_kkt
         """Try the compiled warm-started active set first (see :meth:`solve`)."""
-        self.certified = 0
-        """Steps the warm-started active set answered (the others: DAQP)."""
-        self._mask: np.ndarray | None = None
+        self.warm = kkt.WarmStart()
         self.iterations = 0
         """Active-set iterations of the last solve."""
+
+    @property
+    def certified(self) -> int:
+        """Steps the warm-started active set answered (the others: DAQP)."""
+        return self.warm.taken
 
     def solve(self, problem: StepProblem) -> SolveOutcome:
         """Solve the loaded stacked problem.
@@ -85,17 +86,15 @@ class DaqpBackend(Backend):
         only when it satisfies the KKT conditions, which makes it the optimum DAQP would
         return (to DAQP's own tolerance). Otherwise, and for infeasible steps, DAQP decides.
         """
-        if self.warm_kkt and problem.compiled_loops:
-            mask = self._mask
-            if mask is None or len(mask) != 2 * problem.n + problem.m:
-                mask = self._mask = np.zeros(2 * problem.n + problem.m, dtype=np.bool_)
-            x = np.empty(problem.n)
-            if kkt.active_set(problem._F64, problem._I64, mask, x):
-                self.certified += 1
+        if self.warm_kkt:
+            x = self.warm.solve(problem)
+            if x is not None:
                 return _certified(x)
-            mask[:] = False
         H, f, A, upper, lower = problem.daqp_data()
-        return self._run(H, f, A, upper, lower, problem.m > 0)
+        outcome = self._run(H, f, A, upper, lower, problem.m > 0)
+        if self.warm_kkt and outcome.dq is not None:
+            self.warm.remember(problem, outcome.dq)
+        return outcome
 
     def _run(self, H: Array, f: Array, A: Array, upper: Array, lower: Array, rows: bool) -> SolveOutcome:
         """Solve in the persistent model (set up at the first step, updated in place after)."""

@@ -104,12 +104,23 @@ def rotation_vector(R: Array) -> Array:
 
 
 def rotation_from_vector(v: Array) -> Array:
-    """3x3 rotation matrix of an axis-angle vector (Rodrigues)."""
-    angle = float(np.linalg.norm(v))
+    """3x3 rotation matrix of an axis-angle vector (Rodrigues): ``cos a I + sin a [k] + (1 - cos a) k k'``
+    for ``v = a k`` (in floats: a per-step call of the FK checks)."""
+    x, y, z = float(v[0]), float(v[1]), float(v[2])
+    angle = math.sqrt(x * x + y * y + z * z)
     if angle < 1e-12:
-        return np.eye(3) + skew(v)
-    k = skew(np.asarray(v) / angle)
-    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+        return np.array([[1.0, -z, y], [z, 1.0, -x], [-y, x, 1.0]])
+    kx, ky, kz = x / angle, y / angle, z / angle
+    s, c = math.sin(angle), math.cos(angle)
+    half = math.sin(0.5 * angle)
+    vers = 2.0 * half * half  # 1 - cos a, without its cancellation for small a
+    return np.array(
+        [
+            [c + vers * kx * kx, vers * kx * ky - s * kz, vers * kx * kz + s * ky],
+            [vers * ky * kx + s * kz, c + vers * ky * ky, vers * ky * kz - s * kx],
+            [vers * kz * kx - s * ky, vers * kz * ky + s * kx, c + vers * kz * kz],
+        ]
+    )
 
 
 def pose_displacement(T_from: Array, T_to: Array) -> Array:

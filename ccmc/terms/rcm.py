@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ccmc.errors import InputError
+from ccmc.jit import njit
 from ccmc.kinematics.transforms import Array, rotation_from_vector
 from ccmc.revision import Watched
 from ccmc.spec.task import RcmSpec
@@ -43,6 +44,24 @@ if TYPE_CHECKING:
 DEFAULT_MARGIN = 0.05
 """Default margin as a fraction of eps: the linearization error of a step of ~1 mm / 0.01 rad
 with the port ~200 mm from the frame origin is ~0.01 mm (measured in docs/section6.md)."""
+
+
+@njit(cache=True)
+def _port_rows(T, Jf, port, J, t):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    """The port in the frame's axes, ``c = R^T (port - p)``, and the rows
+    ``A = J_v[x, y] + [[0, c_z, -c_y], [-c_z, 0, c_x]] J_w`` into ``J``, ``c_xy`` into ``t``."""
+    c = np.empty(3)
+    for i in range(3):
+        acc = 0.0
+        for k in range(3):
+            acc += T[k, i] * (port[k] - T[k, 3])
+        c[i] = acc
+    for j in range(Jf.shape[1]):
+        J[0, j] = Jf[0, j] + c[2] * Jf[4, j] - c[1] * Jf[5, j]
+        J[1, j] = Jf[1, j] - c[2] * Jf[3, j] + c[0] * Jf[5, j]
+    t[0] = c[0]
+    t[1] = c[1]
+    return c
 
 
 def port_offset(T_base_frame: Array, port_base: Array) -> Array:
@@ -71,8 +90,7 @@ class PortRows(StepRows):
         self.size = 2
         self.port = frozen(np.zeros(3))
         self.set_port(port_base)
-        self._c = np.zeros(3)
-        self._A = np.zeros((2, 0))
+        self._now = _PortNow()
         self.seal()
 
     def set_port(self, port_base: Array) -> None:
@@ -80,30 +98,34 @@ class PortRows(StepRows):
         self.port = frozen(real_vector(port_base, 3, "the port", detail=" [x, y, z] (mm, base coordinates)"))
 
     def write(self, step: StepView, J: Array, t: Array) -> None:
-        T = step.pose(self.frame)
-        Jf = step.jacobian(self.frame)
-        c = T[:3, :3].T @ (self.port - T[:3, 3])
-        self._c = c
-        cx, cy, cz = c
-        M = np.array([[0.0, cz, -cy], [-cz, 0.0, cx]])
-        np.add(Jf[:2], M @ Jf[3:], out=J)
-        self._A = J.copy()
-        t[:] = c[:2]
+        now = self._now
+        now.c = _port_rows(step.pose(self.frame), step.jacobian(self.frame), self.port, J, t)
+        now.A = J  # this step's rows (a view; the next write replaces them)
 
     def actual_error(self, displacement: Array) -> Array:
         """Minus the port's lateral offset from the shaft after the frame's actual motion (mm)."""
         R = rotation_from_vector(displacement[3:])
-        c = R.T[:2] @ (self._c - displacement[:3])
-        return -c
+        return -(self._now.c - displacement[:3]).dot(R[:, :2])
 
     def offset_after(self, dq: Array) -> Array:
         """The linearized lateral offset after the step, ``c_xy - A dq`` (mm)."""
-        return self._c[:2] - self._A @ dq
+        return self._now.c[:2] - self._now.A @ dq
 
     @property
     def distance(self) -> float:
         """Distance of the port from the shaft at the last step (mm)."""
-        return float(np.hypot(self._c[0], self._c[1]))
+        return float(np.hypot(self._now.c[0], self._now.c[1]))
+
+
+class _PortNow:
+    """This step's port in the frame's axes (``c``, mm) and rows (``A``): per-step values of a
+    sealed source, written without checks."""
+
+    __slots__ = ("A", "c")
+
+    def __init__(self) -> None:
+        self.c: Array = np.zeros(3)
+        self.A: Array = np.zeros((2, 0))
 
 
 class RcmConstraint(Constraint):

@@ -59,6 +59,20 @@ def wrap(angle: float) -> float:
     return math.remainder(angle, 2.0 * math.pi)
 
 
+class _HorizonNow:
+    """This step's frame rotation (``R``), projected angle (``phi``, rad), whether the view axis
+    is off up (``level``) and the row's target (``target``, rad): per-step values of a sealed
+    source, written without checks."""
+
+    __slots__ = ("R", "level", "phi", "target")
+
+    def __init__(self) -> None:
+        self.R: Array = np.eye(3)
+        self.phi = 0.0
+        self.level = True
+        self.target = 0.0
+
+
 class UprightRows(StepRows):
     """The one row ``dphi = g J_w dq`` of ``frame`` with target ``angle - phi`` (rad).
 
@@ -77,38 +91,46 @@ class UprightRows(StepRows):
         self.up = up / math.hypot(*up)  # hypot: no overflow for huge entries
         self.angle = float(angle)
         self.follow_command = follow_command
-        self.phi = 0.0
-        """phi at the last step (rad)."""
-        self.level = True
-        """False when the last step found the view axis along up (the row is zero)."""
-        self._R = np.eye(3)
-        self._target = 0.0
+        self._now = _HorizonNow()
         self.seal()
 
+    @property
+    def phi(self) -> float:
+        """phi at the last step (rad)."""
+        return float(self._now.phi)
+
+    @property
+    def level(self) -> bool:
+        """False when the last step found the view axis along up (the row is zero)."""
+        return bool(self._now.level)
+
     def write(self, step: StepView, J: Array, t: Array) -> None:
+        now = self._now
         R = step.pose(self.frame)[:3, :3]
-        self._R = R.copy()
-        g = angle_gradient(R, self.up)
-        self.phi = projected_angle(R, self.up)
-        self.level = g is not None
-        if g is None:
+        now.R = R.copy()
+        ux, uy, uz = self.up.dot(R).tolist()  # R^T up, the world up in the frame's axes
+        now.phi = math.atan2(-ux, uy)
+        rho2 = ux * ux + uy * uy
+        now.level = rho2 >= LEVEL_TOL * LEVEL_TOL
+        if not now.level:  # the view axis is along up: no horizon to keep
             J[:] = 0.0
-            t[0] = self._target = 0.0
+            t[0] = now.target = 0.0
             return
+        g = np.array([ux * uz / rho2, uy * uz / rho2, -1.0])  # d phi / d w (angle_gradient)
         g.dot(step.jacobian(self.frame)[3:], out=J[0])
         if self.follow_command:
-            self._target = float(g @ step.carried(self.frame)[3:])
+            now.target = float(g.dot(step.carried(self.frame)[3:]))
         else:
-            self._target = wrap(self.angle - self.phi)
-        t[0] = self._target
+            now.target = wrap(self.angle - now.phi)
+        t[0] = now.target
 
     def actual_error(self, displacement: Array) -> Array:
         """The projected angle's error (rad) after the frame moves by ``displacement`` (6, own axes)."""
-        if not self.level:
+        now = self._now
+        if not now.level:
             return np.zeros(1)
-        R = self._R @ rotation_from_vector(displacement[3:])
-        return np.array([wrap(projected_angle(R, self.up) - self.phi - self._target)])
-
+        R = now.R @ rotation_from_vector(displacement[3:])
+        return np.array([wrap(projected_angle(R, self.up) - now.phi - now.target)])
 
 def _rows(res: Resolver, spec: UprightObjectiveSpec | UprightSpec, path: PathKey) -> Callable[[], UprightRows] | None:
     if not res.frame(spec.frame, (*path, "frame"), cartesian="upright"):

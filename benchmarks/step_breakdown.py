@@ -5,14 +5,14 @@ step's data (best of 7 repeats of 2000 calls, so the figures are lower bounds on
 machine); the full step is timed the same way. In a run of steps each stage takes longer
 than alone (the caches are shared by all of them), so the stages add up to less than a step.
 
-Fast path (the default): input checks; ``FusedTask.load`` (FK, Jacobians and all the
-step's data); the backend's solve; ``FusedTask.after`` (clip, every row, residuals, the FK
-check of q + dq and the singular-value test); active row names; the result object.
-Per-term path (``--per-term``): input checks, kinematics, finite check, the terms' parameter
-update, the solve, clip, verification, result fields, the FK check and the singular check.
+The stages of the one step pipeline: input checks; ``StepProblem.load`` (FK, Jacobians and all
+the step's stacked data); the data-finite test; the backend's solve (with its warm start);
+``checker.check`` (clip, every row and cone, residuals, the FK check of q + dq and the
+singular-value test); active row names; the result object. ``--numpy`` runs the step's data
+and checks without the compiled loops; ``--cold`` turns the backend's warm start off.
 
     .venv/bin/python benchmarks/step_breakdown.py [--task translate-gaze] [--robot plrcm] [--backend daqp]
-        [--lean] [--per-term]
+        [--lean] [--numpy] [--cold]
 """
 
 from __future__ import annotations
@@ -26,11 +26,12 @@ from typing import Any
 import numpy as np
 
 from ccmc.bench import LEAN
+from ccmc.checker import active_names, check
 from ccmc.controller import VERIFY_TOL, Controller
+from ccmc.result import StepResult
 from ccmc.robot_file import load_robot
 from ccmc.task_file import load_task
 
-NUMPY = "--numpy" in sys.argv
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -39,69 +40,41 @@ def best(fn: Any, number: int = 2000, repeat: int = 7) -> float:
     return min(timeit.repeat(fn, number=number, repeat=repeat)) / number
 
 
-def breakdown(task_name: str, robot_name: str, backend: str, lean: bool, per_term: bool = False) -> dict[str, float]:
+def breakdown(task_name: str, robot_name: str, backend: str, lean: bool, numpy: bool, cold: bool) -> dict[str, float]:
     robot = load_robot(ROOT / "robots" / f"{robot_name}.yaml")
     task = load_task(ROOT / "tasks" / f"{task_name}.yaml")
     assert task.spec.protocol is not None
-    options = {**(LEAN if lean else {}), **({"fused": False} if per_term else {})}
-    ctrl = Controller(robot, task, backend=backend, **options, **({"compiled_loops": False} if NUMPY else {}))
+    options: dict[str, Any] = {**(LEAN if lean else {}), "compiled_loops": not numpy}
+    if cold and backend != "cvxpy":
+        options["warm_kkt"] = False
+    ctrl = Controller(robot, task, backend=backend, **options)
     cmd = np.asarray(task.spec.protocol.command, dtype=float)
     q = np.zeros(robot.n)
     for _ in range(9):
         q = q + ctrl.step(q, cmd).dq
-    if ctrl.fused is not None:
-        return fused_breakdown(ctrl, q, cmd)
-    comp = ctrl.compiled
-    state = ctrl.state(q, cmd)
-    comp.update(state)
-    outcome = ctrl.backend.solve()
+    p = ctrl.problem
+    assert p.load(q, cmd)
+    outcome = ctrl.backend.solve(p)
     assert outcome.dq is not None, outcome.detail
     dq = outcome.dq
-    stages: dict[str, Any] = {
-        "full step": lambda: ctrl.step(q, cmd),
-        "input checks": lambda: (robot.check_q(q), ctrl._check_command(cmd)),
-        "kinematics (FK + Jacobians)": lambda: ctrl.state(q, cmd),
-        "finite-kinematics check": lambda: ctrl._non_finite(state),
-        "term updates": lambda: comp.update(state),
-        "outside-limits check": lambda: [j for jl in comp.joint_limits for j in jl.outside(state)],
-        "solve (backend)": ctrl.backend.solve,
-        "clip": lambda: [jl.clip(dq) for jl in comp.joint_limits],
-        "verification": lambda: [v for con in comp.constraints for v in con.violations(dq, VERIFY_TOL)],
-        "residuals + active + achieved": lambda: (
-            {o.name: o.residual(dq) for o in comp.objectives},
-            tuple(r for con in comp.constraints for r in con.active(dq, VERIFY_TOL)),
-            state.jacobians[state.command_frame] @ dq,
-        ),
-    }
-    if ctrl.nonlinear_check:
-        nonlinear = ctrl.nonlinear_residual(state, dq)
-        stages["FK check of q + dq"] = lambda: ctrl.nonlinear_residual(state, dq)
-        stages["singularity check"] = lambda: ctrl._singular(state.jacobians.__getitem__, nonlinear)
-    return {name: best(fn) for name, fn in stages.items()}
-
-
-def fused_breakdown(ctrl: Controller, q: np.ndarray, cmd: np.ndarray) -> dict[str, float]:
-    """The fast path's stages (see the module doc)."""
-    from ccmc.result import StepResult
-
-    fz = ctrl.fused
-    assert fz is not None
-    fz.load(q, cmd)
-    outcome = ctrl.backend.solve_fused(fz)
-    assert outcome.dq is not None, outcome.detail
-    dq = outcome.dq
-    checked = fz.after(dq, VERIFY_TOL, ctrl.nonlinear_check, ctrl.singular_tol)
+    checked = check(p, q, dq, VERIFY_TOL, ctrl.nonlinear_check, ctrl.singular_tol)
     assert checked is not None
-    path = "compiled loops" if fz.compiled_loops else "numpy"
+    path = "compiled loops" if p.compiled_loops else "numpy"
+    fields = {"achieved": checked.achieved, "residuals": checked.residuals, "nonlinear": checked.nonlinear}
+
+    def after() -> object:
+        return check(p, q, dq, VERIFY_TOL, ctrl.nonlinear_check, ctrl.singular_tol)
+
     stages: dict[str, Any] = {
         "full step": lambda: ctrl.step(q, cmd),
-        "input checks": lambda: (ctrl.robot.check_q(q), ctrl._check_command(cmd)),
-        f"load: FK, Jacobians, data ({path})": lambda: fz.load(q, cmd),
-        "solve (backend)": lambda: ctrl.backend.solve_fused(fz),
-        f"checks after the solve ({path})": lambda: fz.after(dq, VERIFY_TOL, ctrl.nonlinear_check, ctrl.singular_tol),
-        "active row names": lambda: fz.active(checked.slack, checked.dq, VERIFY_TOL, checked.active_rows),
+        "input checks": lambda: (robot.check_q(q), np.asarray(cmd, dtype=float)),
+        f"load: FK, Jacobians, data ({path})": lambda: p.load(q, cmd),
+        "data-finite test": p.data_finite,
+        "solve (backend)": lambda: ctrl.backend.solve(p),
+        f"checks after the solve ({path})": after,
+        "active row names": lambda: active_names(p, checked, VERIFY_TOL),
         "result object": lambda: StepResult.of_step(
-            dq, "ok", "", checked.achieved, checked.residuals, (), checked.nonlinear, 0.0, 0.0
+            dq=checked.dq, status="ok", message="", active=(), solve_time=0.0, step_time=0.0, **fields
         ),
     }
     return {name: best(fn) for name, fn in stages.items()}
@@ -113,16 +86,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--robot", default="plrcm")
     parser.add_argument("--backend", default="daqp")
     parser.add_argument("--lean", action="store_true", help="controller without the optional per-step checks")
-    parser.add_argument("--per-term", action="store_true", help="the per-term path (Controller(..., fused=False))")
-    parser.add_argument("--numpy", action="store_true", help="the fast path without the compiled loops")
+    parser.add_argument("--numpy", action="store_true", help="the step's data and checks without the compiled loops")
+    parser.add_argument("--cold", action="store_true", help="the backend without its warm start (warm_kkt=False)")
     args = parser.parse_args(argv)
-    times = breakdown(args.task, args.robot, args.backend, args.lean, args.per_term)
-    lean = (" (lean)" if args.lean else "") + (" (per-term)" if args.per_term else "")
-    print(f"{args.task} on {args.robot}, backend {args.backend}{lean}: best of 7 x 2000 calls")
+    times = breakdown(args.task, args.robot, args.backend, args.lean, args.numpy, args.cold)
+    extra = "".join(f" ({flag})" for flag in ("lean", "numpy", "cold") if getattr(args, flag))
+    print(f"{args.task} on {args.robot}, backend {args.backend}{extra}: best of 7 x 2000 calls")
     for name, t in times.items():
-        print(f"  {name:<32}{t * 1e6:>8.1f} us")
+        print(f"  {name:<44}{t * 1e6:>8.1f} us")
     parts = sum(t for name, t in times.items() if name != "full step")
-    print(f"  {'sum of the stages':<32}{parts * 1e6:>8.1f} us")
+    print(f"  {'sum of the stages':<44}{parts * 1e6:>8.1f} us")
     return 0
 
 

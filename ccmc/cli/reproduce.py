@@ -53,7 +53,8 @@ def reproduce(
 
 
 def _summary(rep: Reproduction, echo: Callable[[str], None]) -> None:
-    from ccmc.reproduce import CLOSED_LOOP_TARGET, TASKS, max_errors
+    from ccmc.report import max_errors
+    from ccmc.reproduce import CLOSED_LOOP_TARGET, TASKS
 
     for (task, robot), run in rep.runs.items():
         stop = run.stop()

@@ -243,6 +243,18 @@ def violations(p: StepProblem, q: Array, dq: Array, tol: float) -> list[Violatio
     return out
 
 
+def margins(p: StepProblem, dq: Array) -> dict[str, float]:
+    """Per hard constraint (by term name), the smallest slack ``beta - value`` of its rows at
+    ``dq`` (mm or rad, linearized; negative: violated): how close the step comes to each bound."""
+    out: dict[str, float] = {}
+    for rows in (*p.layout.general, *p.layout.box, *p.layout.cones):
+        value, beta = row_values(p, rows, dq)
+        if len(value):
+            name = rows.term.name
+            out[name] = min(out.get(name, math.inf), float((beta - value).min()))
+    return out
+
+
 def active_names(p: StepProblem, checked: Checked, tol: float) -> tuple[str, ...]:
     """Names of the hard-constraint rows within ``tol`` of their bound, in constraint order."""
     lay = p.layout

@@ -18,7 +18,7 @@ import numpy as np
 
 from ccmc.backends import DEFAULT_BACKEND, make_backend
 from ccmc.backends.base import Backend, SolveOutcome
-from ccmc.checker import Checked, active_names, check, violations
+from ccmc.checker import Checked, active_names, check, margins, violations
 from ccmc.compiler import CompiledTask, compile_task
 from ccmc.errors import InputError, SolverError
 from ccmc.kinematics.transforms import Array
@@ -298,6 +298,19 @@ class Controller(Sealed):
                 return found
             boxes = {name for rows in self.problem.layout.box for name in self.problem.layout.blocks[rows.index].names}
             return [v for v in found if v.row not in boxes]
+
+    def margins(self, q: Any, command: Any, dq: Any) -> dict[str, float]:
+        """Per hard constraint (term name), the smallest slack of its rows if ``dq`` is executed
+        at (q, command): mm or rad, linearized as the step's check is, negative when violated
+        (joint limits and locks included). For audits and sweeps; a step does not compute it."""
+        with self._lock:
+            qv = self.robot.check_q(q)
+            cmd = real_vector(command, 6, "command")
+            d = real_vector(dq, self.robot.n, "dq")
+            broken = self._load(qv, cmd)
+            if broken:
+                raise InputError(broken)
+            return margins(self.problem, d)
 
     def load(self, q: Any, command: Any) -> StepProblem:
         """The stacked problem of a step at (q, command), loaded, with the cvxpy problem's

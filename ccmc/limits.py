@@ -104,3 +104,14 @@ MAX_SPEC_NUMBER_CHARS = 400
 
 MAX_QUANTITY_CHARS = 100
 """Longest text read as a number with a unit ('-165.464 mm' is 11); longer text is not a number."""
+
+MAX_SWEEP_RUNS = 100_000_000
+"""Most runs of one sweep: 10^8 (every combination of its grid axes times its samples). The
+driver computes each run's key (a SHA-256 of its inputs) once, so a sweep costs it a few
+microseconds per run before any run starts; beyond 10^8, split the campaign."""
+
+MAX_SWEEP_AXIS_VALUES = 100_000
+"""Most values of one sweep axis (``values``, ``choice`` or a ``grid``'s count): 10^5."""
+
+MAX_SWEEP_SAMPLES = 100_000_000
+"""Most random draws per grid point of a sweep (``samples``): 10^8 (and MAX_SWEEP_RUNS in all)."""

@@ -1,0 +1,267 @@
+"""A sweep's report: ``report.md``, its figures, and the worst runs' step logs.
+
+Read from the rows in ``DIR/runs`` (whatever session wrote them), so a resumed sweep's report
+covers every run. The figures (matplotlib, ``ccmc[plot]``; without it the report says so):
+the sweep file's ``plots`` (a ``map`` of a result over two axes, a ``line`` over one), or by
+default a feasibility map over the first two numeric grid axes; histograms of the margins
+and tracking errors. The worst runs (errors first, then the fewest ok steps, the largest
+final tracking error, the smallest margin) are run again with a step log
+(:mod:`ccmc.sweep.worst`), replayable with ``ccmc replay``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ccmc.output import Outputs
+from ccmc.result import STATUSES
+from ccmc.spec.sweep import PlotSpec
+from ccmc.sweep.plan import Plan
+from ccmc.sweep.run import status_column
+from ccmc.sweep.store import read_rows
+
+
+def _fmt(x: Any, digits: int = 4) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def _column(table: Any, name: str) -> np.ndarray:
+    values = table.column(name).to_pylist()
+    return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+
+def _stats(values: np.ndarray) -> tuple[float, float, float, float]:
+    v = values[np.isfinite(values)]
+    if not len(v):
+        return (math.nan,) * 4
+    return float(v.min()), float(np.percentile(v, 5)), float(np.median(v)), float(v.max())
+
+
+def write_report(plan: Plan, folder: Path) -> Path:
+    """Write ``report.md`` (and figures, worst-run logs) into ``folder``; returns its path."""
+    from ccmc.sweep.worst import write_worst
+
+    table = read_rows(folder, plan)
+    rows = table.num_rows
+    lines = [f"# Sweep {plan.name}", ""]
+    if plan.spec.description:
+        lines += [plan.spec.description.strip(), ""]
+    record = _manifest(folder)
+    dims = [d for d in plan.dims if len(d.values) > 1]
+    shape = " x ".join(f"{len(d.values)} {d.name}" for d in dims) or "1 grid point"
+    lines.append(
+        f"{plan.total} runs ({shape}" + (f", {plan.samples} samples each" if plan.samples > 1 else "") + f"); "
+        f"{rows} in `runs/`."
+    )
+    if record:
+        lines.append(
+            f"Last session: {record.get('ran', 0)} runs on the {record.get('engine')} engine with "
+            f"{record.get('workers')} workers in {_fmt(record.get('elapsed_s'), 3)} s "
+            f"({_fmt(record.get('runs_per_s'), 3)} runs/s); {record.get('skipped_as_done', 0)} runs were already done."
+        )
+    lines.append("")
+    if rows == 0:
+        lines.append("No runs have finished yet.")
+        return _write(folder, lines, [])
+    ok = _column(table, "ok_fraction")
+    errors = table.column("error_kind").to_pylist()
+    lines += ["## Outcome", "", "| runs | every step ok | stopped (a step not ok) | errors |", "|---|---|---|---|"]
+    n_err = sum(e is not None for e in errors)
+    all_ok = int(np.sum((ok == 1.0) & np.array([e is None for e in errors])))
+    lines += [f"| {rows} | {all_ok} | {rows - all_ok - n_err} | {n_err} |", ""]
+    statuses = {s: int(np.nansum(_column(table, status_column(s)))) for s in STATUSES}
+    lines += ["Steps by status over all runs: " + ", ".join(f"{s} {n}" for s, n in statuses.items() if n) + ".", ""]
+    first = Counter(s for s in table.column("first_bad_status").to_pylist() if s)
+    if first:
+        lines.append("First step not ok, by status: " + ", ".join(f"{s} in {n} runs" for s, n in first.most_common()) + ".")
+        blocking: Counter[str] = Counter()
+        for rows_ in table.column("first_bad_blocking").to_pylist():
+            for b in rows_ or []:
+                blocking[b.split(":")[0]] += 1
+        if blocking:
+            lines.append("Blocking constraints at that step: " + ", ".join(f"{b} ({n})" for b, n in blocking.most_common(8)) + ".")
+        lines.append("")
+    kinds = Counter(e for e in errors if e)
+    if kinds:
+        lines.append("Errors: " + ", ".join(f"{k} {n}" for k, n in kinds.most_common()) + " (the `error` column says each).")
+        lines.append("")
+    # by axis
+    for d in dims:
+        column = d.name
+        values = table.column(column).to_pylist()
+        lines += [f"## By {column}", "", f"| {column} | runs | every step ok | mean ok steps | median final error (mm) |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+        final = _column(table, "track_final_mm")
+        for value in d.values:
+            shown = plan.task_names[value] if column == "task" else plan.robot_names[value] if column == "robot" else value
+            match = np.array([v == shown or (isinstance(v, float) and isinstance(shown, float) and v == shown) for v in values])
+            if not match.any():
+                continue
+            n = int(match.sum())
+            lines.append(
+                f"| {_fmt(shown)} | {n} | {int(np.sum(ok[match] == 1.0))} | {_fmt(float(np.mean(ok[match])) * plan_steps(table, match))} "
+                f"| {_fmt(float(np.nanmedian(final[match])) if np.isfinite(final[match]).any() else None)} |"
+            )
+        lines.append("")
+    # margins and errors
+    lines += ["## Margins to the hard constraints", "",
+              "Smallest slack of each constraint's rows over the executed steps of a run (mm or rad; "
+              "negative: violated, linearized), across runs:", "",
+              "| constraint | min | 5% | median | max | runs below 0 |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for c in plan.constraints:
+        m = _column(table, f"margin.{c}")
+        lo, p5, med, hi = _stats(m)
+        below = int(np.sum(m < -1e-9))
+        lines.append(f"| {c} | {_fmt(lo)} | {_fmt(p5)} | {_fmt(med)} | {_fmt(hi)} | {below} |")
+    lines += ["", "| result | min | 5% | median | max |", "|---|---|---|---|---|"]
+    for name, label in (("track_max_mm", "largest tracking error while ok (mm)"),
+                        ("track_max_rad", "largest tracking error while ok (rad)"),
+                        ("track_final_mm", "tracking error after the last step (mm)"),
+                        ("shortfall", "shortfall of the commanded motion"),
+                        ("solve_time_median_s", "median solve time of a run (s)"),
+                        ("solve_time_p99_s", "99th percentile solve time of a run (s)")):  # fmt: skip
+        lo, p5, med, hi = _stats(_column(table, name))
+        lines.append(f"| {label} | {_fmt(lo)} | {_fmt(p5)} | {_fmt(med)} | {_fmt(hi)} |")
+    worst_nonlinear = [(c, _stats(_column(table, f"nonlinear.{c}"))[3]) for c in plan.constraints]
+    lines += ["", "Largest nonlinear violation (FK after the step) per constraint: "
+              + ", ".join(f"{c} {_fmt(v)}" for c, v in worst_nonlinear) + ".", ""]  # fmt: skip
+    figures = _figures(plan, table, folder)
+    if figures:
+        lines += ["## Figures", ""]
+        lines += [f"![{title}]({name})" for name, title in figures]
+        lines.append("")
+    lines += write_worst(plan, table, folder)
+    return _write(folder, lines, [])
+
+
+def plan_steps(table: Any, match: np.ndarray) -> float:
+    steps = _column(table, "steps")[match]
+    return float(np.mean(steps)) if len(steps) else 0.0
+
+
+def _manifest(folder: Path) -> dict[str, Any]:
+    try:
+        return dict(json.loads((folder / "sweep.json").read_text()))
+    except (OSError, ValueError):
+        return {}
+
+
+def _write(folder: Path, lines: list[str], _: list[str]) -> Path:
+    target = folder / "report.md"
+    with Outputs() as outs:
+        outs.add(target, "the report")
+        outs.write_text(target, "\n".join(lines).rstrip() + "\n")
+        outs.commit()
+    return target
+
+
+# -- figures ------------------------------------------------------------------------------
+
+
+def _default_plots(plan: Plan) -> list[PlotSpec]:
+    numeric = [d for d in plan.dims if d.axis is not None and d.axis.numeric and len(d.values) > 1]
+    out = []
+    if len(numeric) >= 2:
+        out.append(PlotSpec(kind="map", x=numeric[0].name, y=numeric[1].name))
+    elif len(numeric) == 1:
+        out.append(PlotSpec(kind="line", x=numeric[0].name))
+    return out
+
+
+def _figures(plan: Plan, table: Any, folder: Path) -> list[tuple[str, str]]:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return [("", "figures need matplotlib: pip install 'ccmc[plot]'")]
+    from ccmc.plots import _figure
+
+    made: list[tuple[str, str]] = []
+    with Outputs() as outs:
+        for i, spec in enumerate(plan.spec.plots or _default_plots(plan)):
+            name = f"plot-{i + 1}-{spec.kind}.png"
+            fig = _figure(6.4, 4.8)
+            ax = fig.add_subplot(1, 1, 1)
+            title = spec.title or _draw(spec, table, ax, fig)
+            if spec.title:
+                _draw(spec, table, ax, fig)
+            ax.set_title(title, fontsize=10)
+            outs.add(folder / name, "a figure")
+            fig.savefig(outs.path(folder / name), dpi=110, bbox_inches="tight")
+            made.append((name, title))
+        hist = [c for c in plan.constraints if np.isfinite(_column(table, f"margin.{c}")).any()]
+        if hist:
+            fig = _figure(3.2 * min(3, len(hist)) + 0.5, 2.8 * math.ceil(len(hist) / 3))
+            for k, c in enumerate(hist):
+                ax = fig.add_subplot(math.ceil(len(hist) / 3), min(3, len(hist)), k + 1)
+                v = _column(table, f"margin.{c}")
+                ax.hist(v[np.isfinite(v)], bins=30)
+                ax.set_title(f"min margin: {c}", fontsize=8)
+            outs.add(folder / "margins.png", "a figure")
+            fig.savefig(outs.path(folder / "margins.png"), dpi=110, bbox_inches="tight")
+            made.append(("margins.png", "smallest margin per run, per hard constraint"))
+        v = _column(table, "track_final_mm")
+        if np.isfinite(v).any():
+            fig = _figure(6.4, 3.2)
+            ax = fig.add_subplot(1, 2, 1)
+            ax.hist(v[np.isfinite(v)], bins=30)
+            ax.set_xlabel("final tracking error (mm)")
+            ax = fig.add_subplot(1, 2, 2)
+            r = _column(table, "track_final_rad")
+            ax.hist(r[np.isfinite(r)], bins=30)
+            ax.set_xlabel("final tracking error (rad)")
+            outs.add(folder / "errors.png", "a figure")
+            fig.savefig(outs.path(folder / "errors.png"), dpi=110, bbox_inches="tight")
+            made.append(("errors.png", "tracking error of the command frame after the last step"))
+        outs.commit()
+    return made
+
+
+def _draw(spec: PlotSpec, table: Any, ax: Any, fig: Any) -> str:
+    x = _column(table, spec.x)
+    if spec.kind == "map":
+        assert spec.y is not None
+        y = _column(table, spec.y)
+        z = _column(table, spec.value)
+        xs, ys = np.unique(x[np.isfinite(x)]), np.unique(y[np.isfinite(y)])
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for i, yv in enumerate(ys):
+            for j, xv in enumerate(xs):
+                sel = (x == xv) & (y == yv) & np.isfinite(z)
+                if sel.any():
+                    grid[i, j] = float(np.mean(z[sel]))
+        extent = _edges(xs) + _edges(ys)
+        image = ax.imshow(grid, origin="lower", aspect="auto", extent=extent, cmap="viridis")
+        fig.colorbar(image, ax=ax, label=spec.value)
+        ax.set_xlabel(spec.x)
+        ax.set_ylabel(spec.y)
+        if spec.log:
+            ax.set_xscale("log")
+        return f"{spec.value} over {spec.x} and {spec.y} (mean over the other axes)"
+    value = spec.y or "ok_fraction"
+    y = _column(table, value)
+    xs = np.unique(x[np.isfinite(x)])
+    med = [float(np.nanmedian(y[x == v])) if np.isfinite(y[x == v]).any() else np.nan for v in xs]
+    ax.plot(xs, med, "o-")
+    ax.set_xlabel(spec.x)
+    ax.set_ylabel(value)
+    if spec.log:
+        ax.set_xscale("log")
+    ax.grid(True, alpha=0.3)
+    return f"{value} against {spec.x} (median over the other axes)"
+
+
+def _edges(values: np.ndarray) -> list[float]:
+    if len(values) == 1:
+        return [float(values[0]) - 0.5, float(values[0]) + 0.5]
+    step = (values[-1] - values[0]) / (len(values) - 1)
+    return [float(values[0] - step / 2), float(values[-1] + step / 2)]

@@ -8,16 +8,17 @@ import typer
 
 from ccmc.cli.app import app, cli_errors
 
-SCHEMA_FILES = {"robot": "robot.schema.json", "task": "task.schema.json"}
+SCHEMA_FILES = {"robot": "robot.schema.json", "task": "task.schema.json", "sweep": "sweep.schema.json"}
 
 
 def schemas() -> dict[str, dict[str, Any]]:
-    """The JSON Schemas of robot and task files, generated from the pydantic models."""
+    """The JSON Schemas of robot, task and sweep files, generated from the pydantic models."""
     from ccmc.spec.robot import RobotSpec
+    from ccmc.spec.sweep import SweepSpec
     from ccmc.spec.task import TaskSpec
 
     out = {}
-    for kind, model in (("robot", RobotSpec), ("task", TaskSpec)):
+    for kind, model in (("robot", RobotSpec), ("task", TaskSpec), ("sweep", SweepSpec)):
         schema = model.model_json_schema()
         schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
         schema["title"] = f"ccmc {kind} file"
@@ -33,9 +34,9 @@ def schema_text(schema: dict[str, Any]) -> str:
 
 @app.command()
 def schema(
-    out: Annotated[str | None, typer.Option(help="write robot.schema.json and task.schema.json here")] = None,
+    out: Annotated[str | None, typer.Option(help="write robot.schema.json, task.schema.json and sweep.schema.json here")] = None,
 ) -> None:
-    """Print (or write to --out DIR) the JSON Schemas of robot and task files."""
+    """Print (or write to --out DIR) the JSON Schemas of robot, task and sweep files."""
     with cli_errors():
         from ccmc.output import Outputs, prepare_directory, strict_json
 

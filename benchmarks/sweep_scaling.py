@@ -1,0 +1,100 @@
+"""Throughput of ``ccmc sweep`` with 1 and 2 workers, on the local pool and a local Dask cluster.
+
+A sweep of RUNS runs of 100 steps of translate-gaze on the 8-axis PLRCM (each from a random
+start of theta4 and theta5 within +-0.05 rad: every step ok, as the Section V run) is run four
+times: local pool with 1 and 2 workers, then a Dask ``LocalCluster`` (processes, one thread each)
+with 1 and 2 workers, started before the timing. Printed per engine and worker count: wall time,
+runs/s, the runs' own time (the sum of each run's ``run_time_s``, measured inside the worker),
+and the scheduling overhead ``(workers * wall - runs' own time) / runs' own time`` (start-up of
+the local pool's processes, compiling, moving rows, writing Parquet, idle workers at the end);
+the speed-up of 2 workers over 1; and the load average before and after, since the machine
+may be shared.
+
+    python benchmarks/sweep_scaling.py [--runs 10000] [--engines local,dask] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SWEEP = """name: scaling
+tasks: [{root}/tasks/translate-gaze.yaml]
+robots: [{root}/robots/plrcm.yaml]
+samples: {runs}
+worst: 0
+axes:
+  - start: theta4
+    uniform: {{low: -0.05, high: 0.05}}
+  - start: theta5
+    uniform: {{low: -0.05, high: 0.05}}
+"""
+
+
+def one(plan: object, engine: str, workers: int, folder: Path) -> dict[str, float]:
+    from ccmc.sweep import run_sweep
+
+    if engine == "local":
+        t0 = time.perf_counter()
+        outcome = run_sweep(plan, folder, workers=workers, report=False)  # type: ignore[arg-type]
+        wall = time.perf_counter() - t0
+    else:
+        from distributed import Client, LocalCluster
+
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+            with Client(cluster) as client:
+                t0 = time.perf_counter()
+                outcome = run_sweep(plan, folder, client=client, report=False)  # type: ignore[arg-type]
+                wall = time.perf_counter() - t0
+    own = outcome.run_time_s
+    return {
+        "wall_s": wall,
+        "runs_per_s": outcome.ran / wall,
+        "runs_own_time_s": own,
+        "overhead": (workers * wall - own) / own,
+        "errors": outcome.errors,
+        "ran": outcome.ran,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=int, default=10_000)
+    parser.add_argument("--engines", default="local,dask")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    from ccmc.sweep import plan_sweep
+
+    results: dict[str, object] = {"runs": args.runs, "load_before": os.getloadavg()}
+    with tempfile.TemporaryDirectory() as tmp:
+        sweep_file = Path(tmp) / "scaling.yaml"
+        sweep_file.write_text(SWEEP.format(root=ROOT, runs=args.runs))
+        plan = plan_sweep(sweep_file)
+        for engine in args.engines.split(","):
+            for workers in (1, 2):
+                figures = one(plan, engine, workers, Path(tmp) / f"{engine}-{workers}")
+                results[f"{engine}-{workers}"] = figures
+                print(
+                    f"{engine:5s} {workers} workers: {figures['wall_s']:7.1f} s, {figures['runs_per_s']:6.1f} runs/s, "
+                    f"runs' own time {figures['runs_own_time_s']:7.1f} s, overhead {100 * figures['overhead']:5.1f}%, "
+                    f"errors {figures['errors']}",
+                    flush=True,
+                )
+            one_, two = results[f"{engine}-1"], results[f"{engine}-2"]
+            speedup = two["runs_per_s"] / one_["runs_per_s"]  # type: ignore[index]
+            results[f"{engine}-speedup"] = speedup
+            print(f"{engine:5s} speed-up of 2 workers over 1: {speedup:.2f}x", flush=True)
+    results["load_after"] = os.getloadavg()
+    print(f"load average before: {results['load_before']}, after: {results['load_after']}")
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -47,11 +47,11 @@ def one(plan: object, engine: str, workers: int, folder: Path) -> dict[str, floa
     else:
         from distributed import Client, LocalCluster
 
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-            with Client(cluster) as client:
-                t0 = time.perf_counter()
-                outcome = run_sweep(plan, folder, client=client, report=False)  # type: ignore[arg-type]
-                wall = time.perf_counter() - t0
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        with cluster, Client(cluster) as client:
+            t0 = time.perf_counter()
+            outcome = run_sweep(plan, folder, client=client, report=False)  # type: ignore[arg-type]
+            wall = time.perf_counter() - t0
     own = outcome.run_time_s
     return {
         "wall_s": wall,

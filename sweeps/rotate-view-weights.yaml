@@ -8,7 +8,6 @@ description: >
   joint-space objective's importance from 1e-4 to 1 (Table I: L = 0.1).
 tasks: [../tasks/rotate-view.yaml]
 robots: [../robots/plrcm-distal.yaml]
-modes: [incremental, closed-loop]
 axes:
   - weight: joints
     log: {from: 0.0001, to: 1, count: 17}

@@ -72,22 +72,39 @@ def test_unknown_joint_is_located_with_a_suggestion(tmp_path: Path) -> None:
 
 
 def test_axis_needs_one_target_and_one_generator(tmp_path: Path) -> None:
-    path = sweep_file(tmp_path, "axes:\n  - start: d2\n    weight: joints\n    values: [1]\n    grid: {from: 0, to: 1, count: 2}\n")
+    path = sweep_file(
+        tmp_path, "axes:\n  - start: d2\n    weight: joints\n    values: [1]\n    grid: {from: 0, to: 1, count: 2}\n"
+    )
     (issue,) = issues_of(path)
-    assert "axes[0]: an axis varies exactly one of start, pose, command, weight, bound, margin, limit (got start, weight)" in issue
+    assert (
+        "axes[0]: an axis varies exactly one of start, pose, command, weight, bound, margin, limit (got start, weight)"
+        in issue
+    )
 
 
 @pytest.mark.parametrize(
     ("body", "expected"),
     [
         ("samples: 3\naxes:\n  - start: d2\n    values: [1]\n", "samples > 1 repeats identical runs"),
-        ("axes:\n  - bound: interval gaze\n    uniform: {low: 0, high: 1}\n", "axes[0].uniform: a bound axis must be a grid"),
+        (
+            "axes:\n  - bound: interval gaze\n    uniform: {low: 0, high: 1}\n",
+            "axes[0].uniform: a bound axis must be a grid",
+        ),
         ("axes:\n  - start: d2\n    grid: {from: nan, to: 1, count: 2}\n", "axes[0].grid.from:"),
         ("axes:\n  - start: d2\n    grid: {from: 1e400, to: 1, count: 2}\n", "axes[0].grid.from"),
         ("axes:\n  - start: d2\n    grid: {from: 0, to: 1, count: 1000000000}\n", "axes[0].grid.count"),
-        ("axes:\n  - weight: joints\n    values: [-1]\n", "axes[0].values[0]: weights must be finite numbers in [0, 1e+06]"),
-        ("axes:\n  - weight: joint\n    values: [1]\n", "objective 'joint' is not in task 'pivot-gaze' on robot 'plrcm' (did you mean 'joints'?)"),
-        ("axes:\n  - command: rw\n    values: [1]\n", "unknown command DOF 'rw'; use one of x, y, z, rx, ry, rz or all"),
+        (
+            "axes:\n  - weight: joints\n    values: [-1]\n",
+            "axes[0].values[0]: weights must be finite numbers in [0, 1e+06]",
+        ),
+        (
+            "axes:\n  - weight: joint\n    values: [1]\n",
+            "objective 'joint' is not in task 'pivot-gaze' on robot 'plrcm' (did you mean 'joints'?)",
+        ),
+        (
+            "axes:\n  - command: rw\n    values: [1]\n",
+            "unknown command DOF 'rw'; use one of x, y, z, rx, ry, rz or all",
+        ),
         ("axes:\n  - start: d2\n    values: [yes]\n", "axes[0].values[0]"),
         ("axs: []\n", "unknown key 'axs' (did you mean 'axes'?)"),
         ("backends: [clarabl]\n", "backend 'clarabl' does not exist (did you mean 'clarabel'?)"),
@@ -101,7 +118,9 @@ def test_bad_sweep_files_are_one_located_line_each(tmp_path: Path, body: str, ex
 
 
 def test_too_many_runs_are_refused_before_anything_runs(tmp_path: Path) -> None:
-    body = "".join(f"  - start: {j}\n    grid: {{from: 0, to: 1, count: 100}}\n" for j in ("d1", "d2", "d3", "theta4", "theta5"))
+    body = "".join(
+        f"  - start: {j}\n    grid: {{from: 0, to: 1, count: 100}}\n" for j in ("d1", "d2", "d3", "theta4", "theta5")
+    )
     issues = issues_of(sweep_file(tmp_path, "axes:\n" + body))
     assert any("1e+10 runs, more than 1e+08 (ccmc.limits.MAX_SWEEP_RUNS)" in i for i in issues), issues
 

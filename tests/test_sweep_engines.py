@@ -87,7 +87,9 @@ def test_local_pool_two_workers_with_a_worker_killed(plan_file: Path, reference:
     assert f"{RUNS} runs" in report and "## Worst runs" in report
     logs = sorted((tmp_path / "out" / "worst").glob("*/run.jsonl"))
     assert len(logs) == 2
-    replay = subprocess.run([sys.executable, "-m", "ccmc.cli.main", "replay", str(logs[0])], capture_output=True, text=True)
+    replay = subprocess.run(
+        [sys.executable, "-m", "ccmc.cli.main", "replay", str(logs[0])], capture_output=True, text=True
+    )
     assert replay.returncode == 0, replay.stdout + replay.stderr
     assert "IDENTICAL" in replay.stdout
 
@@ -111,11 +113,11 @@ def test_interrupted_and_resumed_gives_the_same_rows(plan_file: Path, reference:
 def test_dask_local_cluster_with_a_worker_killed(plan_file: Path, reference: list[dict], tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed", reason="the Dask engine needs ccmc[cluster]")
     plan = plan_sweep(plan_file)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        with distributed.Client(cluster) as client:
-            killer = KillOnce(after=3)
-            killer.pids = list(client.run(os.getpid).values())
-            outcome = run_sweep(plan, tmp_path / "out", client=client, batch=3, progress=killer, report=False)
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    with cluster, distributed.Client(cluster) as client:
+        killer = KillOnce(after=3)
+        killer.pids = list(client.run(os.getpid).values())
+        outcome = run_sweep(plan, tmp_path / "out", client=client, batch=3, progress=killer, report=False)
     assert killer.killed is not None
     assert outcome.ran == RUNS and outcome.errors == 0 and outcome.engine == "dask"
     assert same_rows(rows_of(tmp_path / "out", plan_file), reference)
@@ -135,7 +137,10 @@ def test_command_line(plan_file: Path, tmp_path: Path) -> None:
     assert f"{RUNS} runs in" in first.stderr and (out / "report.md").is_file()
     again = ccmc("sweep", str(plan_file), "--out", str(out))
     assert again.returncode == 1
-    assert again.stderr.strip() == f"error: --out {out} already holds a sweep's results; add --resume to continue it, or choose another folder"
+    assert (
+        again.stderr.strip()
+        == f"error: --out {out} already holds a sweep's results; add --resume to continue it, or choose another folder"
+    )
     resumed = ccmc("sweep", str(plan_file), "--out", str(out), "--resume", "--workers", "1")
     assert resumed.returncode == 0 and f"{RUNS} runs were already done" in resumed.stderr
     bad = ccmc("sweep", str(plan_file), "--out", str(out), "--workers", "0")

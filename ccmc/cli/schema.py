@@ -34,7 +34,9 @@ def schema_text(schema: dict[str, Any]) -> str:
 
 @app.command()
 def schema(
-    out: Annotated[str | None, typer.Option(help="write robot.schema.json, task.schema.json and sweep.schema.json here")] = None,
+    out: Annotated[
+        str | None, typer.Option(help="write robot.schema.json, task.schema.json and sweep.schema.json here")
+    ] = None,
 ) -> None:
     """Print (or write to --out DIR) the JSON Schemas of robot, task and sweep files."""
     with cli_errors():

@@ -53,14 +53,13 @@ def sweep(
             _dry_run(plan, workers, resume, out)
             return
         assert out is not None
-        from ccmc.sweep.campaign import run_sweep
+        from ccmc.sweep.campaign import check_folder, run_sweep
+        from ccmc.sweep.store import import_pyarrow
 
-        if scheduler is None:
-            from ccmc.sweep.store import import_pyarrow
-
-            import_pyarrow()
+        import_pyarrow()
+        check_folder(out, resume)  # before anything is printed or started
         echo(f"sweep {plan.name}: {plan.total} runs")
-        with _progress(quiet, plan.name) as progress:
+        with _Progress(quiet, plan.name) as progress:
             outcome = run_sweep(plan, out, workers=workers, scheduler=scheduler, resume=resume, batch=batch,
                                 progress=progress)  # fmt: skip
         if outcome.skipped:
@@ -76,7 +75,7 @@ def sweep(
         echo(f"wrote {', '.join(written)}")
 
 
-class _progress:
+class _Progress:
     """A rich progress bar on a terminal (runs done, rate, time left); nothing elsewhere."""
 
     def __init__(self, quiet: bool, name: str) -> None:

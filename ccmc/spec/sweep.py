@@ -184,9 +184,12 @@ class SweepSpec(Spec):
         None, description="per-step command or a sequence of {steps, command} (default: each task's protocol)"
     )
     modes: list[ModeName] | ModeName = Field(
-        default_factory=lambda: ["incremental"], description="incremental, closed-loop, or a list of both"
+        default_factory=lambda: ["incremental"],  # type: ignore[arg-type]
+        description="incremental, closed-loop, or a list of both",
     )
-    backends: list[str] | str = Field(default_factory=lambda: ["clarabel"], description="solver backends (one or a list)")
+    backends: list[str] | str = Field(
+        default_factory=lambda: ["clarabel"], description="solver backends (one or a list)"
+    )
     seed: int = Field(0, ge=0, le=2**63 - 1, description="seed of every random axis")
     samples: int = Field(1, ge=1, le=MAX_SWEEP_SAMPLES, description="random draws per grid point")
     timeout: float = Field(60.0, gt=0, le=86400, description="a run stops after this long (s) and is an error row")

@@ -91,7 +91,7 @@ class DaskEngine:
                         on_row(error_row(self.plan, indices[0], "worker-died", text))
                     refill()
                     continue
-                except Exception as exc:  # noqa: BLE001 - the batch's runs are rows that say why
+                except Exception as exc:
                     for index in indices:
                         on_row(error_row(self.plan, index, "exception", f"{type(exc).__name__}: {exc}"))
                     refill()

@@ -15,10 +15,10 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ccmc.limits import MAX_SPEC_BYTES
 from ccmc.robot import Robot
 from ccmc.spec.files import read_bounded
 from ccmc.spec.loader import Source, parse_source
-from ccmc.limits import MAX_SPEC_BYTES
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import signal
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
+from contextlib import suppress
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import Any
@@ -58,11 +59,15 @@ def _worker_main(conn: Connection, plan_bytes: bytes) -> None:
         if message is None:
             return
         batch_id, indices = message
+
+        def send(row: dict[str, Any], batch: int = batch_id) -> None:
+            conn.send(("row", batch, row))
+
         try:
-            run_batch(plan, indices, on_row=lambda row: conn.send(("row", batch_id, row)))
+            run_batch(plan, indices, on_row=send)
         except (EOFError, OSError, BrokenPipeError):
             return
-        except Exception as exc:  # noqa: BLE001 - a bug outside a run: say so, keep the worker
+        except Exception as exc:
             conn.send(("fail", batch_id, f"{type(exc).__name__}: {exc}"))
         conn.send(("done", batch_id, None))
 
@@ -132,10 +137,8 @@ class LocalPool:
                     if w.ready and w.batch is None and queue:
                         batch_id, indices = queue.popleft()
                         w.batch, w.remaining, w.since = batch_id, deque(indices), time.monotonic()
-                        try:
+                        with suppress(OSError):  # it died: found below by its sentinel
                             w.conn.send((batch_id, indices))
-                        except OSError:
-                            pass  # it died: found below by its sentinel
                 busy = [w for w in self._workers if w.batch is not None or not w.ready]
                 if exhausted and not queue and all(w.batch is None for w in self._workers):
                     return
@@ -151,7 +154,8 @@ class LocalPool:
                     if w.batch is not None and now - w.since > timeout:
                         self._kill(w)
                         index = w.remaining.popleft()
-                        text = f"the run took longer than the timeout ({self.plan.spec.timeout:g} s) and its worker was stopped"
+                        limit = self.plan.spec.timeout
+                        text = f"the run took longer than the timeout ({limit:g} s) and its worker was stopped"
                         on_row(error_row(self.plan, index, "timeout", text))
                         self._lost(w, queue, attempts, on_row, "stopped")
                     elif not w.ready and now - w.born > START_TIMEOUT:
@@ -163,7 +167,7 @@ class LocalPool:
     def _read(self, w: _Worker, on_row: Callable[[dict[str, Any]], None]) -> None:
         try:
             while w.conn.poll():
-                kind, batch_id, payload = _message(w.conn.recv())
+                kind, _, payload = _message(w.conn.recv())
                 if kind == "ready":
                     w.ready, w.pid = True, int(payload)
                 elif kind == "row":
@@ -221,10 +225,8 @@ class LocalPool:
     def close(self) -> None:
         """Stop every worker (politely, then by force)."""
         for w in self._workers:
-            try:
+            with suppress(OSError):
                 w.conn.send(None)
-            except OSError:
-                pass
         deadline = time.monotonic() + 5
         for w in self._workers:
             w.process.join(timeout=max(0.0, deadline - time.monotonic()))

@@ -154,7 +154,9 @@ class _Unit:
 def _scalar(unit: str) -> _Unit:
     def convert(value: Any, path: PathKey) -> float:
         if isinstance(value, list | Relative):
-            raise AxisValueError(f"expected a number (mm or rad, or text with a unit), got {type(value).__name__}", path)
+            raise AxisValueError(
+                f"expected a number (mm or rad, or text with a unit), got {type(value).__name__}", path
+            )
         return number(value, unit, path)
 
     return _Unit(unit, convert)
@@ -210,8 +212,8 @@ class Plan:
         self.sizes = [len(d.values) for d in self.dims]
         self.total = math.prod(self.sizes) * self.samples
         digest = hashlib.sha256(self.spec.model_dump_json().encode())
-        for f in [*self.robots, *self.tasks]:
-            digest.update(f.sha256.encode())
+        for sha in [r.sha256 for r in self.robots] + [t.sha256 for t in self.tasks]:
+            digest.update(sha.encode())
         self.id = digest.hexdigest()
 
     # -- runs by index ------------------------------------------------------------------------
@@ -348,10 +350,14 @@ def make_plan(spec: SweepSpec, source: Source) -> Plan:
     robots: list[RobotFile] = []
     tasks: list[TaskFile] = []
     file_errors: list[SpecIssue] = []
-    for key, files, reader, out in (("robots", spec.robots, RobotFile.read, robots), ("tasks", spec.tasks, TaskFile.read, tasks)):
+    readers: tuple[tuple[str, list[str], Any, list[Any]], ...] = (
+        ("robots", spec.robots, RobotFile.read, robots),
+        ("tasks", spec.tasks, TaskFile.read, tasks),
+    )
+    for key, files, reader, out in readers:
         for i, name in enumerate(files):
             try:
-                out.append(reader(folder / name))  # type: ignore[operator]
+                out.append(reader(folder / name))
             except SpecError as exc:
                 file_errors.extend(exc.issues)
             except (OSError, ValueError) as exc:
@@ -360,8 +366,10 @@ def make_plan(spec: SweepSpec, source: Source) -> Plan:
         raise SpecError(file_errors)
     for i, b in enumerate(spec.backends):
         if b not in BACKENDS:
-            issues.add(("backends", i) if len(spec.backends) > 1 else ("backends",),
-                       f"backend '{b}' does not exist{did_you_mean(b, list(BACKENDS))}; backends: {', '.join(BACKENDS)}")
+            issues.add(
+                ("backends", i) if len(spec.backends) > 1 else ("backends",),
+                f"backend '{b}' does not exist{did_you_mean(b, list(BACKENDS))}; backends: {', '.join(BACKENDS)}",
+            )
     issues.raise_if_any()
     loaded_robots = [r.load() for r in robots]
     loaded_tasks = [Task(validate(TaskSpec, t.source()), t.source()) for t in tasks]
@@ -407,7 +415,10 @@ def make_plan(spec: SweepSpec, source: Source) -> Plan:
             constraint_index[(ti, ri)] = _constraint_index(robot, task, [c.name for c in ctrl.compiled.constraints])
             constraint_units[(ti, ri)] = {c.name: c for c in ctrl.compiled.constraints}
     issues.raise_if_any()
-    axes = [_resolve_axis(i, a, issues, loaded_robots, loaded_tasks, objective_names, constraint_units) for i, a in enumerate(spec.axes)]
+    axes = [
+        _resolve_axis(i, a, issues, loaded_robots, loaded_tasks, objective_names, constraint_units)
+        for i, a in enumerate(spec.axes)
+    ]
     issues.raise_if_any()
     resolved = [a for a in axes if a is not None]
     dims = [
@@ -420,7 +431,10 @@ def make_plan(spec: SweepSpec, source: Source) -> Plan:
     dims += [Dimension(a.column, a.grid, a) for a in resolved if a.grid is not None and a.target not in VARIANT_TARGETS]
     total = math.prod(len(d.values) for d in dims) * spec.samples
     if total > MAX_SWEEP_RUNS:
-        issues.add(("axes",) if spec.axes else (), f"the sweep has {total:.3g} runs, more than {MAX_SWEEP_RUNS:.0e} (ccmc.limits.MAX_SWEEP_RUNS); split it")
+        issues.add(
+            ("axes",) if spec.axes else (),
+            f"the sweep has {total:.3g} runs, more than {MAX_SWEEP_RUNS:.0e} (ccmc.limits.MAX_SWEEP_RUNS); split it",
+        )
     reserved = {"task", "robot", "backend", "mode"}
     for a in resolved:
         if a.column in reserved:
@@ -460,8 +474,12 @@ def _constraint_index(robot: Any, task: Task, names: list[str]) -> dict[str, int
         update={"constraints": [c.model_copy(update={"name": f"\0{i}"}) for i, c in enumerate(spec.constraints)]}
     )
     compiled = compile_task(robot, Task.from_spec(tagged))
-    order = [int(c.name[1:]) for c in compiled.constraints]
-    return dict(zip(names, order, strict=True))
+    # the compiler may add constraints of its own (a robot's joint locks), named as it names them
+    return {
+        name: int(c.name[1:])
+        for name, c in zip(names, compiled.constraints, strict=True)
+        if c.name.startswith("\0")
+    }
 
 
 def _resolve_axis(
@@ -484,7 +502,10 @@ def _resolve_axis(
         for r in robots:
             if joint not in r.joint_names:
                 where = (*at, target) if target == "start" else (*at, "limit", "joint")
-                issues.add(where, f"joint '{joint}' does not exist on robot '{r.name}'{did_you_mean(joint, list(r.joint_names))}; joints: {', '.join(r.joint_names)}")
+                issues.add(
+                    where,
+                    _unknown("joint", joint, f"robot '{r.name}'", r.joint_names),
+                )
                 return None
             units.add("mm" if r.prismatic[r.joint_names.index(joint)] else "rad")
         if len(units) > 1:
@@ -496,7 +517,10 @@ def _resolve_axis(
     elif target == "pose":
         for r in robots:
             if what.frame not in r.frames:
-                issues.add((*at, "pose", "frame"), f"frame '{what.frame}' does not exist on robot '{r.name}'{did_you_mean(what.frame, list(r.frames))}; frames: {', '.join(r.frames)}")
+                issues.add(
+                    (*at, "pose", "frame"),
+                    _unknown("frame", what.frame, f"robot '{r.name}'", r.frames),
+                )
                 return None
         convert = _scalar(DOF_UNITS[DOFS.index(what.dof)])
         what = (what.frame, what.dof)
@@ -505,29 +529,47 @@ def _resolve_axis(
             numeric = False
             convert = _Unit("mm", _segments)
             if axis.generator in ("grid", "log", "uniform", "normal"):
-                issues.add((*at, axis.generator), "a command axis with 'all' takes values or choice (vectors or sequences)")
+                issues.add(
+                    (*at, axis.generator), "a command axis with 'all' takes values or choice (vectors or sequences)"
+                )
                 return None
         elif what in DOFS:
             convert = _scalar(DOF_UNITS[DOFS.index(what)])
         else:
-            issues.add((*at, "command"), f"unknown command DOF '{what}'{did_you_mean(what, list(DOFS))}; use one of {', '.join(DOFS)} or all")
+            issues.add(
+                (*at, "command"),
+                f"unknown command DOF '{what}'{did_you_mean(what, list(DOFS))}; use one of {', '.join(DOFS)} or all",
+            )
             return None
     elif target == "weight":
         sizes = set()
         for (ti, ri), names in objectives.items():
             if what not in names:
-                issues.add((*at, "weight"), f"objective '{what}' is not in task '{tasks[ti].name}' on robot '{robots[ri].name}'{did_you_mean(what, list(names))}; objectives: {', '.join(names)}")
+                issues.add(
+                    (*at, "weight"),
+                    _unknown(
+                        "objective", what, f"task '{tasks[ti].name}' on robot '{robots[ri].name}'", names, "is not in"
+                    ),
+                )
                 return None
             sizes.add(names[what])
         convert = _Unit("rad", _weight_converter(sizes))
     else:  # bound, margin
         if axis.random:
-            issues.add((*at, axis.generator), f"a {target} axis must be a grid (values, grid or log): each value compiles the task anew")
+            issues.add(
+                (*at, axis.generator),
+                f"a {target} axis must be a grid (values, grid or log): each value compiles the task anew",
+            )
             return None
-        terms = []
+        terms: list[Any] = []
         for (ti, ri), names in constraints.items():
             if what not in names:
-                issues.add((*at, target), f"constraint '{what}' is not in task '{tasks[ti].name}' on robot '{robots[ri].name}'{did_you_mean(what, list(names))}; constraints: {', '.join(names)}")
+                issues.add(
+                    (*at, target),
+                    _unknown(
+                        "constraint", what, f"task '{tasks[ti].name}' on robot '{robots[ri].name}'", names, "is not in"
+                    ),
+                )
                 return None
             terms.append(names[what])
         slot = terms[0].bound_slot() if target == "bound" else None
@@ -537,7 +579,7 @@ def _resolve_axis(
         if target == "margin" and not hasattr(terms[0], "margin"):
             issues.add((*at, "margin"), f"constraint '{what}' has no margin (only rcm constraints have one)")
             return None
-        unit = (slot.units[0] if slot is not None else "mm")
+        unit = slot.units[0] if slot is not None else "mm"
         convert = _Unit(unit, _bound_converter(unit, target))
     try:
         if axis.random:
@@ -550,6 +592,11 @@ def _resolve_axis(
     except AxisValueError as exc:
         issues.add((*at, *exc.path), str(exc))
         return None
+
+
+def _unknown(kind: str, name: str, where: str, names: Any, verb: str = "does not exist on") -> str:
+    valid = list(names)
+    return f"{kind} '{name}' {verb} {where}{did_you_mean(name, valid)}; {kind}s: {', '.join(valid)}"
 
 
 def _weight_converter(sizes: set[int]) -> Any:

@@ -83,33 +83,47 @@ def write_report(plan: Plan, folder: Path) -> Path:
     lines += ["Steps by status over all runs: " + ", ".join(f"{s} {n}" for s, n in statuses.items() if n) + ".", ""]
     first = Counter(s for s in table.column("first_bad_status").to_pylist() if s)
     if first:
-        lines.append("First step not ok, by status: " + ", ".join(f"{s} in {n} runs" for s, n in first.most_common()) + ".")
+        lines.append(
+            "First step not ok, by status: " + ", ".join(f"{s} in {n} runs" for s, n in first.most_common()) + "."
+        )
         blocking: Counter[str] = Counter()
         for rows_ in table.column("first_bad_blocking").to_pylist():
             for b in rows_ or []:
                 blocking[b.split(":")[0]] += 1
         if blocking:
-            lines.append("Blocking constraints at that step: " + ", ".join(f"{b} ({n})" for b, n in blocking.most_common(8)) + ".")
+            lines.append(
+                "Blocking constraints at that step: "
+                + ", ".join(f"{b} ({n})" for b, n in blocking.most_common(8))
+                + "."
+            )
         lines.append("")
     kinds = Counter(e for e in errors if e)
     if kinds:
-        lines.append("Errors: " + ", ".join(f"{k} {n}" for k, n in kinds.most_common()) + " (the `error` column says each).")
+        lines.append(
+            "Errors: " + ", ".join(f"{k} {n}" for k, n in kinds.most_common()) + " (the `error` column says each)."
+        )
         lines.append("")
     # by axis
     for d in dims:
         column = d.name
         values = table.column(column).to_pylist()
-        lines += [f"## By {column}", "", f"| {column} | runs | every step ok | mean ok steps | median final error (mm) |",
+        header = f"| {column} | runs | every step ok | mean ok steps | median final error (mm) |"
+        lines += [f"## By {column}", "", header,
                   "|---|---|---|---|---|"]  # fmt: skip
         final = _column(table, "track_final_mm")
         for value in d.values:
-            shown = plan.task_names[value] if column == "task" else plan.robot_names[value] if column == "robot" else value
-            match = np.array([v == shown or (isinstance(v, float) and isinstance(shown, float) and v == shown) for v in values])
+            shown = (
+                plan.task_names[value] if column == "task" else plan.robot_names[value] if column == "robot" else value
+            )
+            match = np.array(
+                [v == shown or (isinstance(v, float) and isinstance(shown, float) and v == shown) for v in values]
+            )
             if not match.any():
                 continue
             n = int(match.sum())
             lines.append(
-                f"| {_fmt(shown)} | {n} | {int(np.sum(ok[match] == 1.0))} | {_fmt(float(np.mean(ok[match])) * plan_steps(table, match))} "
+                f"| {_fmt(shown)} | {n} | {int(np.sum(ok[match] == 1.0))} "
+                f"| {_fmt(float(np.mean(ok[match])) * plan_steps(table, match))} "
                 f"| {_fmt(float(np.nanmedian(final[match])) if np.isfinite(final[match]).any() else None)} |"
             )
         lines.append("")

@@ -70,7 +70,7 @@ def prepare(plan: Plan, run: RunSpec) -> Prepared:
     return Prepared(robot, controller, weights, robot.limits)
 
 
-class _Timeout(Exception):
+class _TimeoutError(Exception):
     pass
 
 
@@ -118,7 +118,7 @@ class _Recorder:
         self.position.append(float(np.linalg.norm(a[:3, 3] - d[:3, 3])))
         self.rotation.append(float(np.linalg.norm(rotation_vector(d[:3, :3].T @ a[:3, :3]))))
         if time.perf_counter() > self.deadline:
-            raise _Timeout
+            raise _TimeoutError
 
 
 def _pose_step(dx: Array) -> Array:
@@ -167,13 +167,15 @@ def execute(plan: Plan, run: RunSpec, prepared: Prepared, extra_on_step: Any = N
 
         simulate(robot, ctrl.task, command=profile, steps=len(profile), mode=run.mode, controller=ctrl, q0=q0,
                  on_step=on_step)  # fmt: skip
-    except _Timeout:
+    except _TimeoutError:
         done = len(recorder.statuses) if recorder else 0
-        text = f"the run took longer than the timeout ({plan.spec.timeout:g} s); stopped after {done} of {run.steps} steps"
+        text = (
+            f"the run took longer than the timeout ({plan.spec.timeout:g} s); stopped after {done} of {run.steps} steps"
+        )
         return finish(row, recorder, "timeout", text, t0)
     except StartError as exc:
         return finish(row, recorder, "start", str(exc), t0)
-    except Exception as exc:  # noqa: BLE001 - a run that raises is a row, never a lost run
+    except Exception as exc:
         return finish(row, recorder, "exception", f"{type(exc).__name__}: {exc}", t0)
     return finish(row, recorder, None, None, t0)
 
@@ -208,7 +210,9 @@ def _text(value: Any) -> str:
     return value if isinstance(value, str) else json.dumps(plain(value), separators=(",", ":"))
 
 
-def finish(row: dict[str, Any], rec: _Recorder | None, kind: str | None, error: str | None, t0: float) -> dict[str, Any]:
+def finish(
+    row: dict[str, Any], rec: _Recorder | None, kind: str | None, error: str | None, t0: float
+) -> dict[str, Any]:
     """Fill the outcome columns from what the recorder saw (nothing: a run that made no step)."""
     statuses = rec.statuses if rec is not None else []
     planned = int(row["steps"])

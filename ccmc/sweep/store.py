@@ -34,7 +34,7 @@ _PART = re.compile(r"^part-(\d{6,})\.parquet$")
 def import_pyarrow() -> Any:
     try:
         import pyarrow
-        import pyarrow.parquet  # noqa: F401
+        import pyarrow.parquet
     except ImportError:
         raise CcmcError("ccmc sweep writes Parquet: pip install 'ccmc[sweep]' (pyarrow)") from None
     return pyarrow
@@ -121,8 +121,10 @@ class Store:
         for part in self.parts():
             try:
                 found.update(pq.read_table(part, columns=["key"]).column("key").to_pylist())
-            except Exception as exc:  # noqa: BLE001 - a part that is not ours: say which
-                raise CcmcError(f"{part}: not a readable part of a sweep ({type(exc).__name__}); move it away") from None
+            except Exception as exc:
+                raise CcmcError(
+                    f"{part}: not a readable part of a sweep ({type(exc).__name__}); move it away"
+                ) from None
         return found
 
 

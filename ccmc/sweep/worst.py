@@ -40,7 +40,9 @@ def _score(row: dict[str, Any], constraints: list[str]) -> tuple[float, ...]:
 
 
 def worst_rows(plan: Plan, table: Any, count: int) -> list[dict[str, Any]]:
-    columns = ["index", "key", "ok_fraction", "track_final_mm", "error_kind"] + [f"margin.{c}" for c in plan.constraints]
+    columns = ["index", "key", "ok_fraction", "track_final_mm", "error_kind"] + [
+        f"margin.{c}" for c in plan.constraints
+    ]
     small = table.select(columns).to_pylist()
     small.sort(key=lambda r: _score(r, plan.constraints))
     wanted = {r["index"] for r in small[:count]}
@@ -61,8 +63,14 @@ def write_worst(plan: Plan, table: Any, folder: Path) -> list[str]:
     count = plan.spec.worst
     if count == 0 or table.num_rows == 0:
         return []
-    lines = ["## Worst runs", "", "Replay a run's log with `ccmc replay DIR/<log>` (bit-exact with the same backend).", "",
-             "| rank | run | parameters | ok steps | first step not ok | error | step log |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "## Worst runs",
+        "",
+        "Replay a run's log with `ccmc replay DIR/<log>` (bit-exact with the same backend).",
+        "",
+        "| rank | run | parameters | ok steps | first step not ok | error | step log |",
+        "|---|---|---|---|---|---|---|",
+    ]
     axis_columns = ["task", "robot", "mode", "backend", *(a.column for a in plan.axes)]
     for rank, row in enumerate(worst_rows(plan, table, count), start=1):
         run = plan.run(int(row["index"]))
@@ -73,7 +81,10 @@ def write_worst(plan: Plan, table: Any, folder: Path) -> list[str]:
             first += " (" + "; ".join(row["first_bad_blocking"][:2]) + ")"
         error = (row["error"] or "-").replace("|", "/")[:120]
         where = f"`{log.relative_to(folder)}`" if log is not None else "-"
-        lines.append(f"| {rank} | {row['index']} | {params} | {row['steps_ok']}/{row['steps']} | {first} | {error} | {where}{note} |")
+        lines.append(
+            f"| {rank} | {row['index']} | {params} | {row['steps_ok']}/{row['steps']} | {first} | {error} "
+            f"| {where}{note} |"
+        )
     lines.append("")
     return lines
 

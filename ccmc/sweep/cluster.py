@@ -55,7 +55,10 @@ class DaskEngine:
         distributed = import_distributed()
         from ccmc.sweep.worker import run_batch
 
+        import uuid
+
         plan_future = self.client.scatter(self.plan, broadcast=True, hash=False)
+        session = uuid.uuid4().hex[:8]  # keys of an earlier session on the same scheduler are not reused
         pending = distributed.as_completed()
         meta: dict[str, list[int]] = {}
         count = [0]
@@ -63,7 +66,7 @@ class DaskEngine:
 
         def submit(indices: list[int]) -> None:
             count[0] += 1
-            key = f"ccmc-sweep-{self.plan.id[:12]}-{count[0]}"
+            key = f"ccmc-sweep-{self.plan.id[:12]}-{session}-{count[0]}"
             future = self.client.submit(run_batch, plan_future, indices, key=key, pure=False, retries=0)
             meta[future.key] = indices
             pending.add(future)

@@ -11,6 +11,7 @@ from ccmc.spec.loader import load_source
 
 ROBOT_KEYS = {"chain", "joints", "extend", "lock"}
 TASK_KEYS = {"command", "objectives", "constraints", "protocol"}
+SWEEP_KEYS = {"tasks", "robots", "axes"}
 
 
 @dataclass
@@ -37,9 +38,11 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def file_kind(path: Path) -> str:
-    """'robot' or 'task', from the file's top-level keys; SpecError if neither."""
+    """'robot', 'task' or 'sweep', from the file's top-level keys; SpecError if none."""
     source = load_source(path)
     keys = set(source.data)
+    if keys & SWEEP_KEYS:  # (a sweep may have a command too)
+        return "sweep"
     if keys & ROBOT_KEYS:
         return "robot"
     if keys & TASK_KEYS:
@@ -71,8 +74,13 @@ def validate_paths(paths: Iterable[str | Path], robot: str | Path | None = None)
     for path in expand_paths(paths):
         report.checked.append(str(path))
         try:
-            if file_kind(path) == "robot":
+            kind = file_kind(path)
+            if kind == "robot":
                 load_robot(path)
+            elif kind == "sweep":
+                from ccmc.sweep.plan import plan_sweep
+
+                plan_sweep(path)  # its names against its own robots and tasks, every variant compiled
             else:
                 task = load_task(path)
                 if robot_obj is not None:

@@ -233,3 +233,12 @@ def test_command_sequences_and_dof_axes(tmp_path: Path) -> None:
     assert run.steps == 5
     profile = run.profile()
     assert profile[:, 0].tolist() == [0.5] * 5 and profile[2, 4] == pytest.approx(math.radians(0.5))
+
+
+def test_validate_checks_sweep_files(tmp_path: Path) -> None:
+    from ccmc.validate import validate_paths
+
+    assert validate_paths([ROOT / "sweeps"]).ok
+    bad = sweep_file(tmp_path, "axes:\n  - start: d22\n    values: [1]\n")
+    report = validate_paths([bad])
+    assert [i.field for i in report.issues] == ["axes[0].start"]

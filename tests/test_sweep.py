@@ -109,6 +109,9 @@ def test_axis_needs_one_target_and_one_generator(tmp_path: Path) -> None:
         ("axs: []\n", "unknown key 'axs' (did you mean 'axes'?)"),
         ("backends: [clarabl]\n", "backend 'clarabl' does not exist (did you mean 'clarabel'?)"),
         ("axes:\n  - margin: joint-limits\n    values: [1]\n", "constraint 'joint-limits' has no margin"),
+        ("axes:\n  - start: d2\n    values: [1e300]\n", "axes[0].values[0]: 1e+300 is beyond ±1e+09"),
+        ("axes:\n  - start: d2\n    name: steps_ok\n    values: [1]\n", "the column name 'steps_ok' is taken"),
+        ("axes:\n  - start: d2\n    values: ['1 deg']\n", "unit 'deg' is not allowed"),
     ],
 )
 def test_bad_sweep_files_are_one_located_line_each(tmp_path: Path, body: str, expected: str) -> None:

@@ -58,6 +58,7 @@ def sweep(
 
         import_pyarrow()
         check_folder(out, resume)  # before anything is printed or started
+        _terminate_as_interrupt()
         echo(f"sweep {plan.name}: {plan.total} runs")
         with _Progress(quiet, plan.name) as progress:
             outcome = run_sweep(plan, out, workers=workers, scheduler=scheduler, resume=resume, batch=batch,
@@ -73,6 +74,16 @@ def sweep(
         if outcome.report is not None:
             written.append(str(outcome.report))
         echo(f"wrote {', '.join(written)}")
+
+
+def _terminate_as_interrupt() -> None:
+    """SIGTERM (a batch system's stop) ends the sweep as Ctrl-C does: the rows received are kept."""
+    import signal
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
 
 
 class _Progress:

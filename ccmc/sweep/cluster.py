@@ -44,7 +44,7 @@ class DaskEngine:
         if client is None:
             try:
                 client = distributed.Client(address, timeout="30s")
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:
                 raise CcmcError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
         self.client = client
         threads = sum(client.nthreads().values())
@@ -53,9 +53,9 @@ class DaskEngine:
 
     def run(self, batches: Iterator[list[int]], on_row: Callable[[dict[str, Any]], None]) -> None:
         distributed = import_distributed()
-        from ccmc.sweep.worker import run_batch
-
         import uuid
+
+        from ccmc.sweep.worker import run_batch
 
         plan_future = self.client.scatter(self.plan, broadcast=True, hash=False)
         session = uuid.uuid4().hex[:8]  # keys of an earlier session on the same scheduler are not reused

@@ -36,6 +36,9 @@ from ccmc.sweep.run import error_row
 HARD_TIMEOUT_GRACE = 30.0
 """Seconds beyond the sweep's timeout after which the driver kills a worker stuck in one run."""
 
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+"""Set to 1 for the workers unless already set."""
+
 MAX_WORKER_DEATHS = 2
 """A run during which this many workers died is a ``worker-died`` row (not tried again)."""
 
@@ -108,7 +111,15 @@ class LocalPool:
         process = self._context.Process(
             target=_worker_main, args=(child, self._plan_bytes), daemon=True, name="ccmc-sweep-worker"
         )
-        process.start()
+        # one thread of linear algebra per worker (as Dask's workers): N workers use N cores
+        saved = {k: os.environ.get(k) for k in THREAD_VARIABLES}
+        os.environ.update({k: "1" for k in THREAD_VARIABLES if k not in os.environ})
+        try:
+            process.start()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
         child.close()
         worker = _Worker(process, parent, born=time.monotonic())
         self._workers.append(worker)

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ccmc.errors import CcmcError, SpecError, SpecIssue, did_you_mean
-from ccmc.limits import MAX_STEPS, MAX_SWEEP_RUNS
+from ccmc.limits import MAX_STEPS, MAX_SWEEP_RUNS, MAX_VALUE
 from ccmc.spec.loader import Source, load_source, validate
 from ccmc.spec.sweep import AxisSpec, SegmentSpec, SweepSpec
 from ccmc.spec.task import Relative, TaskSpec
@@ -41,6 +41,13 @@ VARIANT_TARGETS = ("bound", "margin")
 """Axes that change the compiled problem: each of their values is a task variant, compiled once."""
 
 PathKey = tuple[str | int, ...]
+
+RESERVED_COLUMNS = frozenset(
+    {"index", "key", "sample", "task", "robot", "backend", "mode", "q0", "steps", "ok_fraction", "shortfall", "error"}
+)
+RESERVED_PREFIXES = ("steps_", "first_bad_", "track_", "margin.", "nonlinear.", "residual.", "solve_time",
+                     "step_time", "run_time", "error_")  # fmt: skip
+"""Result columns: an axis may not take their names."""
 
 
 def load_sweep(path: str | Path) -> tuple[SweepSpec, Source]:
@@ -157,7 +164,10 @@ def _scalar(unit: str) -> _Unit:
             raise AxisValueError(
                 f"expected a number (mm or rad, or text with a unit), got {type(value).__name__}", path
             )
-        return number(value, unit, path)
+        x = number(value, unit, path)
+        if abs(x) > MAX_VALUE:
+            raise AxisValueError(f"{x:g} is beyond ±{MAX_VALUE:g} (ccmc.limits.MAX_VALUE) of joints and commands", path)
+        return x
 
     return _Unit(unit, convert)
 
@@ -435,9 +445,8 @@ def make_plan(spec: SweepSpec, source: Source) -> Plan:
             ("axes",) if spec.axes else (),
             f"the sweep has {total:.3g} runs, more than {MAX_SWEEP_RUNS:.0e} (ccmc.limits.MAX_SWEEP_RUNS); split it",
         )
-    reserved = {"task", "robot", "backend", "mode"}
     for a in resolved:
-        if a.column in reserved:
+        if a.column in RESERVED_COLUMNS or a.column.startswith(RESERVED_PREFIXES):
             issues.add(("axes", a.index, "name"), f"the column name '{a.column}' is taken; choose another name")
     issues.raise_if_any()
     constraints = sorted({n for names in constraint_index.values() for n in names})
@@ -476,9 +485,7 @@ def _constraint_index(robot: Any, task: Task, names: list[str]) -> dict[str, int
     compiled = compile_task(robot, Task.from_spec(tagged))
     # the compiler may add constraints of its own (a robot's joint locks), named as it names them
     return {
-        name: int(c.name[1:])
-        for name, c in zip(names, compiled.constraints, strict=True)
-        if c.name.startswith("\0")
+        name: int(c.name[1:]) for name, c in zip(names, compiled.constraints, strict=True) if c.name.startswith("\0")
     }
 
 

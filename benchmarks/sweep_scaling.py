@@ -4,8 +4,10 @@ A sweep of RUNS runs of 100 steps of translate-gaze on the 8-axis PLRCM (each fr
 start of theta4 and theta5 within +-0.05 rad: every step ok, as the Section V run) is run four
 times: local pool with 1 and 2 workers, then a Dask ``LocalCluster`` (processes, one thread each)
 with 1 and 2 workers, started before the timing. Printed per engine and worker count: wall time,
-runs/s, the runs' own time (the sum of each run's ``run_time_s``, measured inside the worker),
-and the scheduling overhead ``(workers * wall - runs' own time) / runs' own time`` (start-up of
+runs/s, the runs' own time (the sum of each run's ``run_time_s``, measured inside the worker:
+its controller steps, and recording its row: margins, FK, statistics), the controller steps'
+part of it (``Controller.step`` alone), and the scheduling overhead
+``(workers * wall - runs' own time) / runs' own time`` (start-up of
 the local pool's processes, compiling, moving rows, writing Parquet, idle workers at the end);
 the speed-up of 2 workers over 1; and the load average before and after, since the machine
 may be shared.
@@ -53,7 +55,12 @@ def one(plan: object, engine: str, workers: int, folder: Path) -> dict[str, floa
             outcome = run_sweep(plan, folder, client=client, report=False)  # type: ignore[arg-type]
             wall = time.perf_counter() - t0
     own = outcome.run_time_s
+    from ccmc.sweep.store import read_rows
+
+    table = read_rows(folder, plan, columns=["step_time_mean_s", "steps_run"])  # type: ignore[arg-type]
+    steps = sum(t * n for t, n in zip(*(table.column(c).to_pylist() for c in table.column_names), strict=True))
     return {
+        "controller_step_time_s": steps,
         "wall_s": wall,
         "runs_per_s": outcome.ran / wall,
         "runs_own_time_s": own,
@@ -83,7 +90,7 @@ def main() -> None:
                 print(
                     f"{engine:5s} {workers} workers: {figures['wall_s']:7.1f} s, {figures['runs_per_s']:6.1f} runs/s, "
                     f"runs' own time {figures['runs_own_time_s']:7.1f} s, overhead {100 * figures['overhead']:5.1f}%, "
-                    f"errors {figures['errors']}",
+                    f"(controller steps alone {figures['controller_step_time_s']:7.1f} s), errors {figures['errors']}",
                     flush=True,
                 )
             one_, two = results[f"{engine}-1"], results[f"{engine}-2"]

@@ -245,3 +245,17 @@ def test_validate_checks_sweep_files(tmp_path: Path) -> None:
     bad = sweep_file(tmp_path, "axes:\n  - start: d22\n    values: [1]\n")
     report = validate_paths([bad])
     assert [i.field for i in report.issues] == ["axes[0].start"]
+
+
+def test_recorded_margins_are_controller_margins(tmp_path: Path) -> None:
+    """The row's margins come from the step's loaded problem: the same as Controller.margins."""
+    from ccmc.checker import margins
+
+    robot, task = ccmc.load_robot(ROOT / "robots/plrcm.yaml"), ccmc.load_task(ROOT / "tasks/pivot-gaze.yaml")
+    controller = ccmc.Controller(robot, task)
+    q = np.zeros(robot.n)
+    for _ in range(3):
+        result = controller.step(q, [0, 0, 0, 0.01, 0, 0])
+        fast = margins(controller.problem, result.dq)
+        assert fast == controller.margins(q, [0, 0, 0, 0.01, 0, 0], result.dq)
+        q = q + result.dq

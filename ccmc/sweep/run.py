@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ccmc.checker import margins as step_margins
 from ccmc.kinematics.transforms import Array, pose_displacement, rotation_vector
 from ccmc.result import MOVING, STATUSES, StepResult
 from ccmc.robot import Robot
@@ -106,7 +107,9 @@ class _Recorder:
         if result.status in MOVING:
             q = q_before + result.dq
             self.T_achieved = self.robot.fk(q, self.frame)
-            for name, slack in self.controller.margins(q_before, command, result.dq).items():
+            # Controller.margins(q_before, command, dq) without loading the step's problem again:
+            # it is still loaded at this step's (q, command) (tests/test_sweep.py checks they agree)
+            for name, slack in step_margins(self.controller.problem, result.dq).items():
                 self.margins[name] = min(slack, self.margins.get(name, math.inf))
             for name, amount in result.nonlinear.items():
                 self.nonlinear[name] = max(amount, self.nonlinear.get(name, -math.inf))

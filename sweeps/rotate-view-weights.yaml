@@ -16,5 +16,6 @@ plots:
     x: weight.joints
     y: shortfall
     log: true
+    log_y: true
     title: rotate-view on the 5-axis PLRCM, shortfall of the commanded rotation against the joint weight
 worst: 2

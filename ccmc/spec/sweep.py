@@ -158,6 +158,7 @@ class PlotSpec(Spec):
     y: str | None = Field(None, description="map: the second axis; line: the value plotted (default ok_fraction)")
     value: str = Field("ok_fraction", description="map: the result column shown in colour")
     log: bool = Field(False, description="logarithmic x axis")
+    log_y: bool = Field(False, description="line: logarithmic y axis (values <= 0 are not drawn)")
     title: str | None = None
 
 

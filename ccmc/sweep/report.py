@@ -270,6 +270,8 @@ def _draw(spec: PlotSpec, table: Any, ax: Any, fig: Any) -> str:
     ax.set_ylabel(value)
     if spec.log:
         ax.set_xscale("log")
+    if spec.log_y:
+        ax.set_yscale("log")
     ax.grid(True, alpha=0.3)
     return f"{value} against {spec.x} (median over the other axes)"
 

@@ -19,7 +19,9 @@ the largest |dq difference| over the steps of the same status.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -68,6 +70,15 @@ def shipped() -> dict[str, Run]:
     return runs
 
 
+def _scenario_key(scenario: Any) -> str:
+    """A hash of what a scenario runs (robot, task, start, commands, edits): the same key in two
+    versions of ccmc for the same scenario, whatever else the draws produced."""
+    parts = (scenario.robot, scenario.task, scenario.q0.tolist(), scenario.commands, scenario.reweigh,
+             scenario.edits, scenario.q_forms, scenario.diagnose)  # fmt: skip
+    text = re.sub(r" at 0x[0-9a-f]+", "", repr(parts))  # functions in edits: not their address
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def random_runs(count: int, seed_value: int) -> dict[str, Run]:
     import test_properties as props
     from hypothesis import HealthCheck, Phase, given, seed, settings
@@ -81,7 +92,7 @@ def random_runs(count: int, seed_value: int) -> dict[str, Run]:
     def one(scenario: props.Scenario) -> None:
         if scenario.threads > 1:
             return
-        key = f"random|{len(runs)}"
+        key = "random|" + _scenario_key(scenario)
         record: Run = {"status": [], "dq": []}
         runs[key] = record
         robot = props.build_robot(props.RobotSpec.model_validate(scenario.robot))
@@ -122,8 +133,10 @@ def compare(before: dict[str, Run], after: dict[str, Run]) -> None:
             stats[1] += 1
             if sa != sb:
                 stats[2] += 1
-            else:
+            elif len(da) == len(db):
                 stats[3] = max(stats[3], float(np.max(np.abs(np.subtract(da, db)))) if da else 0.0)
+            else:  # not the same robot: the key is shared by chance (should not happen)
+                stats[2] += 1
         if len(a["status"]) != len(b["status"]):
             stats[2] += abs(len(a["status"]) - len(b["status"]))
     print("| runs of | runs | steps | other status | max abs ddq | only in one |")

@@ -68,6 +68,8 @@ class CompiledTask:
     parts: list[TermProblem]
     frames: tuple[str, ...]
     command_frame: str
+    scene: dict[str, Any] = field(default_factory=dict)
+    """The task's scene frames (:class:`~ccmc.envelope.scene.SceneFrame`) by name."""
     revision: Revision = field(default_factory=Revision)
     """Counts changes of the terms' weights and bounds (each term bumps it when one is assigned)."""
     _elastic: Any = None
@@ -143,7 +145,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
     if isinstance(task, TaskSpec):
         task = Task.from_spec(task)
     spec = task.spec
-    res = Resolver(robot, task.source, spec.command)
+    res = Resolver(robot, task.source, spec.command, spec)
     if spec.command == "joints":
         res.error(("command",), "the command frame must be a Cartesian frame, not joints")
     else:
@@ -205,6 +207,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
         parts=parts,
         frames=tuple(f for f in sorted(frames) if f != "joints"),
         command_frame=spec.command,
+        scene=res.scene(),
     )
 
 

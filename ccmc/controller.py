@@ -20,7 +20,7 @@ from ccmc.backends import DEFAULT_BACKEND, make_backend
 from ccmc.backends.base import Backend, SolveOutcome
 from ccmc.checker import Checked, active_names, check, margins, violations
 from ccmc.compiler import CompiledTask, compile_task
-from ccmc.errors import InputError, SolverError
+from ccmc.errors import InputError, SolverError, unknown_name
 from ccmc.kinematics.transforms import Array
 from ccmc.problem import StepProblem
 from ccmc.result import Status, StepResult
@@ -138,6 +138,46 @@ class Controller(Sealed):
         with self._lock:
             term.set_weights(value * term.scale)
 
+    # -- safety envelopes (docs/envelopes.md) ----------------------------------------------
+    @property
+    def scene_names(self) -> list[str]:
+        """The task's scene frames (``scene:``), whose poses :meth:`set_scene_pose` sets."""
+        return list(self.compiled.scene)
+
+    @property
+    def envelope_names(self) -> list[str]:
+        """The task's keep-in and keep-out constraints, which :meth:`set_envelope` changes."""
+        return [t.name for t in self.compiled.constraints if hasattr(t, "set_margin")]
+
+    def set_scene_pose(self, frame: str, pose: Any) -> None:
+        """Move scene frame ``frame`` (4x4 rigid transform, base coordinates, mm): the regions
+        given in it move with it from the next step on (a registration, a tracker)."""
+        if frame not in self.compiled.scene:
+            raise InputError(unknown_name("scene frame", frame, self.scene_names))
+        with self._lock:
+            self.compiled.scene[frame].set_pose(pose)
+
+    def set_envelope(self, name: str, *, margin: Any = None, enabled: Any = None, pose: Any = None) -> None:
+        """Change keep-in / keep-out constraint ``name`` from the next step on: its ``margin``
+        (mm, >= 0), whether it is ``enabled``, its region's own ``pose`` (4x4, in its scene
+        frame or the base). Every value is checked before any is applied."""
+        term: Any = self.compiled.constraint(name)
+        if not hasattr(term, "set_margin"):
+            raise InputError(f"constraint '{name}' is not a keep-in or keep-out; envelopes: "
+                             f"{', '.join(self.envelope_names) or 'none'}")  # fmt: skip
+        with self._lock:
+            saved = (term.margin, term.enabled, term.rows.placement.pose)
+            try:
+                if margin is not None:
+                    term.set_margin(margin)
+                if enabled is not None:
+                    term.set_enabled(enabled)
+                if pose is not None:
+                    term.set_pose(pose)
+            except Exception:
+                term.rows.margin, term.rows.enabled, term.rows.placement.pose = saved
+                raise
+
     # -- the control step ------------------------------------------------------------------
     def step(self, q: Any, command: Any) -> StepResult:
         """One control cycle: Δq for joint vector ``q`` and command ``dx_d`` (6, command frame).
@@ -195,7 +235,8 @@ class Controller(Sealed):
             if held is not None:
                 return held
         assert dq is not None
-        checked = check(p, q, dq, VERIFY_TOL, self.nonlinear_check, self.singular_tol)
+        exact = p.exact_names
+        checked = check(p, q, dq, VERIFY_TOL, self.nonlinear_check or bool(exact), self.singular_tol)
         if checked is None:
             text = "the solver returned a non-finite or wrongly shaped dq"
             return self._hold("solver-error", text, t0, solve_time=solve_time)
@@ -205,6 +246,12 @@ class Controller(Sealed):
             found = "; ".join(str(v) for v in violations(p, q, checked.dq, VERIFY_TOL))
             text = found or "a row misses its bound by more than 1e-6"
             return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
+        if exact:
+            failed = [(n, v) for n, v in checked.nonlinear.items() if v > VERIFY_TOL and n in exact]
+            if failed:
+                text = "; ".join(f"'{n}' by {v:.3g} mm" for n, v in failed)
+                return self._hold("unverified", f"the actual motion (FK at q + dq) breaks {text}", t0,
+                                  solve_time=solve_time)  # fmt: skip
         if checked.singular is not None:
             return self._hold("singular", checked.singular, t0, solve_time=solve_time)
         return self._result(checked, q, solve_time, t0)
@@ -219,6 +266,11 @@ class Controller(Sealed):
             status = "outside-limits"
             names = ", ".join(self.robot.joint_names[j] for j in out)
             message = f"started outside joint limits ({names}); no joint moves further out"
+        if p._outside_sources:
+            notes = p.started_outside()
+            if notes:
+                status = "outside-limits"
+                message = "; ".join([message, *notes] if message else notes)
         return StepResult.of_step(
             dq=checked.dq,
             status=status,

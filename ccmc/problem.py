@@ -229,6 +229,10 @@ class StepProblem:
         """Per term (layout order), the entries of T that hold its source's target."""
         self.outside = False
         """After a load: a limited joint started outside its limits."""
+        self.exact_names = frozenset(t.name for t in lay.terms if t.exact)
+        """Constraints whose actual motion (FK at q + dq) must hold, or the step does not move."""
+        own = StepRows.started_outside
+        self._outside_sources = [s for s, _ in lay.step_sources if type(s).started_outside is not own]
         self._finite: bool | None = None
         """After a compiled load: whether the problem's data are finite (None: not checked yet)."""
         self._fill_kernel_constants(rank_dofs)
@@ -403,6 +407,10 @@ class StepProblem:
         np.dot(M.T, M, out=self.H)
         np.dot(self.r, M, out=self.f)
         return True
+
+    def started_outside(self) -> list[str]:
+        """After a load: why step sources start where their rows only forbid going deeper."""
+        return [text for s in self._outside_sources if (text := s.started_outside())]
 
     def _write_step_rows(self, command: Array) -> None:
         """Python's part of a load: the step sources' rows and the moving carried targets."""

@@ -8,12 +8,14 @@ the same one: one weights parser, one bound resolver.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ccmc.envelope.scene import SceneFrame
 from ccmc.errors import InputError, SpecError, SpecIssue, did_you_mean
-from ccmc.kinematics.transforms import Array
+from ccmc.kinematics.transforms import Array, elementary
 from ccmc.limits import MAX_WEIGHT
 from ccmc.robot import Robot
 from ccmc.spec.loader import Source, format_path
@@ -29,17 +31,62 @@ PathKey = tuple[str | int, ...]
 class Resolver:
     """Turns spec fields into numbers for ``robot``, collecting located errors."""
 
-    def __init__(self, robot: Robot, source: Source | None, command_frame: str) -> None:
+    def __init__(self, robot: Robot, source: Source | None, command_frame: str, task: Any = None) -> None:
         self.robot = robot
         self.source = source
         self.command_frame = command_frame
+        self.task = task
+        """The task spec being compiled (its ``geometry`` and ``scene``), or None."""
         self.issues: list[SpecIssue] = []
+        self.shared: dict[str, Any] = {}
+        """What the builders of one task make once and share (its scene frames, loaded meshes)."""
+
+    @property
+    def folder(self) -> Path | None:
+        """The task file's folder (None for a task built in Python): where its files are."""
+        return None if self.source is None or self.source.file.startswith("<") else Path(self.source.file).parent
 
     def error(self, path: PathKey, message: str) -> None:
         if self.source is not None:
             self.issues.append(self.source.issue(path, message))
         else:
             self.issues.append(SpecIssue("<task>", 0, 0, format_path(path), message))
+
+    # -- the scene -------------------------------------------------------------------------
+    def scene(self) -> dict[str, SceneFrame]:
+        """The task's scene frames, made once (their poses checked; errors located)."""
+        made = self.shared.get("scene")
+        if made is None:
+            made = self.shared["scene"] = {}
+            frames = {} if self.task is None else self.task.scene
+            for name, spec in frames.items():
+                pose = self.pose(spec.pose, ("scene", name, "pose"))
+                if pose is not None:
+                    made[name] = SceneFrame(name, pose)
+        return made
+
+    def scene_frame(self, name: str, path: PathKey) -> SceneFrame | None:
+        """The scene frame ``name`` (None with an error if the task has none of that name)."""
+        frames = self.scene()
+        if name not in frames:
+            known = list(self.task.scene) if self.task is not None else []
+            listed = f"; scene frames: {', '.join(known)}" if known else "; the task has no scene: section"
+            self.error(path, f"no scene frame '{name}'{did_you_mean(name, known)}{listed}")
+            return None
+        return frames[name]
+
+    def pose(self, elements: list[dict[str, Any]], path: PathKey) -> Array | None:
+        """A 4x4 pose from elementary transforms ({tx: 10}, {rz: 30 deg}, ...), or None with errors."""
+        T = np.eye(4)
+        ok = True
+        for i, item in enumerate(elements):
+            ((kind, value),) = item.items()
+            x = self.number(value, "mm" if kind.startswith("t") else "rad", (*path, i, kind))
+            if x is None:
+                ok = False
+                continue
+            T = T @ elementary(kind, x)
+        return T if ok else None
 
     def raise_if_any(self) -> None:
         if self.issues:

@@ -98,7 +98,7 @@ class StagedController:
         self.robot = robot
         self.task = task
         spec = task.spec
-        self._res = Resolver(robot, task.source, spec.command)
+        self._res = Resolver(robot, task.source, spec.command, spec)
         if not spec.stages:
             self._error(("stages",), "the task has no stages; add e.g. stages: [{name: approach, steps: 50}]")
             self._raise_if_any()

@@ -138,6 +138,25 @@ def real_vector(
     return arr
 
 
+def real_matrix(value: Any, rows: int, cols: int, what: str, *, detail: str = "", limit: float = MAX_VALUE) -> Array:
+    """``value`` as a float array of shape (rows, cols), checked as :func:`real_vector` checks
+    (real, finite, within ``±limit``); the shape is checked before anything is converted."""
+    expected = f"{what} must be {rows}x{cols} numbers{detail}"
+    if isinstance(value, np.ndarray):
+        if value.shape != (rows, cols):
+            raise InputError(f"{expected}, got shape {value.shape}")
+    elif isinstance(value, list | tuple):
+        if len(value) != rows or not all(isinstance(r, list | tuple | np.ndarray) and len(r) == cols for r in value):
+            raise InputError(f"{expected}: {rows} rows of {cols}, got {_shown(value)}")
+    else:
+        raise InputError(f"{expected}, got {_shown(value)}")
+    if isinstance(value, np.ndarray):
+        flat: Any = value.reshape(-1)
+    else:
+        flat = [x for r in value for x in (r.reshape(-1).tolist() if isinstance(r, np.ndarray) else r)]
+    return real_vector(flat, rows * cols, what, detail=detail, limit=limit).reshape(rows, cols)
+
+
 def real_number(value: Any, what: str, *, low: float = -MAX_VALUE, high: float = MAX_VALUE) -> float:
     """``value`` as a finite float in [low, high]; :class:`InputError` naming ``what`` otherwise."""
     expected = f"{what} must be a number in [{low:g}, {high:g}], got {_shown(value)}"

@@ -223,6 +223,18 @@ constraints:
   - {kind: linear, frame: gaze, dofs: [x, y], H: [[1, 0], [0, 1]], h: [-1, -1]}
   - {kind: upright, frame: gaze, bound: 0.1, angle: 0, up: [0, 1, 1]}
   - {kind: rcm, frame: tool, port: [0, 0, 1], bound: 0.5, margin: 0.01, sides: 6, form: polygon}
+  - {kind: keep-out, geometry: tip, region: {sphere: {center: [0, 0, -200], radius: 10}}, margin: 1, allowance: 0.1}
+  - {kind: keep-in, geometry: shaft, region: {cylinder: {start: [0, 0, 0], end: [0, 0, -100], radius: 30}}, step: 1}
+  - {kind: keep-out, geometry: tip, region: {box: {center: [0, 0, 5], size: [10, 10, 10], rotation: [{rz: 0.1}]}}}
+  - {kind: keep-in, geometry: tip, region: {cone: {apex: [0, 0, -200], axis: [0, 0, 1], angle: 0.5, length: 300}}}
+  - {kind: keep-out, geometry: tip, scene: patient, region: {half-space: {point: [0, 0, -300], normal: [0, 0, -1]}}}
+  - {kind: keep-in, geometry: tip, region: {polytope: {planes: [{point: [0, 0, -500], normal: [0, 0, 1]}]}}}
+  - {kind: keep-out, geometry: tip, region: {mesh: {file: organ.stl}}, faces: 4}
+geometry:
+  tip: {frame: camera, point: [0, 0, 0], radius: 1}
+  shaft: {frame: tool, segment: [[0, 0, 0], [0, 0, 100]], radius: 5}
+scene:
+  patient: {pose: [{tz: -10}, {rx: 0.2}]}
 protocol: {steps: 10, command: [1, 0, 0, 0, 0, 0]}
 stages:
   - name: a
@@ -294,7 +306,7 @@ def test_a_boolean_is_never_a_number_in_a_task(tmp_path: Path) -> None:
     missing = _numeric_fields(TaskSpec) - _keys(base.data)
     assert not missing, f"the kitchen sink lacks numeric fields {missing}"
     leaves = _numeric_leaves(base.data)
-    assert len(leaves) > 60
+    assert len(leaves) > 100
     lines = KITCHEN_SINK.splitlines()
     for path in leaves:
         line, column = base.positions[path]

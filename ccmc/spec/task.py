@@ -17,6 +17,8 @@ from pydantic import AfterValidator, Discriminator, Field, Tag, field_validator,
 from ccmc.errors import InputError
 from ccmc.limits import MAX_WEIGHT
 from ccmc.spec.base import Spec
+from ccmc.spec.envelope import KeepInSpec, KeepOutSpec, PartSpec, SceneFrameSpec
+from ccmc.spec.term import TermSpec, When
 from ccmc.spec.text import cut, shown
 
 CARTESIAN_DOFS = ("x", "y", "z", "rx", "ry", "rz")
@@ -28,7 +30,6 @@ IMPORTANCE = {"H": 1.0, "M": 0.5, "L": 0.1}
 DIMENSION_SCALE = math.pi / 180.0
 """Default dimensional scale of translational / prismatic DOF (eq. 21): 1 mm weighs like 1 deg."""
 
-When = Literal["always", "redundant", "deficient"]
 
 
 def _importance(value: float) -> float:
@@ -80,14 +81,6 @@ class Relative(Spec):
 
 Bound = float | str | Relative
 """Absolute (mm or rad, or text with a unit such as '0.5 deg') or relative to the command."""
-
-
-class TermSpec(Spec):
-    """The fields every objective and constraint entry has: ``name`` and ``when`` (a kind of
-    one's own derives from this, or from :class:`FrameTermSpec`; see docs/extending.md)."""
-
-    name: str | None = Field(None, description="name used in results and messages (default: derived)")
-    when: When = Field("always", description="Table I's r,d column: redundant, deficient or always")
 
 
 class FrameTermSpec(TermSpec):
@@ -252,6 +245,8 @@ CONSTRAINT_KINDS: dict[str, type[Spec]] = {
     "joint-limits": JointLimitsSpec,
     "upright": UprightSpec,
     "rcm": RcmSpec,
+    "keep-in": KeepInSpec,
+    "keep-out": KeepOutSpec,
 }
 """Constraint entries by ``kind``; :func:`register_kind` adds one (docs/extending.md)."""
 
@@ -279,7 +274,10 @@ def _objective_entry() -> Any:
 
 
 if TYPE_CHECKING:  # what a type checker sees: the shipped kinds
-    ConstraintSpec = IntervalSpec | NormSpec | PolygonSpec | LinearSpec | JointLimitsSpec | UprightSpec | RcmSpec
+    ConstraintSpec = (
+        IntervalSpec | NormSpec | PolygonSpec | LinearSpec | JointLimitsSpec | UprightSpec | RcmSpec | KeepInSpec
+        | KeepOutSpec
+    )
     ObjectiveEntry = ObjectiveSpec | UprightObjectiveSpec
 else:
     ConstraintSpec = _constraint_entry()
@@ -416,6 +414,12 @@ class TaskSpec(Spec):
     objectives: list[ObjectiveEntry] = Field(default_factory=list)
     constraints: list[ConstraintSpec] = Field(default_factory=list)
     protocol: ProtocolSpec | None = Field(None, description="default command profile for simulate/reproduce")
+    geometry: dict[str, PartSpec] = Field(
+        default_factory=dict, description="parts of the mechanism that keep-in / keep-out constraints name"
+    )
+    scene: dict[str, SceneFrameSpec] = Field(
+        default_factory=dict, description="frames of the scene that regions are given in; movable at run time"
+    )
     stages: list[StageSpec] = Field(
         default_factory=list, description="a staged task: run in order by ccmc.stages.StagedController"
     )

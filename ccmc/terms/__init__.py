@@ -2,6 +2,7 @@
 
 from ccmc.terms.base import Constraint, Objective, Term, Violation
 from ccmc.terms.bound import Bound, constant_bound, relative_bound
+from ccmc.terms.envelope import EnvelopeConstraint, EnvelopeRows
 from ccmc.terms.interval import IntervalConstraint
 from ccmc.terms.joint_limits import JointBox, JointLimits, JointLock
 from ccmc.terms.linear import LinearConstraint
@@ -16,6 +17,8 @@ __all__ = [
     "Block",
     "Bound",
     "Constraint",
+    "EnvelopeConstraint",
+    "EnvelopeRows",
     "FrameObjective",
     "FrameRows",
     "IntervalConstraint",

@@ -50,6 +50,9 @@ class Term(Sealed, ABC):
     revision: Revision | None = None
     constraint = True
     """False for objectives."""
+    exact = False
+    """True for a constraint whose actual motion (FK after q + dq) must hold: a step that breaks
+    it by more than the check's tolerance does not move (a safety envelope)."""
 
     @abstractmethod
     def block(self, limits: tuple[Array, Array]) -> Block:

@@ -96,6 +96,11 @@ class StepRows(Source, ABC):
         """The error e (d) after the frame's actual motion ``displacement`` (6: [p; rotation
         vector] in its axes at the step's q), for the FK check of the step."""
 
+    def started_outside(self) -> str:
+        """Why the last written step started where the rows only forbid going deeper (a part
+        inside a keep-out region), or '' (the step's status is then ``outside-limits``)."""
+        return ""
+
 
 @dataclass(frozen=True, eq=False)
 class Block:

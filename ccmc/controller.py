@@ -38,6 +38,10 @@ _UNVERIFIABLE = (
 
 VERIFY_TOL = 1e-6
 """Hard constraints are checked on the executed dq to this absolute tolerance (mm / rad)."""
+MAX_CORRECTIONS = 3
+"""Re-solves of a step whose actual motion breaks an exact constraint (an envelope) by more than
+its rows allowed for: each tightens those rows by what the motion missed (see
+:meth:`ccmc.terms.base.Term.tighten`)."""
 
 
 class Controller(Sealed):
@@ -94,6 +98,7 @@ class Controller(Sealed):
         )  # fmt: skip
         """The step's stacked problem (its own kinematics buffers): what the backend solves."""
         self._zero = np.zeros(robot.n)
+        self._exact_terms = [t for t in compiled.constraints if t.exact]
         self.fallback: Backend | None = (
             None if fallback is None or fallback == backend else make_backend(fallback, self.compiled)
         )
@@ -218,43 +223,57 @@ class Controller(Sealed):
 
     def _step(self, q: Array, cmd: Array, t0: float) -> StepResult:
         p = self.problem
-        broken = self._load(q, cmd)
-        if broken:
-            return self._hold("singular", broken, t0)
-        if not p.data_finite():
-            return self._hold("invalid-input", self._non_finite_data(), t0)
-        ts = time.perf_counter()
-        outcome = self.backend.solve(p)
-        if outcome.status == "error" and self.fallback is not None:
-            self.fallbacks += 1
-            outcome = self.fallback.solve(p)
-        solve_time = time.perf_counter() - ts
-        dq = outcome.dq
-        if outcome.status != "optimal" or self.deadline is not None or dq is None:
-            held = self._unsolved(outcome, q, t0, solve_time)
-            if held is not None:
-                return held
-        assert dq is not None
         exact = p.exact_names
-        checked = check(p, q, dq, VERIFY_TOL, self.nonlinear_check or bool(exact), self.singular_tol)
-        if checked is None:
-            text = "the solver returned a non-finite or wrongly shaped dq"
-            return self._hold("solver-error", text, t0, solve_time=solve_time)
-        if checked.unverifiable:
-            return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)
-        if checked.violated:
-            found = "; ".join(str(v) for v in violations(p, q, checked.dq, VERIFY_TOL))
-            text = found or "a row misses its bound by more than 1e-6"
-            return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
+        corrections = 0
+        solve_time = 0.0
         if exact:
-            failed = [(n, v) for n, v in checked.nonlinear.items() if v > VERIFY_TOL and n in exact]
-            if failed:
-                text = "; ".join(f"'{n}' by {v:.3g} mm" for n, v in failed)
-                return self._hold("unverified", f"the actual motion (FK at q + dq) breaks {text}", t0,
+            for term in self._exact_terms:
+                term.relax()
+        while True:
+            broken = self._load(q, cmd)
+            if broken:
+                return self._hold("singular", broken, t0)
+            if not p.data_finite():
+                return self._hold("invalid-input", self._non_finite_data(), t0)
+            ts = time.perf_counter()
+            outcome = self.backend.solve(p)
+            if outcome.status == "error" and self.fallback is not None:
+                self.fallbacks += 1
+                outcome = self.fallback.solve(p)
+            solve_time += time.perf_counter() - ts
+            dq = outcome.dq
+            if outcome.status != "optimal" or self.deadline is not None or dq is None:
+                held = self._unsolved(outcome, q, t0, solve_time)
+                if held is not None:
+                    return held
+            assert dq is not None
+            checked = check(p, q, dq, VERIFY_TOL, self.nonlinear_check or bool(exact), self.singular_tol)
+            if checked is None:
+                text = "the solver returned a non-finite or wrongly shaped dq"
+                return self._hold("solver-error", text, t0, solve_time=solve_time)
+            if checked.unverifiable:
+                return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)
+            if checked.violated:
+                found = "; ".join(str(v) for v in violations(p, q, checked.dq, VERIFY_TOL))
+                text = found or "a row misses its bound by more than 1e-6"
+                return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0,
                                   solve_time=solve_time)  # fmt: skip
-        if checked.singular is not None:
-            return self._hold("singular", checked.singular, t0, solve_time=solve_time)
-        return self._result(checked, q, solve_time, t0)
+            if exact:
+                failed = [(n, v) for n, v in checked.nonlinear.items() if v > VERIFY_TOL and n in exact]
+                if failed and corrections < MAX_CORRECTIONS:
+                    # the linearization lost more than the rows' allowance: tighten those rows by
+                    # what the actual motion missed, and solve the step again (the check decides)
+                    for name, amount in failed:
+                        self.compiled.constraint(name).tighten(amount)
+                    corrections += 1
+                    continue
+                if failed:
+                    text = "; ".join(f"'{n}' by {v:.3g} mm" for n, v in failed)
+                    return self._hold("unverified", f"the actual motion (FK at q + dq) breaks {text}", t0,
+                                      solve_time=solve_time)  # fmt: skip
+            if checked.singular is not None:
+                return self._hold("singular", checked.singular, t0, solve_time=solve_time)
+            return self._result(checked, q, solve_time, t0)
 
     def _result(self, checked: Checked, q: Array, solve_time: float, t0: float) -> StepResult:
         p = self.problem

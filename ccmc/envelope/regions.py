@@ -61,6 +61,23 @@ def _perpendicular(u: Vec) -> Vec:
 Plane = tuple[Vec, Vec, float]
 """(unit normal into the allowed side, a point of the plane, radius of curvature of the wall)."""
 
+RING = 8
+"""A round wall's inscribed polygon (cylinder) or pyramid (cone) has this many sides; with a
+vertex where the point is nearest the wall, its sides but the two next to that vertex are rows
+(the tangent plane is the row there): exact on every side, so that a narrow region is not left
+across its axis in one step."""
+
+
+def _ring(u: Vec, w: Vec) -> list[tuple[Vec, Vec]]:
+    """Per side of the ring polygon not next to the direction ``w`` (perpendicular to the unit
+    axis ``u``): the unit directions of its two vertices, in the plane of ``w`` and ``u x w``."""
+    v = (u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0])
+    corners = []
+    for j in range(RING):
+        a = 2.0 * math.pi * j / RING
+        corners.append(_add(_scale(w, math.cos(a)), v, math.sin(a)))
+    return [(corners[j], corners[j + 1]) for j in range(1, RING - 1)]
+
 
 class Region(ABC):
     """A closed region of space (see the module doc)."""
@@ -271,7 +288,7 @@ class Cylinder(Region):
     """A finite cylinder between the centres ``s`` and ``e`` of its end discs, radius ``r``."""
 
     shape = "cylinder"
-    inner_count = 3
+    inner_count = 3 + RING - 2
     curved = True
 
     def __init__(self, start: Vec, end: Vec, radius: float) -> None:
@@ -313,14 +330,19 @@ class Cylinder(Region):
         z, _, w = self._coords(x)
         zc = min(max(z, 0.0), self.length)
         wall = (_scale(w, -1.0), _add(_add(self.s, self.u, zc), w, self.r), self.r)
-        return [wall, (self.u, self.s, INF), (_scale(self.u, -1.0), _add(self.s, self.u, self.length), INF)]
+        out = [wall, (self.u, self.s, INF), (_scale(self.u, -1.0), _add(self.s, self.u, self.length), INF)]
+        depth = self.r * math.cos(math.pi / RING)  # a side's distance from the axis
+        for a, b in _ring(self.u, w):
+            mid = _unit(_add(a, b))
+            out.append((_scale(mid, -1.0), _add(self.s, mid, depth), INF))
+        return out
 
 
 class Cone(Region):
     """A finite circular cone: apex, unit axis into it, half-angle and length (height)."""
 
     shape = "cone"
-    inner_count = 3
+    inner_count = 3 + RING - 2
     curved = True
 
     def __init__(self, apex: Vec, axis: Vec, angle: float, length: float) -> None:
@@ -370,8 +392,16 @@ class Cone(Region):
         height = min(max(z, 0.0), self.length)
         rho = max(height * self.tan, 1e-9) / self.cos  # the wall's radius of curvature around the axis
         wall_in = _add(_scale(w, -self.cos), self.u, self.sin)
-        return [
+        out = [
             (wall_in, self.a, rho),
             (_scale(self.u, -1.0), _add(self.a, self.u, self.length), INF),
             (self.u, self.a, INF),
         ]
+        for a, b in _ring(self.u, w):  # the inscribed pyramid's faces: through the apex and two rulings
+            ra = _add(_scale(self.u, self.cos), a, self.sin)
+            rb = _add(_scale(self.u, self.cos), b, self.sin)
+            n = _unit((ra[1] * rb[2] - ra[2] * rb[1], ra[2] * rb[0] - ra[0] * rb[2], ra[0] * rb[1] - ra[1] * rb[0]))
+            if _dot(n, self.u) < 0.0:
+                n = _scale(n, -1.0)
+            out.append((n, self.a, INF))
+        return out

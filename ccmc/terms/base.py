@@ -54,6 +54,14 @@ class Term(Sealed, ABC):
     """True for a constraint whose actual motion (FK after q + dq) must hold: a step that breaks
     it by more than the check's tolerance does not move (a safety envelope)."""
 
+    def tighten(self, amount: float) -> None:
+        """An exact constraint's rows for this step only: keep ``amount`` (its unit) more
+        clearance, because the actual motion missed it by that much (the controller solves the
+        step again). :meth:`relax` undoes it at the next step."""
+
+    def relax(self) -> None:
+        """Undo :meth:`tighten` (at the start of each step)."""
+
     @abstractmethod
     def block(self, limits: tuple[Array, Array]) -> Block:
         """This term's rows (with the robot's current ``(lower, upper)`` joint limits)."""

@@ -85,6 +85,9 @@ class EnvelopeRows(StepRows):
         self.allowance = ALLOWANCE
         self.step = STEP
         self.enabled = True
+        self.extra = 0.0
+        """This step's added clearance (mm) after an actual motion missed the margin (see
+        :meth:`EnvelopeConstraint.tighten`)."""
         self._now = _Now(len(part.points))
         self._row = np.empty(0)
         self.seal()
@@ -105,6 +108,7 @@ class EnvelopeRows(StepRows):
         R = pose[:3, :3]
         local = [_to_local(Rs, ps, x) for x in self.part.in_base(pose)]
         keep_row = self.margin + self.allowance + self.part.radius
+        extra = self.extra
         into_frame = R.T @ Rs  # a direction in the region's axes -> in the frame's
         planes = self._planes(local)
         k = 0
@@ -115,7 +119,7 @@ class EnvelopeRows(StepRows):
                 slack = gap - keep_row - kappa
                 point_row(into_frame @ n, o, Jb, J[k])
                 np.negative(J[k], out=J[k])
-                t[k] = slack if slack > 0.0 else 0.0
+                t[k] = (slack if slack > 0.0 else 0.0) - extra
                 k += 1
         J[k:] = 0.0
         t[k:] = UNBOUNDED
@@ -254,6 +258,12 @@ class EnvelopeConstraint(Constraint):
 
     def actual_violation(self, error: Array) -> float:
         return max(0.0, float(error[0]))
+
+    def tighten(self, amount: float) -> None:
+        self.rows.extra += 1.5 * amount + 1e-6  # the linearization error shrinks with the step
+
+    def relax(self) -> None:
+        self.rows.extra = 0.0
 
     def describe(self, row: int, value: float, beta: float, q: Array, dq: Array) -> str:
         place = "in" if self.keep == "in" else "out of"

@@ -169,7 +169,7 @@ def run_scenario(kind: str, keep: str, seed: int, steps: int = 20) -> Tally:
     shape = shape_from_spec(kind, params)
     tally = Tally()
     before = clearance(shape, keep, pts, part["radius"])
-    toward = d if keep == "out" else d
+    toward = d  # keep-out: toward the region; keep-in: toward the wall
     for _ in range(steps):
         G = r.fk(q, "gaze")[:3, :3]
         side = rng.normal(size=3)

@@ -9,8 +9,12 @@ Records every step's status and dq (exact floats) of
   tasks, starts, commands, runtime edits, hostile inputs; single-threaded runs only, so that
   the order of steps is fixed).
 
-    .venv/bin/python benchmarks/behaviour.py --out before.json
-    .venv/bin/python benchmarks/behaviour.py --out after.json --compare before.json
+    .venv/bin/python benchmarks/behaviour.py --out after.json --scenarios s.pickle   # writes s.pickle
+    PYTHONPATH=/path/to/old/checkout python benchmarks/behaviour.py --out before.json --scenarios s.pickle
+    .venv/bin/python benchmarks/behaviour.py --out after.json --scenarios s.pickle --compare before.json
+
+(run the old version from outside its checkout's parent so that PYTHONPATH decides which ccmc
+is imported). The scenarios are drawn by the newer test file; both versions run the same ones.
 
 With ``--compare`` it prints, per group, the runs compared, the steps whose status differs and
 the largest |dq difference| over the steps of the same status.
@@ -21,6 +25,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import pickle
 import re
 import sys
 from pathlib import Path
@@ -79,25 +84,41 @@ def _scenario_key(scenario: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def random_runs(count: int, seed_value: int) -> dict[str, Run]:
+def random_scenarios(count: int, seed_value: int) -> list[Any]:
+    """The property test's scenarios of one seed (single-threaded ones only)."""
     import test_properties as props
     from hypothesis import HealthCheck, Phase, given, seed, settings
 
-    runs: dict[str, Run] = {}
+    out: list[Any] = []
 
     @seed(seed_value)
     @settings(max_examples=count, deadline=None, database=None, phases=[Phase.generate],
               suppress_health_check=list(HealthCheck))  # fmt: skip
     @given(scenario=props.scenarios())
     def one(scenario: props.Scenario) -> None:
-        if scenario.threads > 1:
-            return
+        if scenario.threads == 1:
+            out.append(scenario)
+
+    one()
+    return out
+
+
+def random_runs(scenarios: list[Any]) -> dict[str, Run]:
+    import test_properties as props
+
+    runs: dict[str, Run] = {}
+    for scenario in scenarios:
         key = "random|" + _scenario_key(scenario)
         record: Run = {"status": [], "dq": []}
         runs[key] = record
         robot = props.build_robot(props.RobotSpec.model_validate(scenario.robot))
-        controller = ccmc.Controller(robot, props.TaskSpec.model_validate(scenario.task),
-                                     diagnose_infeasible=scenario.diagnose)  # fmt: skip
+        try:
+            controller = ccmc.Controller(robot, props.TaskSpec.model_validate(scenario.task),
+                                         diagnose_infeasible=scenario.diagnose)  # fmt: skip
+        except ccmc.CcmcError as exc:
+            record["status"].append(f"compile: {type(exc).__name__}")
+            record["dq"].append([])
+            continue
         q = scenario.q0.copy()
         for k, command in enumerate(scenario.commands):
             if k in scenario.reweigh:
@@ -114,8 +135,6 @@ def random_runs(count: int, seed_value: int) -> dict[str, Run]:
             record["dq"].append(result.dq.tolist())
             if result.moved:
                 q = q + result.dq
-
-    one()
     return runs
 
 
@@ -151,8 +170,16 @@ def main() -> None:
     parser.add_argument("--compare", default=None)
     parser.add_argument("--random", type=int, default=200, help="random scenarios (default 200)")
     parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--scenarios", default=None, help="pickle of the random scenarios: written when "
+                        "missing, read when present (so that two versions run the same ones)")  # fmt: skip
     args = parser.parse_args()
-    runs = {**shipped(), **random_runs(args.random, args.seed)}
+    if args.scenarios and Path(args.scenarios).exists():
+        scenarios = pickle.loads(Path(args.scenarios).read_bytes())
+    else:
+        scenarios = random_scenarios(args.random, args.seed)
+        if args.scenarios:
+            Path(args.scenarios).write_bytes(pickle.dumps(scenarios))
+    runs = {**shipped(), **random_runs(scenarios)}
     Path(args.out).write_text(json.dumps(runs))
     print(f"{len(runs)} runs, {sum(len(r['status']) for r in runs.values())} steps -> {args.out}")
     if args.compare:

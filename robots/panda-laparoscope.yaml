@@ -80,5 +80,6 @@ frames:
     after: end
     offset: [{rx: 180 deg}, {tz: camera_offset}, {rx: camera_tilt}, {tz: gaze_distance}, {ry: 180 deg}]
     description: "gaze frame {g}: z points from the gaze centre back to the camera"
+  elbow: {after: q4, description: "the Panda's elbow: on the axis of joint 4 (for safety envelopes)"}
   port: {after: base, description: "the port in the body wall: the origin"}
   panda-base: {after: base, offset: [{tx: mount_x}, {tz: mount_z}], description: "the Panda's own base frame"}

@@ -121,7 +121,6 @@ class Region(ABC):
             return 0.0
         return 1.0 if fb <= ft else t
 
-
     def segment_plane(self, a: Vec, b: Vec) -> tuple[Vec, Vec]:
         """(c, n) of :meth:`closest` at the segment's point of smallest signed distance: a plane
         with the region on its side ``<= 0`` and the segment, when outside, on the other."""

@@ -146,6 +146,8 @@ class EnvelopeRows(StepRows):
         """Per point, the exact clearance of the part from the region's boundary on its allowed
         side (mm; a segment out of a region: the separating plane's, for both)."""
         region, r = self.region, self.part.radius
+        if not region.convex:
+            return region.clearance(local, self.keep, r)  # type: ignore[attr-defined]
         if self.keep == "in":
             return [-region.signed_distance(x) - r for x in local]
         if len(local) == 1:
@@ -300,6 +302,10 @@ def _build(res: Resolver, spec: KeepInSpec | KeepOutSpec, path: PathKey, keep: s
     if part is None or region is None or margin is None or allowance is None or step is None:
         return None
     if spec.scene is not None and scene is None:
+        return None
+    if keep == "in" and not getattr(region, "closed", True):
+        res.error((*path, "region", "mesh", "file"), "a keep-in mesh must be closed (watertight): it bounds the "
+                  "region the part stays in; close its holes, or use keep-out of an open surface")  # fmt: skip
         return None
     n, faces, enabled = res.robot.n, spec.faces, spec.enabled
     where = Placement(scene)

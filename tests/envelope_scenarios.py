@@ -12,18 +12,22 @@ benchmarks/envelope_property.py (10^4 steps per region kind).
 from __future__ import annotations
 
 import math
+import tempfile
 from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from envelope_oracle import clearance, shape_from_spec
 from shipped import robot
 
 import ccmc
 from ccmc.spec.task import TaskSpec
 
-KINDS = ("half-space", "sphere", "box", "cylinder", "cone", "polytope")
+ANALYTIC = ("half-space", "sphere", "box", "cylinder", "cone", "polytope")
+KINDS = (*ANALYTIC, "mesh")
 ROBOTS = ("plrcm", "plrcm-distal", "panda-laparoscope")
 TOL = 1e-6
 
@@ -97,6 +101,21 @@ def region_near(kind: str, keep: str, x0: np.ndarray, d: np.ndarray, gap: float,
         z0 = max(gap, 0.5) / math.sin(alpha) / math.cos(alpha)
         apex = x0 - z0 * s
         return {"apex": apex.tolist(), "axis": s.tolist(), "angle": alpha, "length": z0 + float(rng.uniform(20, 60))}
+    if kind == "mesh":  # a ball as a closed triangle mesh (an icosphere): a convex polyhedron
+        import trimesh
+
+        R = float(rng.uniform(8, 50)) if keep == "out" else float(rng.uniform(max(gap, 0) + 20, 90))
+        ball = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+        inscribed = float(np.min(np.abs(np.einsum("ij,ij->i", ball.face_normals, ball.triangles_center))))
+        scale = R / inscribed  # the faces, not the vertices, at R from the centre
+        c = b + R * d if keep == "out" else b - R * d
+        vertices = ball.vertices * scale + c
+        faces = ball.faces
+        tri = vertices[faces]
+        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        normals /= np.linalg.norm(normals, axis=1)[:, None]
+        planes = [{"point": tri[f, 0].tolist(), "normal": (-normals[f]).tolist()} for f in range(len(faces))]
+        return {"vertices": vertices, "faces": faces, "planes": planes}
     if kind == "polytope":
         if keep == "out":  # a slab beyond b, closed by four slanted planes
             depth, w = float(rng.uniform(5, 30)), float(rng.uniform(5, 30))
@@ -116,7 +135,13 @@ def region_near(kind: str, keep: str, x0: np.ndarray, d: np.ndarray, gap: float,
     raise ValueError(kind)
 
 
-def _region_spec(kind: str, p: dict) -> dict:
+def _region_spec(kind: str, p: dict, folder: Path | None) -> dict:
+    if kind == "mesh":
+        import trimesh
+
+        assert folder is not None
+        trimesh.Trimesh(p["vertices"], p["faces"], process=False).export(folder / "region.stl")
+        return {"file": "region.stl"}
     return {k: v for k, v in p.items() if k != "axes"}
 
 
@@ -136,6 +161,13 @@ def _points(r: ccmc.Robot, q: np.ndarray, part: dict) -> list[np.ndarray]:
 
 def run_scenario(kind: str, keep: str, seed: int, steps: int = 20) -> Tally:
     """One scenario (see the module doc); its steps checked by the oracle."""
+    if kind != "mesh":
+        return _run(kind, keep, seed, steps, None)
+    with tempfile.TemporaryDirectory() as folder:
+        return _run(kind, keep, seed, steps, Path(folder))
+
+
+def _run(kind: str, keep: str, seed: int, steps: int, folder: Path | None) -> Tally:
     rng = np.random.default_rng(seed)
     name = ROBOTS[int(rng.integers(len(ROBOTS)))]
     r = robot(name)
@@ -160,13 +192,18 @@ def run_scenario(kind: str, keep: str, seed: int, steps: int = 20) -> Tally:
         "constraints": [
             {"kind": "joint-limits"},
             {"kind": f"keep-{keep}", "name": "envelope", "geometry": "part", "margin": margin,
-             "region": {kind: _region_spec(kind, params)}},
+             "region": {kind: _region_spec(kind, params, folder)}},
         ],
     }  # fmt: skip
     if name == "panda-laparoscope":
         spec["constraints"].append({"kind": "rcm", "frame": "tool", "port": "port", "bound": 2.0})
-    ctrl = ccmc.Controller(r, TaskSpec.model_validate(spec))
-    shape = shape_from_spec(kind, params)
+    if folder is None:
+        task: Any = TaskSpec.model_validate(spec)
+    else:  # a task file beside its mesh
+        (folder / "task.yaml").write_text(yaml.safe_dump(spec))
+        task = ccmc.load_task(folder / "task.yaml")
+    ctrl = ccmc.Controller(r, task)
+    shape = shape_from_spec("polytope" if kind == "mesh" else kind, params)
     tally = Tally()
     before = clearance(shape, keep, pts, part["radius"])
     toward = d  # keep-out: toward the region; keep-in: toward the wall

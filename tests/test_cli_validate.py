@@ -21,10 +21,24 @@ def test_shipped_files_are_valid() -> None:
     assert "0 with errors" in result.output
 
 
+ARM_ONLY = {"envelope-elbow.yaml"}  # names a frame (the elbow) that only the Panda has
+
+
 def test_tasks_against_robot() -> None:
+    tasks = [str(p) for p in sorted((ROOT / "tasks").glob("*.yaml")) if p.name not in ARM_ONLY]
     for robot in ("plrcm.yaml", "plrcm-distal.yaml"):
-        result = runner.invoke(app, ["validate", str(ROOT / "tasks"), "--robot", str(ROOT / "robots" / robot)])
+        result = runner.invoke(app, ["validate", *tasks, "--robot", str(ROOT / "robots" / robot)])
         assert result.exit_code == 0, result.output
+        assert f"{len(tasks)} file(s) checked, 0 with errors" in result.output
+
+
+def test_an_arm_only_task_is_refused_on_the_plrcm_with_its_frame_named() -> None:
+    task = ROOT / "tasks" / "envelope-elbow.yaml"
+    result = runner.invoke(app, ["validate", str(task), "--robot", str(ROOT / "robots" / "plrcm.yaml")])
+    assert result.exit_code == EXIT_SPEC
+    assert "frame 'elbow' does not exist on robot 'plrcm'" in result.output
+    ok = runner.invoke(app, ["validate", str(task), "--robot", str(ROOT / "robots" / "panda-laparoscope.yaml")])
+    assert ok.exit_code == 0, ok.output
 
 
 def test_errors_one_line_each_and_nonzero_exit(tmp_path: Path) -> None:

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 from envelope_oracle import clearance, depth_inside, distance_outside, shape_from_spec
-from envelope_scenarios import KINDS, region_near
+from envelope_scenarios import ANALYTIC, region_near
 from shipped import ROOT, robot
 
 import ccmc
@@ -37,7 +37,7 @@ def _region(kind: str, p: dict) -> regions.Region:
     return regions.Polytope([(tuple(h["point"]), tuple(h["normal"])) for h in p["planes"]])
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", ANALYTIC)
 def test_signed_distance_equals_the_regions_definition(kind: str) -> None:
     """Outside: the Euclidean distance (a polytope: a lower bound of it); inside: the depth."""
     rng = np.random.default_rng(3)
@@ -59,7 +59,7 @@ def test_signed_distance_equals_the_regions_definition(kind: str) -> None:
                 assert -sd == pytest.approx(depth_inside(shape, x), abs=1e-9)
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", ANALYTIC)
 def test_the_keep_out_plane_separates_the_region_from_the_point(kind: str) -> None:
     """Every point of the region is on the plane's far side: max n.(y - c) over the region <= 0."""
     import cvxpy as cp

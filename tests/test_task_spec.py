@@ -193,6 +193,8 @@ def test_shipped_tasks_validate_against_every_pl_robot(plrcm: ccmc.Robot) -> Non
     for robot_file in ("plrcm.yaml", "plrcm-distal.yaml", "plrcm-0deg.yaml"):
         robot = ccmc.load_robot(ROOT / "robots" / robot_file)
         for task_file in sorted((ROOT / "tasks").glob("*.yaml")):
+            if task_file.name == "envelope-elbow.yaml":  # the Panda's elbow: tests/test_envelopes.py
+                continue
             compile_task(robot, ccmc.load_task(task_file))
 
 

@@ -32,8 +32,11 @@ def test_a_seeded_sample_ends_in_robots_or_located_errors() -> None:
     counts = {o: sum(int(n) for n in re.findall(rf"{o} (\d+)", run.stdout)) for o in ("robot", "refused")}
     assert counts["robot"] >= 20 and counts["refused"] >= 200, run.stdout  # both sides are exercised
     assert len(re.findall(r"^  \S", run.stdout, re.MULTILINE)) == 6, run.stdout  # every kind of input
-    peak = float(re.search(r"peak RSS: (\d+) MB", run.stdout).group(1))  # type: ignore[union-attr]
-    assert peak < 500, run.stdout
+    found = re.search(r"peak RSS: (\d+) MB \(after importing ccmc: (\d+) MB\)", run.stdout)
+    assert found, run.stdout
+    # what the inputs cost beyond the import (the import's own size depends on the machine's
+    # libraries and cores: 160 MB here, 613 MB on a CI machine)
+    assert float(found.group(1)) - float(found.group(2)) < 300, run.stdout
 
 
 def test_the_checker_is_not_vacuous(tmp_path: Path) -> None:

@@ -569,7 +569,8 @@ def test_a_urdf_of_the_largest_size_with_many_joints_off_the_chain(tmp_path: Pat
     assert time.perf_counter() - start < 10.0
     assert imported.robot.n == 2
     code = f"from ccmc import urdf\nassert urdf.import_urdf({str(path)!r}, None, 'c').robot.n == 2"
-    assert child_peak_rss_mb(code) < 500  # importing ccmc alone peaks at 160 to 250 MB
+    # beyond what importing ccmc alone costs (160 MB here, more on a machine with many cores)
+    assert child_peak_rss_mb(code) - child_peak_rss_mb("from ccmc import urdf") < 300
     with pytest.raises(SpecError, match="larger than"):
         urdf.import_urdf(write(tmp_path, data + b" " * 200), None, "c")
 

@@ -187,7 +187,10 @@ class MeshRegion(Region):
         ring = self.ring[face]
         P = self.V[self.F[ring]]
         nearest = _closest_on_triangles(P, anchor)
-        order = np.argsort(np.linalg.norm(nearest - anchor, axis=1))[:faces]
+        # nearest first; faces at the same distance (to 1e-6 mm: a shared edge or vertex) in the
+        # order of their index, so that the rows do not depend on the last bits of the pose
+        dist = np.round(np.linalg.norm(nearest - anchor, axis=1), 6)
+        order = np.lexsort((ring, dist))[:faces]
         planes: list[Plane] = []
         for j in order.tolist():
             c, f = nearest[j], ring[j]

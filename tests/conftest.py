@@ -1,29 +1,66 @@
-"""Shared fixtures: the shipped robots (loaded once; a Robot holds no per-test state)."""
+"""Shared fixtures: the shipped robots, from tests/shipped.py (one shared Robot per file).
+
+The robot fixtures hand out the shared robots of :func:`shipped.robot`: never change one (its
+joint limits) in a test; take your own with :func:`shipped.fresh_robot` or the ``fresh_robot``
+fixture. :func:`_shared_robots_stay_unchanged` fails the test after which a shared robot's
+limits have changed, so such a test cannot leak its change into the tests after it.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+import shipped
 
-from ccmc import Robot, load_robot
-
-ROBOTS = Path(__file__).resolve().parent.parent / "robots"
+from ccmc import Robot
 
 
 @pytest.fixture(scope="session")
 def robots_dir() -> Path:
     """The repository's robots/ directory."""
-    return ROBOTS
+    return shipped.ROBOTS
 
 
 @pytest.fixture(scope="session")
 def plrcm() -> Robot:
-    """The 8-axis PLRCM of Section V-A (robots/plrcm.yaml)."""
-    return load_robot(ROBOTS / "plrcm.yaml")
+    """The 8-axis PLRCM of Section V-A (robots/plrcm.yaml); shared, do not change it."""
+    return shipped.robot("plrcm")
 
 
 @pytest.fixture(scope="session")
 def distal() -> Robot:
-    """The 5-axis task-deficient PLRCM of Section V-B (robots/plrcm-distal.yaml)."""
-    return load_robot(ROBOTS / "plrcm-distal.yaml")
+    """The 5-axis task-deficient PLRCM of Section V-B (robots/plrcm-distal.yaml); shared."""
+    return shipped.robot("plrcm-distal")
+
+
+@pytest.fixture(scope="session")
+def panda() -> Robot:
+    """The Franka Panda with a 30 deg laparoscope, no mechanical RCM (robots/panda-laparoscope.yaml); shared."""
+    return shipped.robot("panda-laparoscope")
+
+
+@pytest.fixture(scope="session")
+def passive_wrist() -> Robot:
+    """The HISAR-like wrist with two passive joints (robots/passive-wrist.yaml); shared."""
+    return shipped.robot("passive-wrist")
+
+
+@pytest.fixture
+def fresh_robot() -> Callable[[str], Robot]:
+    """``fresh_robot(name)``: the test's own copy of a shipped robot, to change at will."""
+    return shipped.fresh_robot
+
+
+@pytest.fixture(autouse=True)
+def _shared_robots_stay_unchanged(request: pytest.FixtureRequest) -> Iterator[None]:
+    """No test may change a shared robot (tests/shipped.py): checked after every test (a
+    robot's revision counts every change of its limits). A changed one is dropped from the
+    cache, so that only the test that changed it fails."""
+    yield
+    changed = shipped.changed_robots()
+    assert not changed, (
+        f"{request.node.nodeid} changed the shared robot(s) {changed} (their limits); "
+        "use shipped.fresh_robot(name) for a robot of the test's own"
+    )

@@ -1,8 +1,18 @@
-"""Helpers shared by the fast-path tests: the shipped robots and tasks, random states."""
+"""The shipped robots and tasks for every test, and random states on them.
+
+One place loads them: test modules import from here (``from shipped import robot, task``) or
+use the fixtures of tests/conftest.py, which are built on it.
+
+* :func:`robot` is **shared**: one Robot per name for the whole session (loading is slow, and
+  a robot holds no per-step state). A Robot can be changed at run time, though: its joint
+  limits (``set_limits``, ``robot.lower = ...``, ``robot.upper = ...``). A test that changes
+  a robot must use its own copy, :func:`fresh_robot` (a new ``load_robot``), never the shared
+  one; tests/conftest.py fails any test after which a shared robot's limits have changed.
+* :func:`task` loads the task file anew on every call: a test may edit ``task.spec`` freely.
+"""
 
 from __future__ import annotations
 
-from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -11,19 +21,63 @@ from ccmc import Robot, load_robot, load_task
 from ccmc.task_file import Task
 
 ROOT = Path(__file__).resolve().parent.parent
+"""The repository."""
+ROBOTS = ROOT / "robots"
+TASKS = ROOT / "tasks"
+ROBOT_NAMES = tuple(sorted(p.stem for p in ROBOTS.glob("*.yaml")))
+"""Every shipped robot file's name (robots/<name>.yaml)."""
+TASK_NAMES = tuple(sorted(p.stem for p in TASKS.glob("*.yaml")))
+"""Every shipped task file's name (tasks/<name>.yaml)."""
+VIEW_TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")
+"""The four view tasks of Table I (Section V-B)."""
+KIND_ROBOTS = ("plrcm", "plrcm-distal", "panda-laparoscope", "passive-wrist")
+"""The robots every term kind's rows are checked on (tests/terms/): the redundant 8-axis
+PLRCM, the task-deficient PLRCM with its base locked, a 7-axis serial arm with no mechanical
+RCM, and a wrist with passive joints."""
 
 
-@cache
+def robot_path(name: str) -> Path:
+    return ROBOTS / f"{name}.yaml"
+
+
+def task_path(name: str) -> Path:
+    return TASKS / f"{name}.yaml"
+
+
+_SHARED: dict[str, tuple[Robot, int]] = {}
+"""name -> (the shared robot, its revision count when loaded)."""
+
+
 def robot(name: str) -> Robot:
-    """A shipped robot, shared by the tests that do not change it."""
-    return load_robot(ROOT / "robots" / f"{name}.yaml")
+    """The shipped robot ``name``, shared by every test that does not change it (see the
+    module doc: a test that changes limits uses :func:`fresh_robot`)."""
+    if name not in _SHARED:
+        r = load_robot(robot_path(name))
+        _SHARED[name] = (r, r.revision.count)
+    return _SHARED[name][0]
+
+
+def fresh_robot(name: str) -> Robot:
+    """A new copy of the shipped robot ``name``, the test's own: change it at will."""
+    return load_robot(robot_path(name))
+
+
+def changed_robots() -> list[str]:
+    """The shared robots changed since they were loaded; they are dropped from the cache (the
+    next :func:`robot` call loads a clean one)."""
+    changed = [name for name, (r, count) in _SHARED.items() if r.revision.count != count]
+    for name in changed:
+        del _SHARED[name]
+    return changed
 
 
 def task(name: str) -> Task:
-    return load_task(ROOT / "tasks" / f"{name}.yaml")
+    """The shipped task ``name``, loaded anew (a test may edit it)."""
+    return load_task(task_path(name))
 
 
 def protocol(t: Task) -> tuple[np.ndarray, int]:
+    """A task's protocol: (per-step command, steps)."""
     assert t.spec.protocol is not None
     return np.asarray(t.spec.protocol.command, dtype=float), t.spec.protocol.steps
 

@@ -13,9 +13,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
 
+import fd
 import numpy as np
 import pytest
-from shipped import ROOT, robot
+from shipped import KIND_ROBOTS, ROOT, robot
+from steps import FrameTerm, actual_error, actual_violations, compile_text, random_dq, source, states, term_rows
 
 import ccmc
 from ccmc.spec.task import TaskSpec
@@ -68,6 +70,43 @@ def test_the_new_kind_steps_on_the_reference_and_the_fast_path_alike(halfspace: 
         moved_x.append(float((r.jacobian(q, "gaze") @ a.dq)[0]))
         q = q + a.dq
     np.testing.assert_allclose(moved_x, 0.25, rtol=0, atol=1e-6)
+
+
+FD_TASK = """
+command: gaze
+objectives:
+  - {frame: joints, weights: L}
+constraints:
+  - {kind: halfspace, name: plane, frame: gaze, normal: [1, 2, 2], offset: -0.2}
+  - {kind: halfspace, name: floor, frame: tool, target: carried, normal: [0, 0, -1], offset: -0.1}
+"""
+FD_TERMS = {  # the plane's unit normal and offset, as the text gives them
+    "plane": (FrameTerm("plane", "gaze", (0, 1, 2), "command"), np.array([1, 2, 2]) / 3.0, -0.2),
+    "floor": (FrameTerm("floor", "tool", (0, 1, 2), "carried"), np.array([0.0, 0.0, -1.0]), -0.1),
+}
+
+
+@pytest.mark.parametrize("robot_name", KIND_ROBOTS)
+def test_the_new_rows_are_the_finite_differences_of_the_frame_error(halfspace: ModuleType, robot_name: str) -> None:
+    """``n . (J_S dq - t) <= offset``: the rows ``n J_S`` and ``n . t + offset``, with J_S and t
+    from finite differences of FK; the FK check is ``max(0, n . e - offset)`` after q + dq."""
+    r = robot(robot_name)
+    ctrl = compile_text(r, FD_TASK)
+    rng = np.random.default_rng(81 + len(robot_name))
+    largest = dict.fromkeys(FD_TERMS, 0.0)
+    for k, (q, cmd) in enumerate(states(r, seed=83 + len(robot_name))):
+        for name, (term, normal, offset) in FD_TERMS.items():
+            J, t = source(r, q, cmd, "gaze", term)
+            got = term_rows(ctrl, name, q, cmd)
+            fd.assert_rows(got.B, normal @ J, f"{robot_name} state {k}: {name} row")
+            fd.assert_rows(got.V[:, None], np.array([[normal @ t + offset]]), f"{robot_name} state {k}: {name} bound")
+        for scale in (0.0, 1.0, 3.0):
+            found, dq = actual_violations(ctrl, q, cmd, random_dq(r, rng, scale))
+            for name, (term, normal, offset) in FD_TERMS.items():
+                excess = max(0.0, float(normal @ actual_error(r, q, dq, cmd, "gaze", term)) - offset)
+                assert found[name] == pytest.approx(excess, rel=fd.RTOL, abs=fd.RTOL), (name, q, dq)
+                largest[name] = max(largest[name], excess)
+    assert all(v > 1e-3 for v in largest.values()), largest
 
 
 def test_the_new_kind_is_checked_and_diagnosed(halfspace: ModuleType, tmp_path: Path) -> None:

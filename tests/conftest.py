@@ -42,7 +42,7 @@ def panda() -> Robot:
 
 
 @pytest.fixture(scope="session")
-def passive_wrist() -> Robot:
+def wrist() -> Robot:
     """The HISAR-like wrist with two passive joints (robots/passive-wrist.yaml); shared."""
     return shipped.robot("passive-wrist")
 

@@ -10,20 +10,17 @@ from __future__ import annotations
 
 import importlib.util
 from functools import cache
-from pathlib import Path
 
 import numpy as np
 import pytest
+import shipped
+from shipped import robot
 
 from ccmc.backends import BACKENDS, DEFAULT_BACKEND, make_backend
 from ccmc.compiler import compile_task
 from ccmc.controller import Controller
 from ccmc.errors import CcmcError, InputError
-from ccmc.robot import Robot
-from ccmc.robot_file import load_robot
-from ccmc.task_file import load_task
 
-ROOT = Path(__file__).resolve().parent.parent
 TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")
 ROBOTS = ("plrcm", "plrcm-distal")
 NEEDS_DAQP = pytest.mark.skipif(
@@ -34,14 +31,9 @@ TOL = 1e-6
 
 
 @cache
-def robot(name: str) -> Robot:
-    return load_robot(ROOT / "robots" / f"{name}.yaml")
-
-
-@cache
 def reference_run(task_name: str, robot_name: str) -> tuple[list[np.ndarray], list[np.ndarray], list[str]]:
     """The reference backend's run: q before each step, dq, status."""
-    task = load_task(ROOT / "tasks" / f"{task_name}.yaml")
+    task = shipped.task(task_name)
     assert task.spec.protocol is not None
     ctrl = Controller(robot(robot_name), task, backend="cvxpy")
     cmd = np.asarray(task.spec.protocol.command, dtype=float)
@@ -58,7 +50,7 @@ def reference_run(task_name: str, robot_name: str) -> tuple[list[np.ndarray], li
 
 def compare(task_name: str, robot_name: str, backend: str) -> None:
     qs, dqs, statuses = reference_run(task_name, robot_name)
-    task = load_task(ROOT / "tasks" / f"{task_name}.yaml")
+    task = shipped.task(task_name)
     assert task.spec.protocol is not None
     ctrl = Controller(robot(robot_name), task, backend=backend)
     cmd = np.asarray(task.spec.protocol.command, dtype=float)
@@ -70,6 +62,7 @@ def compare(task_name: str, robot_name: str, backend: str) -> None:
         assert err <= TOL * scale, f"step {i + 1}: |dq - dq_ref| = {err:.3g} > {TOL * scale:.3g}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", FAST)
 @pytest.mark.parametrize("robot_name", ROBOTS)
 @pytest.mark.parametrize("task_name", TASKS)
@@ -77,15 +70,18 @@ def test_backend_agrees_with_reference_on_section_v_runs(task_name: str, robot_n
     compare(task_name, robot_name, backend)
 
 
+@pytest.mark.slow
 def test_section_v_runs_cover_an_infeasible_status() -> None:
     # pivot-gaze on the 8-axis robot reaches a joint limit: statuses other than 'ok' are compared too
     assert "infeasible" in reference_run("pivot-gaze", "plrcm")[2]
 
 
+@pytest.mark.slow
 def test_clarabel_agrees_on_a_cone_constraint() -> None:
     compare("aim-laser", "plrcm", "clarabel")
 
 
+@pytest.mark.slow
 @NEEDS_DAQP
 def test_daqp_agrees_on_the_polygon_variant() -> None:
     compare("aim-laser-polygon", "plrcm", "daqp")
@@ -93,7 +89,7 @@ def test_daqp_agrees_on_the_polygon_variant() -> None:
 
 @NEEDS_DAQP
 def test_daqp_refuses_a_norm_constraint_and_says_what_to_use() -> None:
-    task = load_task(ROOT / "tasks" / "aim-laser.yaml")
+    task = shipped.task("aim-laser")
     with pytest.raises(CcmcError) as info:
         Controller(robot("plrcm"), task, backend="daqp")
     message = str(info.value)
@@ -102,7 +98,7 @@ def test_daqp_refuses_a_norm_constraint_and_says_what_to_use() -> None:
 
 
 def test_unknown_backend_lists_the_backends() -> None:
-    task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
+    task = shipped.task("translate-gaze")
     with pytest.raises(InputError, match=r"backend 'clarabl' does not exist .*did you mean 'clarabel'.*cvxpy, clarabel, daqp"):
         Controller(robot("plrcm"), task, backend="clarabl")
 
@@ -114,7 +110,7 @@ def test_registry_names_and_default() -> None:
 
 @NEEDS_DAQP
 def test_unknown_solver_option_is_an_input_error() -> None:
-    compiled = compile_task(robot("plrcm"), load_task(ROOT / "tasks" / "translate-gaze.yaml"))
+    compiled = compile_task(robot("plrcm"), shipped.task("translate-gaze"))
     with pytest.raises(InputError, match="'tol_gapp' is not a Clarabel setting"):
         make_backend("clarabel", compiled, tol_gapp=1e-9)
     with pytest.raises(InputError, match="unknown daqp option"):
@@ -123,7 +119,7 @@ def test_unknown_solver_option_is_an_input_error() -> None:
 
 def test_clarabel_updates_one_solver_in_place() -> None:
     qs, _, _ = reference_run("translate-gaze", "plrcm")
-    task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
+    task = shipped.task("translate-gaze")
     ctrl = Controller(robot("plrcm"), task, backend="clarabel", warm_kkt=False)
     for q in qs[:10]:
         ctrl.step(q, [1, 0, 0, 0, 0, 0])
@@ -134,7 +130,7 @@ def test_clarabel_updates_one_solver_in_place() -> None:
 
 def test_clarabel_warm_start_answers_after_the_first_step() -> None:
     qs, _, _ = reference_run("translate-gaze", "plrcm")
-    task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
+    task = shipped.task("translate-gaze")
     warm = Controller(robot("plrcm"), task, backend="clarabel")
     cold = Controller(robot("plrcm"), task, backend="clarabel", warm_kkt=False)
     for q in qs[:20]:
@@ -147,7 +143,7 @@ def test_clarabel_warm_start_answers_after_the_first_step() -> None:
 @NEEDS_DAQP
 def test_daqp_result_is_not_overwritten_by_the_next_step() -> None:
     qs, _, _ = reference_run("translate-gaze", "plrcm-distal")
-    task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
+    task = shipped.task("translate-gaze")
     ctrl = Controller(robot("plrcm-distal"), task, backend="daqp")
     first = ctrl.step(qs[0], [1, 0, 0, 0, 0, 0])
     kept = first.dq.copy()
@@ -162,6 +158,7 @@ SECTION_VI = [
 ]  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("task_name", "robot_name"), SECTION_VI)
 def test_section_vi_tasks_agree_with_the_reference(task_name: str, robot_name: str) -> None:
     """The upright and rcm kinds (rows written each step) on the default backend, as the cvxpy reference."""
@@ -173,7 +170,7 @@ def test_daqp_takes_the_rcm_polygon_form() -> None:
     """An rcm constraint in its polygon form is QP rows: daqp solves it, as the reference does."""
     from ccmc.spec.task import TaskSpec
 
-    task = load_task(ROOT / "tasks" / "rcm-translate-gaze.yaml")
+    task = shipped.task("rcm-translate-gaze")
     spec = task.spec.model_copy(deep=True)
     for c in spec.constraints:
         if getattr(c, "kind", "") == "rcm":

@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from shipped import task
 
-from ccmc import InputError, Robot, load_task
+from ccmc import InputError, Robot
 from ccmc.baseline import PinvController
-
-TASKS = Path(__file__).resolve().parent.parent / "tasks"
 
 
 @pytest.fixture(scope="module")
 def translate():
-    return load_task(TASKS / "translate-gaze.yaml")
+    return task("translate-gaze")
 
 
 def test_redundant_robot_tracks_the_linearized_command_exactly(plrcm: Robot, translate) -> None:
@@ -48,10 +45,10 @@ def test_null_space_term_is_the_joint_centring_gradient(plrcm: Robot, translate)
 
 
 def test_locked_joints_are_not_used_and_deficient_is_least_squares(distal: Robot) -> None:
-    task = load_task(TASKS / "pivot-gaze.yaml")
+    pivot = task("pivot-gaze")
     q = np.zeros(8)
     cmd = np.array([0, 0, 0, 0.01, 0, 0])
-    res = PinvController(distal, task, gain=0.0).step(q, cmd)
+    res = PinvController(distal, pivot, gain=0.0).step(q, cmd)
     assert np.all(res.dq[:3] == 0)  # d1-d3 are locked
     J = distal.jacobian(q, "gaze")[:, 3:]
     expected = np.linalg.lstsq(J, cmd, rcond=None)[0]

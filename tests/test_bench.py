@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+import shipped
+from shipped import ROOT
 from typer.testing import CliRunner
 
 from ccmc import kernels
@@ -16,10 +17,7 @@ from ccmc.bench import BenchCell, format_table, machine, resolve_backends, speed
 from ccmc.cli.main import app
 from ccmc.controller import Controller
 from ccmc.errors import InputError
-from ccmc.robot_file import load_robot
-from ccmc.task_file import load_task
 
-ROOT = Path(__file__).resolve().parent.parent
 NEEDS_DAQP = pytest.mark.skipif(
     importlib.util.find_spec("daqp") is None, reason="these runs use backend 'daqp': pip install 'ccmc[fast]'"
 )
@@ -125,8 +123,8 @@ def test_table_ii_runs_the_protocol_and_restarts_it() -> None:
 @pytest.mark.parametrize("backend", ["clarabel", pytest.param("daqp", marks=NEEDS_DAQP)])
 def test_no_memory_growth_per_step(backend: str) -> None:
     memory = _load_benchmark("memory")
-    task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
-    ctrl = Controller(load_robot(ROOT / "robots" / "plrcm.yaml"), task, backend=backend)
+    task = shipped.task("translate-gaze")
+    ctrl = Controller(shipped.robot("plrcm"), task, backend=backend)
     steps = 1500
     grown = memory.growth(ctrl, np.array([1.0, 0, 0, 0, 0, 0]), 100, steps, warmup=2500)
     assert grown < 16 * steps, f"{grown} bytes more after {steps} steps: something is kept per step"
@@ -135,8 +133,8 @@ def test_no_memory_growth_per_step(backend: str) -> None:
 @NEEDS_DAQP
 def test_memory_check_detects_a_leak() -> None:
     memory = _load_benchmark("memory")
-    task = load_task(ROOT / "tasks" / "translate-gaze.yaml")
-    ctrl = Controller(load_robot(ROOT / "robots" / "plrcm.yaml"), task, backend="daqp")
+    task = shipped.task("translate-gaze")
+    ctrl = Controller(shipped.robot("plrcm"), task, backend="daqp")
     kept = []
     step = ctrl.step
 

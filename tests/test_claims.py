@@ -6,16 +6,13 @@ and the gaze-frame target of zoom-gaze is carried over from the camera command b
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from shipped import VIEW_TASKS, task
 
-from ccmc import Controller, Robot, load_task
+from ccmc import Controller, Robot
 from ccmc.simulate import Trajectory, simulate
 
-TASKS = Path(__file__).resolve().parent.parent / "tasks"
-VIEW_TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")
 TOL = 1e-6  # the controller verifies hard constraints to this tolerance (mm / rad)
 SCALE = np.array([np.pi / 180] * 3 + [1.0] * 3)  # eq. (21): 1 mm weighs like 1 degree
 
@@ -25,21 +22,21 @@ def runs(plrcm: Robot, distal: Robot) -> dict[tuple[str, str], Trajectory]:
     out = {}
     for name, robot in (("plrcm", plrcm), ("plrcm-distal", distal)):
         for t in VIEW_TASKS:
-            out[t, name] = simulate(robot, load_task(TASKS / f"{t}.yaml"))
+            out[t, name] = simulate(robot, task(t))
     return out
 
 
 @pytest.fixture(scope="module")
 def closed(plrcm: Robot) -> dict[str, Trajectory]:
-    return {t: simulate(plrcm, load_task(TASKS / f"{t}.yaml"), mode="closed-loop") for t in VIEW_TASKS}
+    return {t: simulate(plrcm, task(t), mode="closed-loop") for t in VIEW_TASKS}
 
 
 @pytest.fixture(scope="module")
 def tuned(distal: Robot) -> Trajectory:
-    task = load_task(TASKS / "rotate-view.yaml")
-    c = Controller(distal, task)
+    t = task("rotate-view")
+    c = Controller(distal, t)
     c.set_weights("joints", 0.001)  # Table I's L (0.1), 100x lower
-    return simulate(distal, task, controller=c)
+    return simulate(distal, t, controller=c)
 
 
 def carried(T_base_c: np.ndarray, T_base_g: np.ndarray, dx_c: np.ndarray) -> np.ndarray:
@@ -109,13 +106,13 @@ def test_ccmc_never_leaves_the_joint_limits(runs, closed, tuned) -> None:
 
 
 def test_closed_loop_target_on_the_redundant_robot(closed, runs) -> None:
-    for task, run in closed.items():
+    for name, run in closed.items():
         stop = run.stop()
         n = 100 if stop is None else stop.step - 1
         err = run.tracking_error("gaze")
-        assert err.position[:n].max() <= 0.1, task
-        assert err.rotation[:n].max() <= 0.002, task
-        assert (stop is None) == (task != "pivot-gaze")
+        assert err.position[:n].max() <= 0.1, name
+        assert err.rotation[:n].max() <= 0.002, name
+        assert (stop is None) == (name != "pivot-gaze")
     # without the loop closed, translate-gaze drifts by millimetres (about 5 mm and 0.1 rad)
     drift = runs["translate-gaze", "plrcm"].tracking_error("gaze")
     assert drift.position.max() > 1.0 and drift.rotation.max() > 0.02

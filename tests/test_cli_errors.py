@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from shipped import ROOT
 from typer.testing import CliRunner
 
 import ccmc.reproduce  # imported before any test patches ccmc.simulate.simulate, which it imports
@@ -47,7 +48,6 @@ from ccmc.cli.main import app
 from ccmc.limits import MAX_SPEC_BYTES, MAX_STEPS
 from ccmc.output import OutputError, Outputs, strict_json
 
-ROOT = Path(__file__).resolve().parents[1]
 TASK = ROOT / "tasks" / "translate-gaze.yaml"
 ROBOT = ROOT / "robots" / "plrcm.yaml"
 HOME = "0,0,0,0,0,0,0,0"
@@ -749,6 +749,7 @@ def _result(processes: dict[str, tuple[Scenario, Path]], name: str) -> tuple[Run
     return scenario.result, folder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["closed stdout fk --json", "closed stdout schema", "closed stdout validate"])
 def test_a_closed_stdout_pipe(processes: dict[str, tuple[Scenario, Path]], name: str) -> None:
     # validate's findings are its output: the pipe fails before the file's error is reported
@@ -757,6 +758,7 @@ def test_a_closed_stdout_pipe(processes: dict[str, tuple[Scenario, Path]], name:
     assert one_error(run.stderr) == "error: cannot write to standard output: the reading end of the pipe was closed"
 
 
+@pytest.mark.slow
 def test_an_ascii_terminal_gets_the_run_and_escapes(processes: dict[str, tuple[Scenario, Path]]) -> None:
     run, folder = _result(processes, "ascii output")
     assert run.code == EXIT_OK, run.stderr
@@ -764,6 +766,7 @@ def test_an_ascii_terminal_gets_the_run_and_escapes(processes: dict[str, tuple[S
     assert json.loads((folder / "u.json").read_text())["robot"] == "plrcm-\u00f6"
 
 
+@pytest.mark.slow
 def test_an_internal_error_in_a_real_process(processes: dict[str, tuple[Scenario, Path]]) -> None:
     run, _ = _result(processes, "internal error")
     assert run.code == EXIT_INTERNAL
@@ -772,6 +775,7 @@ def test_an_internal_error_in_a_real_process(processes: dict[str, tuple[Scenario
     )
 
 
+@pytest.mark.slow
 def test_sigint_during_a_run(tmp_path: Path) -> None:
     out = tmp_path / "run.csv"
     args = ["simulate", str(TASK), "--robot", str(ROBOT), "--out", str(out), "--steps", str(MAX_STEPS)]
@@ -792,6 +796,7 @@ def test_sigint_during_a_run(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_a_sample_of_the_hostile_campaign() -> None:
     # benchmarks/cli_hostile.py: random hostile command lines for every command; a sample here
     sys.path.insert(0, str(ROOT / "benchmarks"))

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from shipped import ROOT
 from typer.testing import CliRunner
 
 from ccmc.cli.app import EXIT_SPEC
 from ccmc.cli.main import app
 from ccmc.cli.schema import SCHEMA_FILES, schema_text, schemas
 
-ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()
 
 

@@ -12,11 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shipped
+from shipped import ROOT
 
-from ccmc import Controller, Robot, load_robot, load_task
+from ccmc import Controller, Robot, load_robot
 from ccmc.kinematics.transforms import pose_displacement
 
-ROOT = Path(__file__).resolve().parents[1]
 ROTATE = 0.01  # rad per step about gaze z (tasks/rotate-view.yaml)
 
 SPLIT_RATIO = 0.99
@@ -35,13 +36,13 @@ def robot_file(tmp_path: Path, name: str, body: str) -> Robot:
 def zero_deg(request: pytest.FixtureRequest, tmp_path: Path) -> Robot:
     """plrcm-0deg (task-redundant), and with its base axes locked as plrcm-distal (task-deficient)."""
     if request.param == "8-axis":
-        return load_robot(ROOT / "robots" / "plrcm-0deg.yaml")
+        return shipped.robot("plrcm-0deg")
     return robot_file(tmp_path, "plrcm-0deg-distal", "lock: {d1: 0.0001, d2: 0.0001, d3: 0.0001}\n")
 
 
 def rotate_view(robot: Robot, steps: int = 100) -> tuple[np.ndarray, np.ndarray]:
     """(dq per step, actual gaze rotation about its z per step from FK) for rotate-view from home."""
-    controller = Controller(robot, load_task(ROOT / "tasks" / "rotate-view.yaml"))
+    controller = Controller(robot, shipped.task("rotate-view"))
     q = robot.home.copy()
     dqs, turns = [], []
     for _ in range(steps):

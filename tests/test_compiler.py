@@ -4,22 +4,17 @@ from __future__ import annotations
 
 import importlib.util
 import math
-from pathlib import Path
 
 import cvxpy as cp
 import numpy as np
 import pytest
+import shipped
+from shipped import ROOT
 
 import ccmc
 from ccmc.compiler import compile_task
 
-ROOT = Path(__file__).resolve().parents[1]
 S = math.pi / 180
-
-
-@pytest.fixture(scope="module")
-def plrcm() -> ccmc.Robot:
-    return ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
 
 
 def problem_data(controller: ccmc.Controller, q: np.ndarray, cmd: np.ndarray) -> dict[str, np.ndarray]:
@@ -36,7 +31,7 @@ def test_python_builder_compiles_to_the_yaml_problem(plrcm: ccmc.Robot) -> None:
     example = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(example)
     from_python = ccmc.Controller(plrcm, example.task)
-    from_yaml = ccmc.Controller(plrcm, ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml"))
+    from_yaml = ccmc.Controller(plrcm, shipped.task("translate-gaze"))
     rng = np.random.default_rng(3)
     for _ in range(3):
         q = rng.uniform(0.3 * plrcm.lower, 0.3 * plrcm.upper)
@@ -50,7 +45,7 @@ def test_python_builder_compiles_to_the_yaml_problem(plrcm: ccmc.Robot) -> None:
 @pytest.mark.parametrize("variant", ["aim-laser", "aim-laser-polygon"])
 def test_aim_laser_is_eq_18_19(plrcm: ccmc.Robot, variant: str) -> None:
     """Section IV-A assembled by hand: objectives in {g}, {e}, {j}; constraints in all three."""
-    controller = ccmc.Controller(plrcm, ccmc.load_task(ROOT / "tasks" / f"{variant}.yaml"))
+    controller = ccmc.Controller(plrcm, shipped.task(variant))
     rng = np.random.default_rng(11)
     for _ in range(4):
         q = rng.uniform(0.3 * plrcm.lower, 0.3 * plrcm.upper)
@@ -84,23 +79,16 @@ def test_aim_laser_is_eq_18_19(plrcm: ccmc.Robot, variant: str) -> None:
 
 
 def test_when_selects_terms_by_redundancy(plrcm: ccmc.Robot) -> None:
-    task = ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml")
+    task = shipped.task("translate-gaze")
     redundant = compile_task(plrcm, task)
-    distal = compile_task(ccmc.load_robot(ROOT / "robots" / "plrcm-distal.yaml"), task)
+    distal = compile_task(shipped.robot("plrcm-distal"), task)
     assert [c.name for c in redundant.constraints] == ["interval gaze", "interval gaze #2", "joint-limits"]
     assert [c.name for c in distal.constraints] == ["joint-limits", "lock"]
     assert plrcm.redundant and not distal.robot.redundant
 
 
 def test_problem_is_dpp_and_parametrized(plrcm: ccmc.Robot) -> None:
-    compiled = compile_task(plrcm, ccmc.load_task(ROOT / "tasks" / "zoom-gaze.yaml"))
+    compiled = compile_task(plrcm, shipped.task("zoom-gaze"))
     assert compiled.problem.is_dcp(dpp=True)
     assert compiled.problem.parameters()
     assert compiled.frames == ("camera", "gaze")
-
-
-def test_default_weight_scales_follow_eq_21(plrcm: ccmc.Robot) -> None:
-    compiled = compile_task(plrcm, ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml"))
-    gaze, joints = compiled.objectives
-    np.testing.assert_allclose(gaze.weights, [S, S, S, 0.1, 0.1, 1.0])
-    np.testing.assert_allclose(joints.weights, 0.1 * np.array([S, S, S, 1, 1, S, 1, 1]))

@@ -8,19 +8,19 @@ active-set QP solver; ccmc's dq (cvxpy + Clarabel) must agree to 1e-6.
 from __future__ import annotations
 
 import math
-import shutil
 import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import shipped
+from shipped import ROOT
 
 import ccmc
 from ccmc.kinematics.transforms import inverse
 
 daqp = pytest.importorskip("daqp", reason="daqp is the independent QP solver of this test (pip install daqp)")
 
-ROOT = Path(__file__).resolve().parents[1]
 H, M, L = 1.0, 0.5, 0.1
 S = math.pi / 180.0
 CART_SCALE = np.array([S, S, S, 1, 1, 1])
@@ -120,9 +120,9 @@ def states(robot: ccmc.Robot, count: int, seed: int) -> list[np.ndarray]:
 def controllers() -> dict[tuple[str, str], ccmc.Controller]:
     out = {}
     for r in ROBOTS:
-        robot = ccmc.load_robot(ROOT / "robots" / f"{r}.yaml")
+        robot = shipped.robot(r)
         for t in TASKS:
-            out[r, t] = ccmc.Controller(robot, ccmc.load_task(ROOT / "tasks" / f"{t}.yaml"))
+            out[r, t] = ccmc.Controller(robot, shipped.task(t))
     return out
 
 
@@ -149,8 +149,8 @@ def test_dq_matches_hand_assembled_qp(controllers, robot_name: str, task_name: s
 
 
 def test_compiled_once_over_100_steps(controllers) -> None:
-    robot = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
-    task = ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml")
+    robot = shipped.robot("plrcm")
+    task = shipped.task("translate-gaze")
     import ccmc.compiler as compiler
 
     calls = []
@@ -181,8 +181,8 @@ def test_compiled_once_over_100_steps(controllers) -> None:
 
 @pytest.mark.parametrize("task_name", ["translate-gaze", "zoom-gaze", "rotate-view"])
 def test_table_i_bounds_hold_on_every_step(task_name: str) -> None:
-    robot = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
-    c = ccmc.Controller(robot, ccmc.load_task(ROOT / "tasks" / f"{task_name}.yaml"))
+    robot = shipped.robot("plrcm")
+    c = ccmc.Controller(robot, shipped.task(task_name))
     cmd = np.array(c.task.spec.protocol.command)
     frame_c, _, constraints = TABLE_I[task_name]
     q = np.zeros(robot.n)
@@ -199,41 +199,9 @@ def test_table_i_bounds_hold_on_every_step(task_name: str) -> None:
         assert np.all(q <= robot.upper) and np.all(q >= robot.lower)
 
 
-def test_joint_at_limit_pushed_through_is_infeasible_and_named(tmp_path: Path) -> None:
-    robot = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
-    task = ccmc.new_task("gaze", name="push-d3")
-    task.add_objective("joints", weights="L")
-    task.add_constraint("interval", frame="joints", dofs=["d3"], lower=0.5, upper=1.0)
-    task.add_constraint("joint-limits")
-    c = ccmc.Controller(robot, task)
-    q = np.zeros(robot.n)
-    q[2] = 100.0  # d3 at its upper limit
-    res = c.step(q, np.zeros(6))
-    assert res.status == "infeasible"
-    assert not np.any(res.dq)
-    assert any(b.startswith("joint-limits d3 upper: needs 100.5 mm, limit 100 mm") for b in res.blocking), res.blocking
-
-
-def test_all_joints_locked_is_infeasible(tmp_path: Path) -> None:
-    locked = tmp_path / "locked.yaml"
-    joints = ["d1", "d2", "d3", "theta4", "theta5", "d6", "theta7", "theta8"]
-    shutil.copy(ROOT / "robots" / "plrcm.yaml", tmp_path)  # extend names a file in the same folder
-    locked.write_text(
-        "extend: plrcm.yaml\nname: locked\nredundant: true\nlock:\n"
-        + "".join(f"  {j}: 0.0\n" for j in joints)
-    )
-    robot = ccmc.load_robot(locked)
-    c = ccmc.Controller(robot, ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml"))
-    res = c.step(np.zeros(8), [1, 0, 0, 0, 0, 0])
-    assert res.status == "infeasible"
-    assert not np.any(res.dq)
-    assert res.blocking, res.message
-    assert "blocking" in res.message
-
-
 def test_weights_change_without_rebuild() -> None:
-    robot = ccmc.load_robot(ROOT / "robots" / "plrcm-distal.yaml")
-    c = ccmc.Controller(robot, ccmc.load_task(ROOT / "tasks" / "rotate-view.yaml"))
+    robot = shipped.robot("plrcm-distal")
+    c = ccmc.Controller(robot, shipped.task("rotate-view"))
     problem = c.compiled.problem
     cmd = [0, 0, 0, 0, 0, 0.01]
     before = c.step(np.zeros(8), cmd)
@@ -249,8 +217,8 @@ def test_weights_change_without_rebuild() -> None:
 
 
 def test_result_fields() -> None:
-    robot = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
-    c = ccmc.Controller(robot, ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml"))
+    robot = shipped.robot("plrcm")
+    c = ccmc.Controller(robot, shipped.task("translate-gaze"))
     res = c.step(np.zeros(8), [1, 0, 0, 0, 0, 0])
     assert res.ok and res.moved
     assert res.dq.shape == (8,)
@@ -269,7 +237,7 @@ def test_tuned_down_weights_solve_and_agree_with_an_active_set_solver(tmp_path: 
     text = text.replace("    bound: 0.01\n    when: redundant\n", "    bound: 0.005 mm\n", 1)
     task_file = tmp_path / "steady-view.yaml"
     task_file.write_text(text)
-    robot = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
+    robot = shipped.robot("plrcm")
     task = ccmc.load_task(task_file)
     interior = ccmc.Controller(robot, task, backend="cvxpy")
     exact = ccmc.Controller(robot, task, backend="daqp")

@@ -6,22 +6,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shipped
+from shipped import ROOT
 
 import ccmc
 from ccmc.backends.base import Backend, SolveOutcome
 
-ROOT = Path(__file__).resolve().parents[1]
 CMD = np.array([1.0, 0, 0, 0, 0, 0])
-
-
-@pytest.fixture(scope="module")
-def plrcm() -> ccmc.Robot:
-    return ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
 
 
 @pytest.fixture()
 def controller(plrcm: ccmc.Robot) -> ccmc.Controller:
-    return ccmc.Controller(plrcm, ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml"))
+    return ccmc.Controller(plrcm, shipped.task("translate-gaze"))
 
 
 def held(res: ccmc.StepResult, status: str) -> None:
@@ -51,7 +47,7 @@ def test_invalid_input(controller: ccmc.Controller, q, cmd, text: str) -> None:
 
 
 def test_invalid_input_raises_when_asked(plrcm: ccmc.Robot) -> None:
-    c = ccmc.Controller(plrcm, ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml"), raise_errors=True)
+    c = ccmc.Controller(plrcm, shipped.task("translate-gaze"), raise_errors=True)
     with pytest.raises(ccmc.InputError):
         c.step(np.zeros(3), CMD)
 
@@ -113,11 +109,11 @@ def test_solver_dq_beyond_joint_limit_is_clipped_exactly(plrcm: ccmc.Robot) -> N
 
 
 def test_deadline(plrcm: ccmc.Robot) -> None:
-    c = ccmc.Controller(plrcm, ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml"), deadline=1e-9)
+    c = ccmc.Controller(plrcm, shipped.task("translate-gaze"), deadline=1e-9)
     res = c.step(np.zeros(8), CMD)
     held(res, "deadline")
     assert "budget" in res.message
-    relaxed = ccmc.Controller(plrcm, ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml"), deadline=10.0)
+    relaxed = ccmc.Controller(plrcm, shipped.task("translate-gaze"), deadline=10.0)
     assert relaxed.step(np.zeros(8), CMD).ok
 
 
@@ -166,8 +162,8 @@ def test_singular_configuration(tmp_path: Path) -> None:
 def test_singular_frame_whose_constraints_hold_moves() -> None:
     """The tool tip of the distal PLRCM sits at the mechanism's RCM: its translation rows are
     rank-deficient, yet rotating about the RCM keeps them exact, so aim-laser runs."""
-    robot = ccmc.load_robot(ROOT / "robots" / "plrcm-distal.yaml")
-    c = ccmc.Controller(robot, ccmc.load_task(ROOT / "tasks" / "aim-laser.yaml"))
+    robot = shipped.robot("plrcm-distal")
+    c = ccmc.Controller(robot, shipped.task("aim-laser"))
     q = np.zeros(8)
     for _ in range(5):
         res = c.step(q, [1, 0.5, 0, 0, 0, 0])

@@ -40,6 +40,7 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from shipped import ROOT, robot
 
 import ccmc
 from ccmc import SpecError
@@ -51,7 +52,6 @@ from ccmc.spec.robot import RobotSpec
 from ccmc.spec.task import TaskSpec
 from ccmc.task_file import Task
 
-ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = sorted((ROOT / "robots").glob("*.yaml")) + sorted((ROOT / "tasks").glob("*.yaml"))
 TEXT_MUTATIONS = 2400
 WRONG_TYPES = 840
@@ -66,7 +66,7 @@ SECRET = "SECRET-7f3a"
 HANG = 10.0
 """Seconds after which an input counts as a hang in the suite (the benchmark holds them to 1 s)."""
 
-_PLRCM = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
+_PLRCM = robot("plrcm")
 
 # Characters that mean something to YAML, plus some that a reader must reject.
 _YAML_CHARS = [*":-[]{}&*!|>'\"%@`#,?~\n\t .=+eE0123456789", "\x00", "\x07", "\ufeff", "\u2028", "é", "\\"]
@@ -340,6 +340,7 @@ def _kind(path: Path) -> str:
     return "robot" if path.parent.name == "robots" else "task"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shipped", SHIPPED, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_mutated_shipped_files(shipped: Path, workdir: Path, sentinel: Sentinel) -> None:
     """Truncations and character/byte mutations of a shipped file: loaded, or a located SpecError."""
@@ -424,6 +425,7 @@ def _dump(data: Any) -> str:
     return yaml.dump(data, Dumper=_Dumper, sort_keys=False, width=10_000)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shipped", SHIPPED, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_wrong_types(shipped: Path, workdir: Path, sentinel: Sentinel) -> None:
     """The parsed shipped file with random subtrees (or keys) replaced by the wrong kind of value."""
@@ -1139,6 +1141,7 @@ def run_case(case: Case, check_validate: bool = True) -> Outcome:
     return Outcome(loaded, seconds, validate_seconds, issues)
 
 
+@pytest.mark.slow
 def test_hostile_corpus_sample(tmp_path: Path, sentinel: Sentinel) -> None:
     """A seeded sample of the hostile corpus: each a located SpecError (or loads), none a hang."""
     corpus = Corpus(tmp_path, sentinel)
@@ -1192,6 +1195,7 @@ def _spec_patterns() -> list[tuple[str, re.Pattern[str]]]:
     return found
 
 
+@pytest.mark.slow
 def test_every_regex_of_the_loaders_is_linear() -> None:
     """Each regex of ccmc/spec and ccmc/robot_file, and each YAML resolver, on 20 000-character
     pathological strings: a backtracking pattern takes seconds to hours, a linear one milliseconds."""
@@ -1498,6 +1502,7 @@ def test_a_lone_surrogate_from_python_is_located() -> None:
 # the pure-Python YAML parser (when PyYAML has no libyaml) keeps every property
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAS_LIBYAML, reason="libyaml is what the loader uses; nothing to compare")
 def test_libyaml_and_pure_python_read_the_same(monkeypatch: pytest.MonkeyPatch, sentinel: Sentinel) -> None:
     """Mutants of the shipped files: where both parsers accept, the same data at the same places;

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shipped import protocol, random_command, random_q, robot, task
+from shipped import fresh_robot, protocol, random_command, random_q, robot, task
 
 from ccmc import Controller, Robot, StepResult, compile_task, kernels, load_robot, new_task
 from ccmc.backends import kkt, make_backend
@@ -48,7 +48,6 @@ NEEDS_DAQP = pytest.mark.skipif(
     not HAVE_DAQP, reason="backend 'daqp' needs the daqp package (import daqp failed): pip install 'ccmc[fast]'"
 )
 
-ROOT = Path(__file__).resolve().parent.parent
 ROBOTS = ("plrcm", "plrcm-distal", "panda-laparoscope")
 TASKS = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze", "aim-laser-polygon", "aim-laser")
 TABLE_I = ("translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze")
@@ -423,6 +422,7 @@ def test_singular_frame_whose_constraints_hold_moves_on_both_paths(backend: str)
 # -- 4. Polish of the direct Clarabel form -----------------------------------------------------
 
 
+@pytest.mark.slow
 @NEEDS_DAQP
 @pytest.mark.parametrize("robot_name", SECTION_V_ROBOTS)
 @pytest.mark.parametrize("task_name", TABLE_I)
@@ -729,7 +729,7 @@ def test_set_weights_relayout(task_name: str, objective: str, weights: object) -
 def test_new_joint_limits_relayout(side: str) -> None:
     """robot.upper / robot.lower replaced by a new array: margins, the kernel's clip limits
     (hi_q / lo_q) and the clip itself follow on both paths."""
-    r = load_robot(ROOT / "robots" / "plrcm.yaml")  # its own robot: the limits change
+    r = fresh_robot("plrcm")  # its own robot: the limits change
     compiled = compile_task(r, task("translate-gaze"))
     fast, ref = loops_pair(compiled)
     q = np.zeros(r.n)

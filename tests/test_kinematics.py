@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shipped import robot as shipped_robot
 
 from ccmc import Robot, load_robot
 from ccmc.kinematics import frame_map
@@ -135,9 +136,9 @@ def test_home_is_zero_and_fk_is_rigid(plrcm: Robot) -> None:
 # -- Jacobians against finite differences ------------------------------------------------------
 
 
-@pytest.mark.parametrize("robot_file", ["plrcm.yaml", "plrcm-distal.yaml", "plrcm-0deg.yaml"])
-def test_every_frame_jacobian_matches_finite_differences(robots_dir: Path, robot_file: str) -> None:
-    robot = load_robot(robots_dir / robot_file)
+@pytest.mark.parametrize("robot_name", ["plrcm", "plrcm-distal", "plrcm-0deg"])
+def test_every_frame_jacobian_matches_finite_differences(robot_name: str) -> None:
+    robot = shipped_robot(robot_name)
     for q in random_configs(robot):
         for frame in robot.frames:
             assert_jacobian_matches_fd(robot, q, frame)
@@ -280,8 +281,8 @@ def test_distal_robot_has_five_free_axes_and_the_same_fk(plrcm: Robot, distal: R
             assert np.array_equal(distal.jacobian(q, frame), plrcm.jacobian(q, frame))
 
 
-def test_zero_degree_scope_differs_only_in_the_camera_calibration(robots_dir: Path, plrcm: Robot) -> None:
-    zero = load_robot(robots_dir / "plrcm-0deg.yaml")
+def test_zero_degree_scope_differs_only_in_the_camera_calibration(plrcm: Robot) -> None:
+    zero = shipped_robot("plrcm-0deg")
     assert zero.name == "plrcm-0deg"
     assert zero.joint_names == plrcm.joint_names and zero.frames == plrcm.frames
     assert zero.n_free == 8

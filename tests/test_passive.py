@@ -13,22 +13,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shipped
+from shipped import ROOT, VIEW_TASKS
 
-from ccmc import Controller, Robot, SpecError, compile_task, load_robot, load_task
+from ccmc import Controller, Robot, SpecError, compile_task, load_robot
 from ccmc.passive import commanded, settle_passive
 from ccmc.terms.rcm import port_distance
 
-ROOT = Path(__file__).resolve().parents[1]
-VIEW_TASKS = ["translate-gaze", "zoom-gaze", "rotate-view", "pivot-gaze"]
 EPS = 0.5  # mm, tasks/rcm-*.yaml
 PREDICTION = 0.005
 """rad: largest gap between predicted and settled passive joints in a step (measured 0.0032:
 the shaft may sit up to eps off the port in the prediction, ~0.5 mm / 150 mm)."""
-
-
-@pytest.fixture(scope="module")
-def wrist() -> Robot:
-    return load_robot(ROOT / "robots" / "passive-wrist.yaml")
 
 
 def test_passive_joints_are_not_free(wrist: Robot) -> None:
@@ -38,7 +33,7 @@ def test_passive_joints_are_not_free(wrist: Robot) -> None:
 
 def test_task_without_fulcrum_is_refused(wrist: Robot) -> None:
     with pytest.raises(SpecError, match="has passive joints \\(theta6, theta7\\) that only a fulcrum determines"):
-        compile_task(wrist, load_task(ROOT / "tasks" / "translate-gaze.yaml"))
+        compile_task(wrist, shipped.task("translate-gaze"))
 
 
 def test_fulcrum_on_a_frame_before_the_wrist_is_refused(tmp_path: Path) -> None:
@@ -46,7 +41,7 @@ def test_fulcrum_on_a_frame_before_the_wrist_is_refused(tmp_path: Path) -> None:
     shutil.copy(ROOT / "robots" / "passive-wrist.yaml", tmp_path)  # extend names a file in the same folder
     path.write_text("extend: passive-wrist.yaml\nframes:\n  head: {after: theta5}\n")
     robot = load_robot(path)
-    task = load_task(ROOT / "tasks" / "rcm-translate-gaze.yaml")
+    task = shipped.task("rcm-translate-gaze")
     task.spec.constraints[0].frame = "head"  # type: ignore[union-attr]
     with pytest.raises(SpecError, match="passive joints theta6, theta7 do not move the frame of any rcm constraint"):
         compile_task(robot, task)
@@ -63,7 +58,7 @@ def test_settle_puts_the_shaft_through_the_port(wrist: Robot) -> None:
 
 @pytest.mark.parametrize("task", VIEW_TASKS)
 def test_view_tasks_through_the_port(wrist: Robot, task: str) -> None:
-    t = load_task(ROOT / "tasks" / f"rcm-{task}.yaml")
+    t = shipped.task(f"rcm-{task}")
     assert t.spec.protocol is not None
     controller = Controller(wrist, t)
     q = wrist.home.copy()
@@ -90,7 +85,7 @@ def test_moving_fulcrum_is_followed(wrist: Robot) -> None:
     """The port moves 10 mm in 50 steps (a shifting body wall), the operator holds still: with
     the port updated every step (no rebuild) the predicted shaft passes within eps of it and the
     prediction matches the settled wrist; with a stale port it does not."""
-    task = load_task(ROOT / "tasks" / "rcm-rotate-view.yaml")
+    task = shipped.task("rcm-rotate-view")
     for follow in (True, False):
         controller = Controller(wrist, task)
         term = controller.compiled.constraint("port")

@@ -12,13 +12,12 @@ or cone broken by 1e-3, and the clip must keep q + dq inside the limits exactly.
 from __future__ import annotations
 
 from functools import cache
-from pathlib import Path
 
 import numpy as np
 import pytest
-from shipped import protocol, random_command, random_q, robot, task
+from shipped import ROBOT_NAMES, TASK_NAMES, protocol, random_command, random_q, robot, task
 
-from ccmc import Controller, Robot, SpecError, load_robot
+from ccmc import Controller, Robot, SpecError
 from ccmc.checker import check, clip, violations
 from ccmc.kinematics.stack import FrameStack
 from ccmc.kinematics.transforms import frame_map, inverse
@@ -26,9 +25,6 @@ from ccmc.layout import INFINITY
 from ccmc.problem import StepProblem, StepView
 from ccmc.terms.rows import Block, FrameRows, StepRows
 
-ROOT = Path(__file__).resolve().parent.parent
-ROBOT_FILES = sorted(p.stem for p in (ROOT / "robots").glob("*.yaml"))
-TASK_FILES = sorted(p.stem for p in (ROOT / "tasks").glob("*.yaml"))
 DATA_RTOL = 1e-9
 TOL = 1e-6
 
@@ -52,12 +48,12 @@ def compiles(task_name: str, robot_name: str) -> bool:
     return True
 
 
-PAIRS = [(t, r) for t in TASK_FILES for r in ROBOT_FILES if compiles(t, r)]
+PAIRS = [(t, r) for t in TASK_NAMES for r in ROBOT_NAMES if compiles(t, r)]
 
 
 def test_every_shipped_task_compiles_on_the_robots_it_is_for() -> None:
     assert len(PAIRS) >= 60, PAIRS
-    for t in TASK_FILES:
+    for t in TASK_NAMES:
         assert any(pt == t for pt, _ in PAIRS), f"{t} compiles on no robot"
 
 
@@ -103,7 +99,7 @@ def direct(r: Robot, q: np.ndarray, cmd: np.ndarray, blk: Block, command_frame: 
 
 @pytest.mark.parametrize(("task_name", "robot_name"), PAIRS)
 def test_stacked_rows_equal_each_block_evaluated_directly(task_name: str, robot_name: str) -> None:
-    r = load_robot(ROOT / "robots" / f"{robot_name}.yaml")
+    r = robot(robot_name)
     ctrl = Controller(r, task(task_name))
     p = ctrl.problem
     lay = p.layout
@@ -153,10 +149,10 @@ def test_stacked_problem_keeps_its_shape_and_buffers_across_loads() -> None:
 # -- FrameStack ------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("robot_name", ROBOT_FILES)
+@pytest.mark.parametrize("robot_name", ROBOT_NAMES)
 def test_frame_stack_equals_chain(robot_name: str) -> None:
     """Poses and body Jacobians of all frames at once equal Chain.frame_pose / frame_jacobian."""
-    r = load_robot(ROOT / "robots" / f"{robot_name}.yaml")
+    r = robot(robot_name)
     chain = r.chain
     frames = tuple(r.frames)
     stack = FrameStack(chain, frames)

@@ -746,6 +746,7 @@ def _property(scenario: Scenario) -> None:
     run_and_check(scenario)
 
 
+@pytest.mark.slow
 def test_every_step_is_exact_or_nothing() -> None:
     """The property over RUNS random runs of STEPS_PER_RUN steps: >= 10^4 checked steps."""
     before = TALLY.steps
@@ -761,6 +762,7 @@ def test_every_step_is_exact_or_nothing() -> None:
 OTHER_BACKEND_RUNS = 40
 
 
+@pytest.mark.slow
 @settings(max_examples=OTHER_BACKEND_RUNS, deadline=None, suppress_health_check=SLOW_AND_LARGE)
 @given(scenario=scenarios(steps=10))
 def test_the_cvxpy_backend_is_exact_or_nothing(scenario: Scenario) -> None:
@@ -768,6 +770,7 @@ def test_the_cvxpy_backend_is_exact_or_nothing(scenario: Scenario) -> None:
     run_and_check(scenario, backend="cvxpy", tally=Tally())
 
 
+@pytest.mark.slow
 @settings(max_examples=OTHER_BACKEND_RUNS * 2, deadline=None, suppress_health_check=SLOW_AND_LARGE)
 @given(scenario=scenarios(cones=False))
 def test_the_daqp_backend_is_exact_or_nothing(scenario: Scenario) -> None:

@@ -14,9 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shipped
+from shipped import ROOT
 from typer.testing import CliRunner
 
-from ccmc import InputError, load_robot
+from ccmc import InputError
 from ccmc.cli.app import EXIT_ERROR
 from ccmc.cli.main import app
 from ccmc.kinematics.transforms import inverse, pose_displacement
@@ -24,7 +26,6 @@ from ccmc.plots import PlotError
 from ccmc.reproduce import ROBOTS, TASKS, Reproduction, find_root, reproduce
 from ccmc.simulate import pose_matrix, read_run
 
-ROOT = Path(__file__).resolve().parent.parent
 runner = CliRunner()
 
 
@@ -40,6 +41,7 @@ def png_size(path: Path) -> tuple[int, int]:
     return width, height
 
 
+@pytest.mark.slow
 def test_writes_fig3_report_and_a_csv_per_run(rep: Reproduction) -> None:
     out = rep.out
     width, height = png_size(out / "fig3.png")
@@ -60,7 +62,7 @@ def test_writes_fig3_report_and_a_csv_per_run(rep: Reproduction) -> None:
 def gaze_motion_from_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Steps, desired and achieved gaze motion from the start, recomputed from the CSV alone."""
     rec = read_run(path)
-    robot = load_robot(ROOT / "robots" / f"{rec.meta['robot']}.yaml")
+    robot = shipped.robot(rec.meta['robot'])
     frame = rec.meta["command_frame"]
     q0 = np.array(rec.meta["q0"])
     T0 = robot.fk(q0, "gaze")
@@ -72,6 +74,7 @@ def gaze_motion_from_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return rec.step.astype(float), desired, achieved
 
 
+@pytest.mark.slow
 def test_fig3_shows_what_the_csvs_say(rep: Reproduction) -> None:
     lines = {(line.axes, line.label): line for line in rep.fig3}
     assert len(lines) == len(rep.fig3) == 4 * 2 * 3 * 3  # tasks x panels x components x (desired + 2 robots)
@@ -99,6 +102,7 @@ def report_rows(text: str, header_start: str) -> list[list[str]]:
     return rows
 
 
+@pytest.mark.slow
 def test_report_counts_and_errors_match_the_csvs(rep: Reproduction) -> None:
     text = (rep.out / "report.md").read_text()
     rows = report_rows(text, "## Tracking")
@@ -116,11 +120,12 @@ def test_report_counts_and_errors_match_the_csvs(rep: Reproduction) -> None:
         assert float(pos) == pytest.approx(err.max(), abs=1e-4)
 
 
+@pytest.mark.slow
 def test_report_says_where_pivot_gaze_stops_and_which_joints_are_at_limits(rep: Reproduction) -> None:
     text = (rep.out / "report.md").read_text()
     rec = read_run(rep.out / "pivot-gaze_plrcm.csv")
     stop = rec.status.index("infeasible")  # 0-based index of the stopping step
-    robot = load_robot(ROOT / "robots" / "plrcm.yaml")
+    robot = shipped.robot("plrcm")
     q = rec.q[stop - 1]
     at = [
         f"{name} ({side} {limit:g})"
@@ -135,6 +140,7 @@ def test_report_says_where_pivot_gaze_stops_and_which_joints_are_at_limits(rep: 
     assert f"Steps {stop + 1}-100: infeasible {100 - stop}; largest joint motion on those steps: 0." in text
 
 
+@pytest.mark.slow
 def test_report_has_the_baseline_closed_loop_tuning_and_rate_tables(rep: Reproduction) -> None:
     text = (rep.out / "report.md").read_text()
     baseline = report_rows(text, "## The pseudoinverse baseline")
@@ -143,7 +149,7 @@ def test_report_has_the_baseline_closed_loop_tuning_and_rate_tables(rep: Reprodu
     }
     pivot_pinv = next(r for r in baseline if r[:3] == ["pivot-gaze", "plrcm", "pinv"])
     rec = read_run(rep.out / "pinv" / "pivot-gaze_plrcm.csv")
-    robot = load_robot(ROOT / "robots" / "plrcm.yaml")
+    robot = shipped.robot("plrcm")
     outside = np.any((rec.q < robot.lower - 1e-6) | (rec.q > robot.upper + 1e-6), axis=1)
     assert int(pivot_pinv[5]) == int(outside.sum()) > 0
     closed = report_rows(text, "## Closed-loop mode")

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from shipped import ROOT
+from shipped import fresh_robot, task
 
 import ccmc
 from ccmc import Controller, Robot
@@ -37,13 +37,13 @@ loops, the cvxpy reference, daqp with and without them."""
 
 def fresh(name: str = "plrcm") -> Robot:
     """A robot of its own: these tests change limits."""
-    return ccmc.load_robot(ROOT / "robots" / f"{name}.yaml")
+    return fresh_robot(name)
 
 
 def translate_gaze(robot: Robot, **options: Any) -> Controller:
     if options.get("backend") == "daqp":
         pytest.importorskip("daqp", reason="backend 'daqp' needs the daqp package (the test extra)")
-    return Controller(robot, ccmc.load_task(ROOT / "tasks" / "translate-gaze.yaml"), **options)
+    return Controller(robot, task("translate-gaze"), **options)
 
 
 @contextmanager
@@ -113,6 +113,7 @@ def within(robot: Robot) -> Callable[[np.ndarray], None]:
 # -- 1. threads ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", list(PATHS))
 def test_concurrent_steps_on_one_controller_never_break_a_limit(path: str) -> None:
     """One thread just below d1's upper limit (100 mm) with a small command, one from q = 0
@@ -145,6 +146,7 @@ def test_concurrent_steps_on_the_cvxpy_backend() -> None:
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", ["default", "cvxpy", "daqp"])
 def test_separate_controllers_of_one_robot_in_threads(path: str) -> None:
     """Controllers share the robot, not its kinematics buffers (nor Robot.fk's)."""
@@ -167,6 +169,7 @@ def test_separate_controllers_of_one_robot_in_threads(path: str) -> None:
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", ["default", "cvxpy", "daqp"])
 def test_limits_changed_by_another_thread_are_never_mixed(path: str) -> None:
     """While one thread switches d1's limits between two sets, every moving step of the
@@ -289,7 +292,7 @@ def test_huge_limits_do_not_change_the_answer() -> None:
 
 def test_port_and_settings_are_checked() -> None:
     robot = fresh("panda-laparoscope")
-    c = Controller(robot, ccmc.load_task(ROOT / "tasks" / "rcm-translate-gaze.yaml"))
+    c = Controller(robot, task("rcm-translate-gaze"))
     port: Any = next(t for t in c.compiled.constraints if hasattr(t, "set_port"))
     before = port.port
     for bad in ([math.nan, 0, 0], [0, 0], [10**400, 0, 0], "0,0,0", [1e12, 0, 0]):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shipped import ROBOTS, TASKS
 from typer.testing import CliRunner
 
 import ccmc
@@ -25,9 +26,6 @@ from ccmc.simulate import (
     simulate,
 )
 
-ROOT = Path(__file__).resolve().parent.parent
-TASKS = ROOT / "tasks"
-ROBOTS = ROOT / "robots"
 runner = CliRunner()
 
 

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from shipped import ROOT
 
 from ccmc import InputError, Robot, SpecError
 from ccmc.spec.loader import parse_source, validate
@@ -14,7 +13,6 @@ from ccmc.stages import StagedController
 from ccmc.task_file import Task
 from ccmc.terms import NormConstraint
 
-ROOT = Path(__file__).resolve().parents[1]
 TARGET = np.array([15.0, -100.0, -150.0])  # tasks/aim-laser-staged.yaml
 
 

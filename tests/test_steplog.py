@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from shipped import ROOT
 from typer.testing import CliRunner
 
 import ccmc
@@ -28,7 +29,6 @@ from ccmc.simulate import simulate
 from ccmc.steplog import LogIntegrityError, StepLog, decode, encode, fingerprint, read_log, replay
 from ccmc.steplog.chain import GENESIS, Chain
 
-ROOT = Path(__file__).resolve().parent.parent
 runner = CliRunner()
 
 

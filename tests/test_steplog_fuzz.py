@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import importlib.util
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+import pytest
+from shipped import ROOT
+
+pytestmark = pytest.mark.slow
 SAMPLE = 1000
 
 

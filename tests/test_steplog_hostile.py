@@ -489,6 +489,7 @@ def test_a_full_disk_during_a_run_is_an_error_that_names_the_log(
         replay(path)
 
 
+@pytest.mark.slow
 def test_a_killed_run_loses_no_step_it_logged(real: tuple[Path, dict, list], tmp_path: Path) -> None:
     """Each step is written when it is recorded: SIGKILL after step 7 leaves 7 whole step lines."""
     folder = real[0]

@@ -5,11 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from shipped import TASKS, robot
 
 import ccmc
 from ccmc.compiler import compile_task
-
-ROOT = Path(__file__).resolve().parents[1]
 
 GOOD = """\
 name: t
@@ -26,11 +25,6 @@ constraints:
     bound: {relative: 0.001}
   - kind: joint-limits
 """
-
-
-@pytest.fixture(scope="module")
-def plrcm() -> ccmc.Robot:
-    return ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
 
 
 def errors(tmp_path: Path, text: str, robot: ccmc.Robot | None = None) -> list[str]:
@@ -190,14 +184,14 @@ def test_no_objective_is_an_error(tmp_path: Path, plrcm: ccmc.Robot) -> None:
 
 
 def test_shipped_tasks_validate_against_every_pl_robot(plrcm: ccmc.Robot) -> None:
-    for robot_file in ("plrcm.yaml", "plrcm-distal.yaml", "plrcm-0deg.yaml"):
-        robot = ccmc.load_robot(ROOT / "robots" / robot_file)
-        for task_file in sorted((ROOT / "tasks").glob("*.yaml")):
-            compile_task(robot, ccmc.load_task(task_file))
+    for name in ("plrcm", "plrcm-distal", "plrcm-0deg"):
+        r = robot(name)
+        for task_file in sorted(TASKS.glob("*.yaml")):
+            compile_task(r, ccmc.load_task(task_file))
 
 
 def test_no_objective_for_this_robot_is_an_error(tmp_path: Path) -> None:
-    distal = ccmc.load_robot(ROOT / "robots" / "plrcm-distal.yaml")
+    distal = robot("plrcm-distal")
     text = "command: gaze\nobjectives:\n  - frame: gaze\n    weights: H\n    when: redundant\n"
     found = errors(tmp_path, text, distal)
     assert found == [

@@ -14,11 +14,11 @@ import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from shipped import ROOT, robot_path, task, task_path
 from typer.testing import CliRunner
 
 import ccmc
@@ -39,9 +39,8 @@ from ccmc.teleop import (
     parse_message,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
-TASK = ROOT / "tasks" / "translate-gaze.yaml"
-ROBOT = ROOT / "robots" / "plrcm.yaml"
+TASK = task_path("translate-gaze")
+ROBOT = robot_path("plrcm")
 DX = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 
 
@@ -88,14 +87,9 @@ class Scripted(CommandSource):
         return out
 
 
-@pytest.fixture(scope="module")
-def robot() -> ccmc.Robot:
-    return ccmc.load_robot(ROBOT)
-
-
 @pytest.fixture
-def controller(robot: ccmc.Robot) -> ccmc.Controller:
-    return ccmc.Controller(robot, ccmc.load_task(TASK))
+def controller(plrcm: ccmc.Robot) -> ccmc.Controller:
+    return ccmc.Controller(plrcm, task("translate-gaze"))
 
 
 def run(
@@ -517,6 +511,7 @@ def process() -> Iterator[list[Process]]:
         p.close()
 
 
+@pytest.mark.slow
 def test_cli_piped_commands_dead_man_malformed_line_and_stop(process: list[Process]) -> None:
     # a generous timeout: a loaded machine must not make the second dx stale
     p = Process("--rate", "100", "--timeout", "300")
@@ -543,6 +538,7 @@ def test_cli_piped_commands_dead_man_malformed_line_and_stop(process: list[Proce
     assert "teleop: line 2: not JSON" in p.stderr()
 
 
+@pytest.mark.slow
 def test_cli_commands_written_before_it_reads_never_move_and_eof_ends() -> None:
     # written before the process even started: their age is unknown, so they are not executed
     lines = "\n".join(json.dumps({"dx": [0.2, 0, 0, 0, 0, 0]}) for _ in range(3)) + "\n"
@@ -557,6 +553,7 @@ def test_cli_commands_written_before_it_reads_never_move_and_eof_ends() -> None:
     assert records[-1]["type"] == "end" and records[-1]["reason"] == "eof"
 
 
+@pytest.mark.slow
 def test_cli_udp_round_trip_and_ctrl_c(process: list[Process]) -> None:
     p = Process("--rate", "100", "--timeout", "200", "--input", "udp://127.0.0.1:0", stdin=subprocess.DEVNULL)
     process.append(p)

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import importlib.util
 import sys
-from pathlib import Path
 
 import pytest
+from shipped import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
 _spec = importlib.util.spec_from_file_location("teleop_flood", ROOT / "benchmarks" / "teleop_flood.py")
 assert _spec is not None and _spec.loader is not None
 teleop_flood = importlib.util.module_from_spec(_spec)

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_teleop import DX, ROBOT, ROOT, TASK, FakeClock, Process, Scripted, cycles, errors, run
+from shipped import ROOT, robot, task
+from test_teleop import DX, ROBOT, TASK, FakeClock, Process, Scripted, cycles, errors, run
 from typer.testing import CliRunner
 
 import ccmc
@@ -58,6 +59,7 @@ def moving(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
 # -- end to end: hostile numbers in every field ------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cli_401_and_100000_digit_numbers_in_every_field_over_stdin(process: list[Process]) -> None:
     p = Process("--timeout", "2000")
     process.append(p)
@@ -80,6 +82,7 @@ def test_cli_401_and_100000_digit_numbers_in_every_field_over_stdin(process: lis
     assert "Traceback" not in p.stderr()
 
 
+@pytest.mark.slow
 def test_cli_401_and_60000_digit_numbers_in_every_field_over_udp(process: list[Process]) -> None:
     p = Process("--timeout", "2000", "--input", "udp://127.0.0.1:0", stdin=subprocess.DEVNULL)
     process.append(p)
@@ -104,6 +107,7 @@ def test_cli_401_and_60000_digit_numbers_in_every_field_over_udp(process: list[P
     assert ok["command"] == DX and moving(p.records) == [ok]
 
 
+@pytest.mark.slow
 def test_cli_a_partial_line_at_the_end_of_input_is_never_executed(process: list[Process]) -> None:
     p = Process("--timeout", "5000")
     process.append(p)
@@ -122,6 +126,7 @@ def test_cli_a_partial_line_at_the_end_of_input_is_never_executed(process: list[
     ]
 
 
+@pytest.mark.slow
 def test_cli_stop_is_honoured_after_hostile_lines(process: list[Process]) -> None:
     p = Process("--timeout", "2000")
     process.append(p)
@@ -152,7 +157,7 @@ def test_cli_stop_is_honoured_after_hostile_lines(process: list[Process]) -> Non
 
 @pytest.fixture
 def controller() -> ccmc.Controller:
-    return ccmc.Controller(ccmc.load_robot(ROBOT), ccmc.load_task(TASK))
+    return ccmc.Controller(robot("plrcm"), task("translate-gaze"))
 
 
 @pytest.mark.parametrize("bad", ["1e308", "-1e308", "NaN", "Infinity", "-Infinity", "1e999", '"nan"', "true"])
@@ -357,6 +362,7 @@ def test_cli_options_are_checked_before_anything_is_loaded(args: list[str], mess
     assert "Traceback" not in result.output
 
 
+@pytest.mark.slow
 def test_cli_a_closed_output_ends_cleanly() -> None:
     cmd = [sys.executable, "-m", "ccmc.cli.main", "teleop", str(TASK), "--robot", str(ROBOT), "--timeout", "1000"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -384,6 +390,7 @@ def test_cli_a_closed_output_ends_cleanly() -> None:
     assert "Traceback" not in err and "Exception ignored" not in err
 
 
+@pytest.mark.slow
 def test_cli_a_full_disk_as_output_ends_cleanly() -> None:
     cmd = [sys.executable, "-m", "ccmc.cli.main", "teleop", str(TASK), "--robot", str(ROBOT)]
     with open("/dev/full", "w") as full:
@@ -394,6 +401,7 @@ def test_cli_a_full_disk_as_output_ends_cleanly() -> None:
     assert "Traceback" not in err and "Exception ignored" not in err
 
 
+@pytest.mark.slow
 def test_cli_sigterm_stops_like_a_stop_message(process: list[Process]) -> None:
     p = Process("--timeout", "1000")
     process.append(p)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from shipped import ROOT, robot
 from typer.testing import CliRunner
 
 import ccmc
@@ -15,7 +16,6 @@ from ccmc import urdf
 from ccmc.cli.main import app
 from ccmc.errors import CcmcError, SpecError
 
-ROOT = Path(__file__).resolve().parents[1]
 PLRCM_URDF = ROOT / "robots" / "urdf" / "plrcm.urdf"
 PLRCM_FRAMES = {"tool": "instrument", "camera": "camera", "gaze": "gaze"}
 
@@ -180,7 +180,7 @@ def test_shipped_plrcm_urdf_is_the_plrcm() -> None:
     shipped = ROOT / "robots" / "plrcm-urdf.yaml"
     assert shipped.read_text() == imported.text, "robots/plrcm-urdf.yaml is stale: re-run the import in README"
     assert_same_fk(PLRCM_URDF.read_text(), "base_link", imported, PLRCM_FRAMES)
-    reference = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
+    reference = robot("plrcm")
     converted = ccmc.load_robot(shipped)
     assert converted.joint_names == reference.joint_names
     rng = np.random.default_rng(3)

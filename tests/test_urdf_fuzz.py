@@ -13,12 +13,15 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+import pytest
+from shipped import ROOT
+
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-import fuzz_urdf  # noqa: E402
+import fuzz_urdf
 
 
+@pytest.mark.slow
 def test_a_seeded_sample_ends_in_robots_or_located_errors() -> None:
     script = str(ROOT / "benchmarks" / "fuzz_urdf.py")
     run = subprocess.run(  # a generous time limit: the campaign's bound is 1 s of CPU

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from shipped import ROOT
+from shipped import robot as shipped_robot
 from typer.testing import CliRunner
 
 import ccmc
@@ -41,7 +43,6 @@ from ccmc.limits import (
 from ccmc.spec.loader import load_source, validate
 from ccmc.spec.robot import RobotSpec
 
-ROOT = Path(__file__).resolve().parents[1]
 PLRCM = (ROOT / "robots" / "urdf" / "plrcm.urdf").read_text()
 FRAMES = {"tool": "instrument", "camera": "camera", "gaze": "gaze"}
 
@@ -162,7 +163,7 @@ def test_printable_hostile_names_are_quoted_and_read_back_exactly(tmp_path: Path
     robot = ccmc.load_robot(out)
     assert robot.lock == {} and robot.n == 8
     assert imported.joint_names[robot.joint_names[6]] == name
-    reference = ccmc.load_robot(ROOT / "robots" / "plrcm.yaml")
+    reference = shipped_robot("plrcm")
     q = reference.home + 0.1
     for f in FRAMES:
         np.testing.assert_allclose(robot.fk(q, f), reference.fk(q, f), rtol=0, atol=1e-9)
@@ -469,6 +470,7 @@ def test_a_file_over_the_limit_is_refused_without_reading_it(tmp_path: Path) -> 
     assert traced_peak_mb(lambda: urdf.import_urdf(path, None, "a")) < 10
 
 
+@pytest.mark.slow
 def test_dev_zero_on_the_command_line(tmp_path: Path) -> None:
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
@@ -484,6 +486,7 @@ def test_dev_zero_on_the_command_line(tmp_path: Path) -> None:
         assert len(run.stderr.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_a_chain_over_max_joints_is_refused_before_anything_is_built(tmp_path: Path) -> None:
     assert urdf.import_urdf(write(tmp_path, chain(MAX_JOINTS)), None, f"l{MAX_JOINTS}").robot.n == MAX_JOINTS
     path = write(tmp_path, chain(2000))
@@ -560,6 +563,7 @@ def off_chain_urdf(size: int) -> bytes:
     return "".join(parts).encode()
 
 
+@pytest.mark.slow
 def test_a_urdf_of_the_largest_size_with_many_joints_off_the_chain(tmp_path: Path) -> None:
     data = off_chain_urdf(MAX_URDF_BYTES - 100)
     assert MAX_URDF_BYTES - 5000 < len(data) <= MAX_URDF_BYTES
@@ -654,6 +658,7 @@ def test_out_through_a_symlink_replaces_its_target(tmp_path: Path) -> None:
         urdf.import_urdf(write(tmp_path, PLRCM), None, "gaze", out=tmp_path / "full.yaml")
 
 
+@pytest.mark.slow
 def test_cli_standard_output_full_is_one_line(tmp_path: Path) -> None:
     path = write(tmp_path, PLRCM)
     with open("/dev/full", "w") as full:
@@ -682,6 +687,7 @@ def test_the_written_text_is_plain_yaml_of_the_draft(tmp_path: Path) -> None:
         assert line.isprintable() or line == ""
 
 
+@pytest.mark.slow
 def test_the_attribute_count_scan_agrees_with_a_plain_count(monkeypatch: pytest.MonkeyPatch) -> None:
     import random
 

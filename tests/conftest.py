@@ -56,8 +56,8 @@ def fresh_robot() -> Callable[[str], Robot]:
 @pytest.fixture(autouse=True)
 def _shared_robots_stay_unchanged(request: pytest.FixtureRequest) -> Iterator[None]:
     """No test may change a shared robot (tests/shipped.py): checked after every test (a
-    robot's revision counts every change of its limits). A changed one is dropped from the
-    cache, so that only the test that changed it fails."""
+    robot's revision counts every change of its limits). A changed one gets its limits back,
+    so that only the test that changed it fails."""
     yield
     changed = shipped.changed_robots()
     assert not changed, (

@@ -1,14 +1,19 @@
 """The shipped robots and tasks for every test, and random states on them.
 
 One place loads them: test modules import from here (``from shipped import robot, task``) or
-use the fixtures of tests/conftest.py, which are built on it.
+use the fixtures of tests/conftest.py (``plrcm``, ``distal``, ``panda``, ``wrist``), which
+are built on it.
 
 * :func:`robot` is **shared**: one Robot per name for the whole session (loading is slow, and
   a robot holds no per-step state). A Robot can be changed at run time, though: its joint
-  limits (``set_limits``, ``robot.lower = ...``, ``robot.upper = ...``). A test that changes
-  a robot must use its own copy, :func:`fresh_robot` (a new ``load_robot``), never the shared
-  one; tests/conftest.py fails any test after which a shared robot's limits have changed.
+  limits (``set_limits``, ``robot.lower = ...``, ``robot.upper = ...``) and whatever else it
+  lets one set (each such change bumps ``robot.revision``). A test that changes a robot must
+  use its own copy, :func:`fresh_robot` (a new ``load_robot``), never the shared one:
+  tests/conftest.py fails any test after which a shared robot's revision has moved (and puts
+  its limits back, so that the tests after it are not affected).
 * :func:`task` loads the task file anew on every call: a test may edit ``task.spec`` freely.
+  Per-task run-time state (weights, bounds, an rcm port: ``set_port``) lives in a
+  Controller's compiled task, so a test that changes it uses a controller of its own.
 """
 
 from __future__ import annotations
@@ -44,8 +49,9 @@ def task_path(name: str) -> Path:
     return TASKS / f"{name}.yaml"
 
 
-_SHARED: dict[str, tuple[Robot, int]] = {}
-"""name -> (the shared robot, its revision count when loaded)."""
+_SHARED: dict[str, Robot] = {}
+_LOADED: dict[str, tuple[int, tuple[np.ndarray, np.ndarray]]] = {}
+"""name -> (a shared robot's revision count, its limits) as loaded (or last restored)."""
 
 
 def robot(name: str) -> Robot:
@@ -53,8 +59,9 @@ def robot(name: str) -> Robot:
     module doc: a test that changes limits uses :func:`fresh_robot`)."""
     if name not in _SHARED:
         r = load_robot(robot_path(name))
-        _SHARED[name] = (r, r.revision.count)
-    return _SHARED[name][0]
+        _SHARED[name] = r
+        _LOADED[name] = (r.revision.count, r.limits)
+    return _SHARED[name]
 
 
 def fresh_robot(name: str) -> Robot:
@@ -63,11 +70,15 @@ def fresh_robot(name: str) -> Robot:
 
 
 def changed_robots() -> list[str]:
-    """The shared robots changed since they were loaded; they are dropped from the cache (the
-    next :func:`robot` call loads a clean one)."""
-    changed = [name for name, (r, count) in _SHARED.items() if r.revision.count != count]
-    for name in changed:
-        del _SHARED[name]
+    """The shared robots changed since they were loaded. Their limits are put back, so that
+    only the test that changed one fails, not the tests after it."""
+    changed = []
+    for name, r in _SHARED.items():
+        count, (lower, upper) = _LOADED[name]
+        if r.revision.count != count:
+            changed.append(name)
+            r.set_limits(lower, upper)
+            _LOADED[name] = (r.revision.count, r.limits)
     return changed
 
 

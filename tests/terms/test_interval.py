@@ -75,9 +75,10 @@ def test_rows_are_the_finite_differences_of_the_frame_error(robot_name: str) -> 
             fd.assert_rows(got.V[:, None], V[:, None], f"{where} right-hand side")
             names = got.problem.layout.blocks[got.rows.index].names
             assert all(n.startswith(f"{term.name} ") for n in names)
-            assert [n.rsplit(" ", 1)[1] for n in names] == ["upper"] * (upper is not None) * len(t) + ["lower"] * (
-                lower is not None
-            ) * len(t)
+            named = (["upper"] * len(t) if upper is not None else []) + (
+                ["lower"] * len(t) if lower is not None else []
+            )
+            assert [n.rsplit(" ", 1)[1] for n in names] == named
 
 
 @pytest.mark.parametrize("compiled_loops", [True, False])
@@ -93,15 +94,14 @@ def test_actual_violation_is_the_error_after_the_motion_by_fk(robot_name: str, c
         for scale in (0.0, 0.3, 1.0):
             found, dq = actual_violations(ctrl, q, cmd, random_dq(r, rng, scale))
             for term in TERMS:
-                e = actual_error(r, q, dq, cmd, "gaze", term)
-                lower, upper = sides(term.name, cmd, len(e))
-                excess = max(
-                    [0.0, *(e - upper if upper is not None else []), *(lower - e if lower is not None else [])]
-                )
                 if term.frame == "joints":
                     # joint-space rows are linear: the linear check decides, the FK check reports 0
                     assert found[term.name] == 0.0
                     continue
+                e = actual_error(r, q, dq, cmd, "gaze", term)
+                lower, upper = sides(term.name, cmd, len(e))
+                over = [*(e - upper if upper is not None else []), *(lower - e if lower is not None else [])]
+                excess = max(0.0, *over)
                 assert found[term.name] == pytest.approx(excess, rel=fd.RTOL, abs=fd.RTOL), (term.name, q, dq)
                 largest[term.name] = max(largest[term.name], excess)
     assert all(v > 1e-3 for name, v in largest.items() if name != "joint-band"), largest  # the check was tested

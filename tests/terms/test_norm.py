@@ -81,12 +81,11 @@ def test_actual_violation_is_the_norm_of_the_error_after_the_motion_by_fk(
         for scale in (0.0, 0.3, 1.0):
             found, dq = actual_violations(ctrl, q, cmd, random_dq(r, rng, scale))
             for term in terms(r):
-                excess = max(
-                    0.0, float(np.linalg.norm(actual_error(r, q, dq, cmd, "gaze", term))) - eps(term.name, cmd)
-                )
-                if term.frame == "joints":
+                if term.frame == "joints":  # linear rows: the linear check decides, the FK check reports 0
                     assert found[term.name] == 0.0
                     continue
+                error = actual_error(r, q, dq, cmd, "gaze", term)
+                excess = max(0.0, float(np.linalg.norm(error)) - eps(term.name, cmd))
                 assert found[term.name] == pytest.approx(excess, rel=fd.RTOL, abs=fd.RTOL), (term.name, q, dq)
                 largest[term.name] = max(largest[term.name], excess)
     assert all(v > 1e-3 for name, v in largest.items() if name != "wrist"), largest

@@ -112,6 +112,22 @@ def test_actual_violation_is_the_angle_error_after_the_motion_by_fk(robot_name: 
     assert all(v > 1e-3 for v in largest.values()), largest
 
 
+def test_rows_are_zero_when_the_view_axis_is_along_up(plrcm: Robot) -> None:
+    """With up along the frame's view axis there is no horizon (rho ~ 0): the objective's row
+    and target are 0, and the bound's rows hold whatever dq is (0 <= bound)."""
+    up = plrcm.fk(plrcm.home, "gaze")[:3, 2].tolist()
+    text = (
+        "command: gaze\nobjectives:\n  - {frame: joints, weights: L}\n"
+        f"  - {{kind: upright, name: level, frame: gaze, up: {up}, weights: H}}\n"
+        f"constraints:\n  - {{kind: upright, name: horizon, frame: gaze, up: {up}, bound: 0.01}}\n"
+    )
+    ctrl = compile_text(plrcm, text)
+    cmd = np.array([1.0, 0, 0, 0, 0, 0.01])
+    level, horizon = term_rows(ctrl, "level", plrcm.home, cmd), term_rows(ctrl, "horizon", plrcm.home, cmd)
+    assert not np.any(level.B) and not np.any(level.V)
+    assert not np.any(horizon.B) and np.array_equal(horizon.V, [0.01, 0.01])
+
+
 def horizon_errors(r: Robot, task_name: str) -> tuple[np.ndarray, int]:
     """Per step of the task's protocol from home: the projected angle minus its reference.
 

@@ -1,14 +1,14 @@
 """Shared fixtures: the shipped robots, from tests/shipped.py (one shared Robot per file).
 
 The robot fixtures hand out the shared robots of :func:`shipped.robot`: never change one (its
-joint limits) in a test; take your own with :func:`shipped.fresh_robot` or the ``fresh_robot``
-fixture. :func:`_shared_robots_stay_unchanged` fails the test after which a shared robot's
-limits have changed, so such a test cannot leak its change into the tests after it.
+joint limits) in a test; take your own with :func:`shipped.fresh_robot`.
+:func:`_shared_robots_stay_unchanged` fails the test after which a shared robot has changed,
+so that such a test cannot leak its change into the tests after it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -45,12 +45,6 @@ def panda() -> Robot:
 def wrist() -> Robot:
     """The HISAR-like wrist with two passive joints (robots/passive-wrist.yaml); shared."""
     return shipped.robot("passive-wrist")
-
-
-@pytest.fixture
-def fresh_robot() -> Callable[[str], Robot]:
-    """``fresh_robot(name)``: the test's own copy of a shipped robot, to change at will."""
-    return shipped.fresh_robot
 
 
 @pytest.fixture(autouse=True)

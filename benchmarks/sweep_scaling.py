@@ -10,9 +10,13 @@ part of it (``Controller.step`` alone), and the scheduling overhead
 ``(workers * wall - runs' own time) / runs' own time`` (start-up of
 the local pool's processes, compiling, moving rows, writing Parquet, idle workers at the end);
 the speed-up of 2 workers over 1; and the load average before and after, since the machine
-may be shared.
+may be shared. Then the driver's own costs per run, which bound a large cluster's throughput
+(docs/sweeps.md, "10^7 runs on 100 nodes"): keeping a row (Store.add and its share of
+writing a Parquet part), a run's key (what --resume computes for every run), and the report
+(reading the rows, the summary, the figures; no worst-run logs).
 
     python benchmarks/sweep_scaling.py [--runs 10000] [--engines local,dask] [--json out.json]
+    python benchmarks/sweep_scaling.py --engines '' --runs 2000    # the driver's costs alone
 """
 
 from __future__ import annotations
@@ -70,20 +74,53 @@ def one(plan: object, engine: str, workers: int, folder: Path) -> dict[str, floa
     }
 
 
+def driver_costs(plan: object, folder: Path, scratch: Path) -> dict[str, float]:
+    """Seconds per run the driver spends on a row and a key, and on the whole report (medians of 3)."""
+    import statistics
+
+    from ccmc.sweep.report import write_report
+    from ccmc.sweep.store import Store, read_rows
+
+    rows = read_rows(folder, plan).to_pylist()  # type: ignore[arg-type]
+    n = len(rows)
+    store_s, key_s, report_s = [], [], []
+    for k in range(3):
+        store = Store(scratch / f"store-{k}", plan)  # type: ignore[arg-type]
+        t0 = time.perf_counter()
+        for row in rows:
+            store.add(row)
+        store.flush()
+        store_s.append((time.perf_counter() - t0) / n)
+        t0 = time.perf_counter()
+        for i in range(n):
+            plan.run(i).key(plan)  # type: ignore[attr-defined]
+        key_s.append((time.perf_counter() - t0) / n)
+        t0 = time.perf_counter()
+        write_report(plan, scratch / f"store-{k}")  # type: ignore[arg-type]
+        report_s.append(time.perf_counter() - t0)
+    return {
+        "rows": n,
+        "store_per_row_s": statistics.median(store_s),
+        "key_per_run_s": statistics.median(key_s),
+        "report_s": statistics.median(report_s),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=10_000)
     parser.add_argument("--engines", default="local,dask")
     parser.add_argument("--json", type=Path, default=None)
-    args = parser.parse_args()
     from ccmc.sweep import plan_sweep
 
+    args = parser.parse_args()
     results: dict[str, object] = {"runs": args.runs, "load_before": os.getloadavg()}
     with tempfile.TemporaryDirectory() as tmp:
         sweep_file = Path(tmp) / "scaling.yaml"
         sweep_file.write_text(SWEEP.format(root=ROOT, runs=args.runs))
         plan = plan_sweep(sweep_file)
-        for engine in args.engines.split(","):
+        last = Path(tmp) / "local-1"
+        for engine in args.engines.split(",") if args.engines else []:
             for workers in (1, 2):
                 figures = one(plan, engine, workers, Path(tmp) / f"{engine}-{workers}")
                 results[f"{engine}-{workers}"] = figures
@@ -97,6 +134,18 @@ def main() -> None:
             speedup = two["runs_per_s"] / one_["runs_per_s"]  # type: ignore[index]
             results[f"{engine}-speedup"] = speedup
             print(f"{engine:5s} speed-up of 2 workers over 1: {speedup:.2f}x", flush=True)
+            last = Path(tmp) / f"{engine}-1"
+        if not args.engines:
+            from ccmc.sweep import run_sweep
+
+            run_sweep(plan, last, workers=2, report=False)
+        costs = driver_costs(plan, last, Path(tmp))
+        results["driver"] = costs
+        print(
+            f"driver, per run ({costs['rows']} rows): keeping its row {1e6 * costs['store_per_row_s']:.1f} us, "
+            f"its key {1e6 * costs['key_per_run_s']:.1f} us; the report of them {costs['report_s']:.2f} s",
+            flush=True,
+        )
     results["load_after"] = os.getloadavg()
     print(f"load average before: {results['load_before']}, after: {results['load_after']}")
     if args.json is not None:

@@ -259,3 +259,116 @@ def test_recorded_margins_are_controller_margins(tmp_path: Path) -> None:
         fast = margins(controller.problem, result.dq)
         assert fast == controller.margins(q, [0, 0, 0, 0.01, 0, 0], result.dq)
         q = q + result.dq
+
+
+# -- envelope margins -----------------------------------------------------------------------------
+
+ENVELOPE_HEAD = f"tasks: [{ROOT}/tasks/envelope-organ.yaml]\nrobots: [{ROOT}/robots/plrcm.yaml]\nsteps: 20\n"
+
+
+def envelope_plan(tmp_path: Path, body: str, name: str = "e.yaml") -> Path:
+    pytest.importorskip("trimesh", reason="the envelope-organ task's organ is a mesh (ccmc[mesh])")
+    pytest.importorskip("coal", reason="the envelope-organ task's organ is a mesh (ccmc[mesh])")
+    path = tmp_path / name
+    path.write_text(ENVELOPE_HEAD + body)
+    return path
+
+
+def test_envelope_margins_are_set_per_run_as_the_task_file_would(tmp_path: Path) -> None:
+    """A keep-out's margin axis changes the runs of one compiled problem (Controller.set_envelope);
+    a run gives the row of the task file written with that margin, in any order, and its step
+    log (with that task file and its mesh beside it) replays bit for bit."""
+    from ccmc.steplog.replay import replay
+    from ccmc.sweep.worst import rerun_with_log
+
+    plan = plan_sweep(envelope_plan(tmp_path, "axes:\n  - margin: organ\n    values: [0.5, '8 mm']\n"))
+    assert plan.group_size() == plan.total == 2 and not plan.axes[0].variant
+    rows = run_batch(plan, [0, 1])
+    assert [r["margin_mm.organ"] for r in rows] == [0.5, 8.0]
+    # with 8 mm the tip starts within the margin: it may not go closer (outside-limits), the bump stops it
+    assert rows[0]["steps_ok"] == 20 and rows[1]["steps_ok"] < 20 and rows[1]["first_bad_status"] == "outside-limits"
+    assert same_rows(rows, run_batch(plan, [1, 0])[::-1])
+    # the same run from a task file that says 8 mm
+    folder = tmp_path / "task"
+    (folder / "meshes").mkdir(parents=True)
+    (folder / "meshes" / "organ.stl").write_bytes((ROOT / "tasks/meshes/organ.stl").read_bytes())
+    text = (ROOT / "tasks/envelope-organ.yaml").read_text()
+    assert "    margin: 2 mm\n" in text
+    (folder / "organ8.yaml").write_text(text.replace("    margin: 2 mm\n", "    margin: 8 mm\n"))
+    edited = plan_sweep(_retarget(envelope_plan(tmp_path, "", "f.yaml"), folder / "organ8.yaml"))
+    (from_file,) = run_batch(edited, [0])
+    skip = {"index", "key", "margin_mm.organ"}
+    assert same_rows([{k: v for k, v in rows[1].items() if k not in skip}], [from_file])
+    # the worst-run log names a task file with the run's margin, its mesh copied beside it
+    log, note = rerun_with_log(plan, plan.run(1), rows[1], tmp_path / "worst")
+    assert note == "" and log is not None
+    written = tmp_path / "worst" / "task" / "envelope-organ.yaml"
+    assert "margin: 8.0" in written.read_text() and (written.parent / "meshes" / "organ.stl").is_file()
+    report = replay(log)
+    assert report.identical and report.steps == 20, report.differences
+
+
+def _retarget(sweep: Path, task: Path) -> Path:
+    sweep.write_text(sweep.read_text().replace(f"{ROOT}/tasks/envelope-organ.yaml", str(task)))
+    return sweep
+
+
+@pytest.mark.parametrize(
+    ("body", "expected"),
+    [
+        ("  - margin: organ\n    values: [-1]\n", "axes[0].values[0]: a margin must be >= 0, got -1"),
+        ("  - margin: organ\n    normal: {mean: 1, sd: 1}\n", "axes[0].normal: a margin is >= 0 (mm): give the normal"),
+        ("  - margin: organ\n    uniform: {low: -1, high: 1}\n", "axes[0].uniform.low: a margin must be >= 0"),
+        ("  - margin: orgn\n    values: [1]\n", "constraint 'orgn' is not in task 'envelope-organ' on robot 'plrcm'"),
+    ],
+)
+def test_bad_envelope_margin_axes(tmp_path: Path, body: str, expected: str) -> None:
+    issues = issues_of(envelope_plan(tmp_path, "axes:\n" + body))
+    assert any(expected in i for i in issues), issues
+
+
+def test_random_envelope_margins_and_the_meshes_travel_with_the_task(tmp_path: Path) -> None:
+    from ccmc.sweep import files
+
+    body = "seed: 1\nsamples: 3\naxes:\n  - margin: organ\n    uniform: {low: 1, high: 3}\n"
+    plan = plan_sweep(envelope_plan(tmp_path, body))
+    margins = [dict(plan.run(i).envelopes)["organ"] for i in range(3)]
+    assert len(set(margins)) == 3 and all(1 <= m <= 3 for m in margins)
+    # the task's meshes are part of it: its hash, and the copy a worker reads it from
+    folder = tmp_path / "t"
+    (folder / "meshes").mkdir(parents=True)
+    mesh = (ROOT / "tasks/meshes/organ.stl").read_bytes()
+    (folder / "meshes" / "organ.stl").write_bytes(mesh)
+    task = folder / "organ.yaml"
+    task.write_bytes((ROOT / "tasks/envelope-organ.yaml").read_bytes())
+    shipped = files.TaskFile.read(task)
+    assert [m.relative for m in shipped.meshes] == ["meshes/organ.stl"]
+    assert shipped.location() == task  # the same bytes on disk: read where it is
+    (folder / "meshes" / "organ.stl").write_bytes(mesh[:-50])
+    assert files.TaskFile.read(task).sha256 != shipped.sha256
+    files._FOLDERS.pop(shipped.sha256 + shipped.path)
+    copy = shipped.location()  # another mesh there now (another machine): a private copy
+    assert copy != task and (copy.parent / "meshes" / "organ.stl").read_bytes() == mesh
+    assert shipped.source().file == str(copy)
+
+
+def test_the_report_sums_up_every_value_of_every_axis(tmp_path: Path) -> None:
+    pytest.importorskip("pyarrow", reason="sweeps write Parquet (ccmc[sweep])")
+    from ccmc.sweep.report import write_report
+    from ccmc.sweep.store import Store
+
+    body = "steps: 3\nworst: 1\naxes:\n  - bound: interval gaze\n    values: [0.01, '0.05 mm']\n"
+    body += "  - start: d2\n    values: [0, 10]\n  - start: d3\n    values: [-90]\n"
+    plan = plan_sweep(sweep_file(tmp_path, body))
+    store = Store(tmp_path / "out", plan)
+    rows = run_batch(plan, range(plan.total))
+    for row in rows[::-1]:
+        store.add(row)
+    store.flush()
+    text = write_report(plan, tmp_path / "out").read_text()
+    # a text column (a bound given as a number and as text) and a numeric one, 2 runs a value
+    assert "## By bound.interval gaze" in text and "| 0.01 | 2 |" in text and "| 0.05 mm | 2 |" in text
+    assert "## By start.d2" in text and "| 0 | 2 |" in text and "| 10 | 2 |" in text
+    # the worst run: the fewest ok steps (d3 starts at its lower limit), then the largest error
+    worst = min(rows, key=lambda r: (r["ok_fraction"], -r["track_final_mm"], r["index"]))
+    assert f"| 1 | {worst['index']} |" in text

@@ -1,22 +1,21 @@
 """Sweeps on the engines: the local pool and a Dask LocalCluster give the same rows as one
 process, bit for bit, with 1 or 2 workers, interrupted and resumed, and with a worker killed
-mid-sweep; the command line (dry run, refusal to overwrite, resume, the worst runs' logs)."""
+mid-sweep; the command line (dry run, refusal to overwrite, resume, the worst runs' logs, a
+SIGTERM)."""
 
 from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+from test_sweep import same_rows, sweep_file
 
 from ccmc.sweep import plan_sweep, run_sweep
 from ccmc.sweep.store import read_rows
 from ccmc.sweep.worker import run_batch
-from tests.test_sweep import ROOT, same_rows, sweep_file
 
 pytest.importorskip("pyarrow", reason="sweeps write Parquet (ccmc[sweep])")
 
@@ -87,10 +86,8 @@ def test_local_pool_two_workers_with_a_worker_killed(plan_file: Path, reference:
     assert f"{RUNS} runs" in report and "## Worst runs" in report
     logs = sorted((tmp_path / "out" / "worst").glob("*/run.jsonl"))
     assert len(logs) == 2
-    replay = subprocess.run(
-        [sys.executable, "-m", "ccmc.cli.main", "replay", str(logs[0])], capture_output=True, text=True
-    )
-    assert replay.returncode == 0, replay.stdout + replay.stderr
+    replay = ccmc("replay", logs[0])
+    assert replay.exit_code == 0, replay.stdout + replay.stderr
     assert "IDENTICAL" in replay.stdout
 
 
@@ -123,27 +120,56 @@ def test_dask_local_cluster_with_a_worker_killed(plan_file: Path, reference: lis
     assert same_rows(rows_of(tmp_path / "out", plan_file), reference)
 
 
-def ccmc(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "ccmc.cli.main", *args], capture_output=True, text=True, cwd=ROOT)
+def ccmc(*args: str | Path) -> Any:
+    """The command in-process (typer's CliRunner: the code path of ``ccmc``, without its start-up)."""
+    from typer.testing import CliRunner
+
+    from ccmc.cli.main import app
+
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise AssertionError(f"exception escaped the app: {result.exception!r}") from result.exception
+    return result
 
 
-def test_command_line(plan_file: Path, tmp_path: Path) -> None:
-    dry = ccmc("sweep", str(plan_file), "--dry-run", "--workers", "2")
-    assert dry.returncode == 0, dry.stderr
+def test_command_line(plan_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Dry run; a batch system's stop (SIGTERM) mid-sweep: exit 130, the rows received written,
+    the signal handler before the command put back; an --out with rows refused without --resume;
+    --resume runs the rest; bad options and files are one line each."""
+    from ccmc.sweep.store import Store
+
+    dry = ccmc("sweep", plan_file, "--dry-run", "--workers", "2")
+    assert dry.exit_code == 0, dry.stderr
     assert f"{RUNS} runs, 1 compiled problem\n" in dry.stdout and "estimate:" in dry.stdout
+    add = Store.add
+    seen = [0]
+
+    def add_then_stop(self: Store, row: dict[str, Any]) -> None:
+        add(self, row)
+        seen[0] += 1
+        if seen[0] == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(Store, "add", add_then_stop)
+    before = signal.getsignal(signal.SIGTERM)
     out = tmp_path / "out"
-    first = ccmc("sweep", str(plan_file), "--out", str(out), "--workers", "1")
-    assert first.returncode == 0, first.stderr
-    assert f"{RUNS} runs in" in first.stderr and (out / "report.md").is_file()
-    again = ccmc("sweep", str(plan_file), "--out", str(out))
-    assert again.returncode == 1
+    stopped = ccmc("sweep", plan_file, "--out", out, "--workers", "1", "--batch", "2")
+    assert stopped.exit_code == 130 and stopped.stderr.strip().endswith("error: interrupted"), stopped.stderr
+    assert signal.getsignal(signal.SIGTERM) is before
+    kept = len(rows_of(out, plan_file))
+    assert 3 <= kept < RUNS
+    monkeypatch.setattr(Store, "add", add)
+    again = ccmc("sweep", plan_file, "--out", out)
+    assert again.exit_code == 1
     assert (
         again.stderr.strip()
         == f"error: --out {out} already holds a sweep's results; add --resume to continue it, or choose another folder"
     )
-    resumed = ccmc("sweep", str(plan_file), "--out", str(out), "--resume", "--workers", "1")
-    assert resumed.returncode == 0 and f"{RUNS} runs were already done" in resumed.stderr
-    bad = ccmc("sweep", str(plan_file), "--out", str(out), "--workers", "0")
-    assert bad.returncode == 1 and bad.stderr.strip() == "error: --workers must be at least 1, got 0"
-    missing = ccmc("sweep", str(tmp_path / "nope.yaml"), "--out", str(out))
-    assert missing.returncode == 2 and missing.stderr.strip() == f"{tmp_path / 'nope.yaml'}: file not found"
+    resumed = ccmc("sweep", plan_file, "--out", out, "--resume", "--workers", "1")
+    assert resumed.exit_code == 0, resumed.stderr
+    assert f"{kept} runs were already done" in resumed.stderr and f"{RUNS - kept} runs in" in resumed.stderr
+    assert len(rows_of(out, plan_file)) == RUNS and (out / "report.md").is_file()
+    bad = ccmc("sweep", plan_file, "--out", out, "--workers", "0")
+    assert bad.exit_code == 1 and bad.stderr.strip() == "error: --workers must be at least 1, got 0"
+    missing = ccmc("sweep", tmp_path / "nope.yaml", "--out", out)
+    assert missing.exit_code == 2 and missing.stderr.strip() == f"{tmp_path / 'nope.yaml'}: file not found"

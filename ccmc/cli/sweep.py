@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -58,9 +60,8 @@ def sweep(
 
         import_pyarrow()
         check_folder(out, resume)  # before anything is printed or started
-        _terminate_as_interrupt()
         echo(f"sweep {plan.name}: {plan.total} runs")
-        with _Progress(quiet, plan.name) as progress:
+        with _terminate_as_interrupt(), _Progress(quiet, plan.name) as progress:
             outcome = run_sweep(plan, out, workers=workers, scheduler=scheduler, resume=resume, batch=batch,
                                 progress=progress)  # fmt: skip
         if outcome.skipped:
@@ -76,14 +77,25 @@ def sweep(
         echo(f"wrote {', '.join(written)}")
 
 
-def _terminate_as_interrupt() -> None:
-    """SIGTERM (a batch system's stop) ends the sweep as Ctrl-C does: the rows received are kept."""
+@contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """While the sweep runs, SIGTERM (a batch system's stop) ends it as Ctrl-C does: the rows
+    received are kept. The handler before it is put back afterwards."""
     import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():  # only the main thread has signals
+        yield
+        return
 
     def stop(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, stop)
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 class _Progress:

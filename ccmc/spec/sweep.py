@@ -97,7 +97,9 @@ class AxisSpec(Spec):
     )
     weight: str | None = Field(None, description="an objective: its importance (one value or one per DOF)")
     bound: str | None = Field(None, description="a constraint: its bound (a number, text with a unit, {relative: k})")
-    margin: str | None = Field(None, description="an rcm constraint: its margin (mm)")
+    margin: str | None = Field(
+        None, description="an rcm, keep-in or keep-out constraint: its margin (mm); column margin_mm.<constraint>"
+    )
     limit: LimitSpec | None = Field(None, description="a joint limit (mm or rad)")
     values: list[AxisValue] | None = Field(None, description="every value listed (a grid axis)")
     grid: RangeSpec | None = Field(None, description="evenly spaced values (a grid axis)")
@@ -138,11 +140,14 @@ class AxisSpec(Spec):
         return self.generator in RANDOM_GENERATORS
 
     def default_name(self) -> str:
-        """``start.d1``, ``pose.gaze.x``, ``command.rx``, ``weight.joints``, ``limit.d3.lower``..."""
+        """``start.d1``, ``pose.gaze.x``, ``command.rx``, ``weight.joints``, ``limit.d3.lower``,
+        ``margin_mm.organ``..."""
         if self.pose is not None:
             return f"pose.{self.pose.frame}.{self.pose.dof}"
         if self.limit is not None:
             return f"limit.{self.limit.joint}.{self.limit.side}"
+        if self.margin is not None:  # margin.<constraint> is the run's smallest slack to it
+            return f"margin_mm.{self.margin}"
         return f"{self.target}.{getattr(self, self.target)}"
 
     @property

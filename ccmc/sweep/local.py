@@ -11,8 +11,8 @@ run is done. The driver knows which run each worker is in, so:
 * a run that exceeds the sweep's timeout by :data:`HARD_TIMEOUT_GRACE` (a step stuck in a
   solver, which the run's own timeout check between steps cannot see) has its worker killed
   and is a ``timeout`` row;
-* Ctrl-C stops the workers (they ignore SIGINT; the driver ends them) after the rows already
-  received are kept.
+* Ctrl-C stops the workers at once (they ignore SIGINT; the driver kills them): the rows
+  already received are kept, the runs in progress are redone by ``--resume``.
 """
 
 from __future__ import annotations
@@ -172,6 +172,12 @@ class LocalPool:
                     elif not w.ready and now - w.born > START_TIMEOUT:
                         self._kill(w)
                         raise CcmcError(f"a sweep worker did not start within {START_TIMEOUT:g} s")
+        except BaseException:
+            # Ctrl-C, SIGTERM or an error: the runs in progress are lost either way (--resume
+            # redoes them), so the workers are stopped now rather than after their batches
+            for w in self._workers:
+                self._kill(w)
+            raise
         finally:
             self.close()
 

@@ -38,7 +38,9 @@ from ccmc.task_file import Task
 DOFS = ("x", "y", "z", "rx", "ry", "rz")
 DOF_UNITS = ("mm", "mm", "mm", "rad", "rad", "rad")
 VARIANT_TARGETS = ("bound", "margin")
-"""Axes that change the compiled problem: each of their values is a task variant, compiled once."""
+"""Axes that may change the compiled problem: each of their values is a task variant, compiled
+once. A ``margin`` axis of a keep-in or keep-out constraint (an envelope) does not: it is set per
+run (``Controller.set_envelope``), like a weight, and may be random."""
 
 PathKey = tuple[str | int, ...]
 
@@ -78,6 +80,8 @@ class RunSpec:
     """The command profile: (steps, per-step command) in order."""
     weights: tuple[tuple[str, Any], ...]
     limits: tuple[tuple[str, str, float], ...]
+    envelopes: tuple[tuple[str, float], ...]
+    """(constraint, margin in mm) of every envelope ``margin`` axis: set on the controller per run."""
     values: tuple[tuple[str, Any], ...]
     """Each axis's column and value, as the results show them."""
 
@@ -96,7 +100,8 @@ class RunSpec:
     def identity(self, plan: Plan) -> dict[str, Any]:
         from ccmc import __version__
 
-        return {
+        found: dict[str, Any] = {"envelopes": self.envelopes} if self.envelopes else {}
+        return found | {
             "ccmc": __version__,
             "robot": plan.robots[self.robot].sha256,
             "task": plan.tasks[self.task].sha256,
@@ -136,6 +141,8 @@ class Axis:
     draw: Draw | None = None
     numeric: bool = True
     """Every value is one number (a float column); otherwise the column holds text (JSON)."""
+    variant: bool = False
+    """Its values change the task file (a ``bound``, an rcm ``margin``): a task variant each."""
 
 
 @dataclass(frozen=True)
@@ -251,7 +258,8 @@ class Plan:
             by_axis.append((axis, v))
             values.append((axis.column, v))
         task, robot = int(chosen["task"]), int(chosen["robot"])
-        variant = tuple((a.target, a.what, v) for a, v in by_axis if a.target in VARIANT_TARGETS)
+        variant = tuple((a.target, a.what, v) for a, v in by_axis if a.variant)
+        envelopes = tuple((a.what, float(v)) for a, v in by_axis if a.target == "margin" and not a.variant)
         start = tuple((a.what, float(v)) for a, v in by_axis if a.target == "start")
         poses: dict[str, list[float]] = {}
         for a, v in by_axis:
@@ -281,6 +289,7 @@ class Plan:
             segments=segments,
             weights=weights,
             limits=limits,
+            envelopes=envelopes,
             values=tuple(values),
         )
 
@@ -292,7 +301,7 @@ class Plan:
 
     def group_size(self) -> int:
         """Runs per compiled problem (the length of every range of :meth:`groups`)."""
-        n_variant = 3 + sum(1 for d in self.dims if d.axis is not None and d.axis.target in VARIANT_TARGETS)
+        n_variant = 3 + sum(1 for d in self.dims if d.axis is not None and d.axis.variant)
         return math.prod(self.sizes[n_variant:]) * self.samples
 
     def steps_total(self) -> int:
@@ -436,9 +445,9 @@ def make_plan(spec: SweepSpec, source: Source) -> Plan:
         Dimension("robot", tuple(range(len(robots)))),
         Dimension("backend", tuple(spec.backends)),
     ]
-    dims += [Dimension(a.column, a.grid, a) for a in resolved if a.grid is not None and a.target in VARIANT_TARGETS]
+    dims += [Dimension(a.column, a.grid, a) for a in resolved if a.grid is not None and a.variant]
     dims.append(Dimension("mode", tuple(spec.modes)))
-    dims += [Dimension(a.column, a.grid, a) for a in resolved if a.grid is not None and a.target not in VARIANT_TARGETS]
+    dims += [Dimension(a.column, a.grid, a) for a in resolved if a.grid is not None and not a.variant]
     total = math.prod(len(d.values) for d in dims) * spec.samples
     if total > MAX_SWEEP_RUNS:
         issues.add(
@@ -482,7 +491,7 @@ def _constraint_index(robot: Any, task: Task, names: list[str]) -> dict[str, int
     tagged = spec.model_copy(
         update={"constraints": [c.model_copy(update={"name": f"\0{i}"}) for i, c in enumerate(spec.constraints)]}
     )
-    compiled = compile_task(robot, Task.from_spec(tagged))
+    compiled = compile_task(robot, Task(spec=tagged, source=task.source))  # its folder: meshes
     # the compiler may add constraints of its own (a robot's joint locks), named as it names them
     return {
         name: int(c.name[1:]) for name, c in zip(names, compiled.constraints, strict=True) if c.name.startswith("\0")
@@ -502,6 +511,7 @@ def _resolve_axis(
     target = axis.target
     what: Any = getattr(axis, target)
     numeric = True
+    variant = target in VARIANT_TARGETS
     convert: _Unit
     if target in ("start", "limit"):
         joint = what if target == "start" else what.joint
@@ -562,12 +572,6 @@ def _resolve_axis(
             sizes.add(names[what])
         convert = _Unit("rad", _weight_converter(sizes))
     else:  # bound, margin
-        if axis.random:
-            issues.add(
-                (*at, axis.generator),
-                f"a {target} axis must be a grid (values, grid or log): each value compiles the task anew",
-            )
-            return None
         terms: list[Any] = []
         for (ti, ri), names in constraints.items():
             if what not in names:
@@ -583,19 +587,35 @@ def _resolve_axis(
         if target == "bound" and slot is None:
             issues.add((*at, "bound"), f"constraint '{what}' has no bound to vary")
             return None
-        if target == "margin" and not hasattr(terms[0], "margin"):
-            issues.add((*at, "margin"), f"constraint '{what}' has no margin (only rcm constraints have one)")
+        if target == "margin" and not all(hasattr(t, "margin") for t in terms):
+            issues.add(
+                (*at, "margin"),
+                f"constraint '{what}' has no margin (rcm, keep-in and keep-out constraints have one)",
+            )
             return None
-        unit = slot.units[0] if slot is not None else "mm"
-        convert = _Unit(unit, _bound_converter(unit, target))
+        if target == "margin" and all(hasattr(t, "set_margin") for t in terms):
+            # an envelope's margin is set on the compiled task per run (Controller.set_envelope)
+            convert = _Unit("mm", _margin_converter)
+            variant = False
+        elif axis.random:
+            issues.add(
+                (*at, axis.generator),
+                f"a {target} axis must be a grid (values, grid or log): each value compiles the task anew",
+            )
+            return None
+        else:
+            unit = slot.units[0] if slot is not None else "mm"
+            convert = _Unit(unit, _bound_converter(unit, target))
     try:
         if axis.random:
             draw = random_draw(axis, convert)
+            if target == "margin" and draw.kind == "normal" and not draw.low >= 0:
+                raise AxisValueError("a margin is >= 0 (mm): give the normal a low of 0 or more", ("normal",))
             numeric = numeric and all(isinstance(v, float) for v in draw.choices)
-            return Axis(i, axis.column, target, what, draw=draw, numeric=numeric)
+            return Axis(i, axis.column, target, what, draw=draw, numeric=numeric, variant=variant)
         grid = tuple(grid_values(axis, convert))
         numeric = numeric and all(isinstance(v, float) for v in grid)
-        return Axis(i, axis.column, target, what, grid=grid, numeric=numeric)
+        return Axis(i, axis.column, target, what, grid=grid, numeric=numeric, variant=variant)
     except AxisValueError as exc:
         issues.add((*at, *exc.path), str(exc))
         return None
@@ -621,6 +641,14 @@ def _weight_converter(sizes: set[int]) -> Any:
         return float(value) if isinstance(value, int | float) else value
 
     return convert
+
+
+def _margin_converter(value: Any, path: PathKey) -> float:
+    """An envelope's margin: a number of mm (or text with a unit), >= 0."""
+    x = _scalar("mm")(value, path)
+    if x < 0:
+        raise AxisValueError(f"a margin must be >= 0, got {x:g}", path)
+    return x
 
 
 def _bound_converter(unit: str, target: str) -> Any:
@@ -660,5 +688,5 @@ def _check_variants(plan: Plan, robots: list[Any], issues: _Issues) -> None:
         except CcmcError as exc:
             text = str(exc).replace("\n", "; ")
             values = ", ".join(f"{kind} of '{name}' = {value}" for kind, name, value in run.variant)
-            axis = next(a for a in plan.axes if a.target in VARIANT_TARGETS)
+            axis = next(a for a in plan.axes if a.variant)
             issues.add(("axes", axis.index), f"{values}: task '{plan.task_names[run.task]}' refuses it: {text}")

@@ -23,7 +23,7 @@ from ccmc.output import Outputs
 from ccmc.result import STATUSES
 from ccmc.spec.sweep import PlotSpec
 from ccmc.sweep.plan import Plan
-from ccmc.sweep.run import status_column
+from ccmc.sweep.run import status_column, text_value
 from ccmc.sweep.store import read_rows
 
 
@@ -36,8 +36,30 @@ def _fmt(x: Any, digits: int = 4) -> str:
 
 
 def _column(table: Any, name: str) -> np.ndarray:
-    values = table.column(name).to_pylist()
-    return np.array([np.nan if v is None else v for v in values], dtype=float)
+    """A numeric column as floats, NaN where empty (no Python object per row)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    column = pc.fill_null(table.column(name).cast(pa.float64()), math.nan)
+    return np.asarray(column.to_numpy(), dtype=float)
+
+
+def _groups(keys: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The distinct ``keys`` (floats: NaN is one key) and the row indices of each, in one sort."""
+    order = np.argsort(keys, kind="stable")
+    ordered = keys[order]
+    if not len(ordered):
+        return ordered, []
+    same = (ordered[1:] == ordered[:-1]) | (np.isnan(ordered[1:]) & np.isnan(ordered[:-1]))
+    starts = np.flatnonzero(np.concatenate([[True], ~same]))
+    return ordered[starts], np.split(order, starts[1:])
+
+
+def _text_codes(table: Any, name: str) -> tuple[list[Any], np.ndarray]:
+    """A text column as (its distinct values, each row's code into them)."""
+    encoded = table.column(name).combine_chunks().dictionary_encode()
+    codes = np.asarray(encoded.indices.fill_null(-1).to_numpy(zero_copy_only=False), dtype=float)
+    return encoded.dictionary.to_pylist(), codes
 
 
 def _stats(values: np.ndarray) -> tuple[float, float, float, float]:
@@ -74,22 +96,22 @@ def write_report(plan: Plan, folder: Path) -> Path:
         lines.append("No runs have finished yet.")
         return _write(folder, lines, [])
     ok = _column(table, "ok_fraction")
-    errors = table.column("error_kind").to_pylist()
+    no_error = np.asarray(table.column("error_kind").is_null().to_numpy(zero_copy_only=False), dtype=bool)
     lines += ["## Outcome", "", "| runs | every step ok | stopped (a step not ok) | errors |", "|---|---|---|---|"]
-    n_err = sum(e is not None for e in errors)
-    all_ok = int(np.sum((ok == 1.0) & np.array([e is None for e in errors])))
+    n_err = int(np.sum(~no_error))
+    all_ok = int(np.sum((ok == 1.0) & no_error))
     lines += [f"| {rows} | {all_ok} | {rows - all_ok - n_err} | {n_err} |", ""]
     statuses = {s: int(np.nansum(_column(table, status_column(s)))) for s in STATUSES}
     lines += ["Steps by status over all runs: " + ", ".join(f"{s} {n}" for s, n in statuses.items() if n) + ".", ""]
-    first = Counter(s for s in table.column("first_bad_status").to_pylist() if s)
+    first = _counts(table, "first_bad_status")
     if first:
         lines.append(
             "First step not ok, by status: " + ", ".join(f"{s} in {n} runs" for s, n in first.most_common()) + "."
         )
         blocking: Counter[str] = Counter()
-        for rows_ in table.column("first_bad_blocking").to_pylist():
-            for b in rows_ or []:
-                blocking[b.split(":")[0]] += 1
+        flat = table.column("first_bad_blocking").combine_chunks().flatten()
+        for b, n in _value_counts(flat).items():
+            blocking[b.split(":")[0]] += n
         if blocking:
             lines.append(
                 "Blocking constraints at that step: "
@@ -97,34 +119,44 @@ def write_report(plan: Plan, folder: Path) -> Path:
                 + "."
             )
         lines.append("")
-    kinds = Counter(e for e in errors if e)
+    kinds = _counts(table, "error_kind")
     if kinds:
         lines.append(
             "Errors: " + ", ".join(f"{k} {n}" for k, n in kinds.most_common()) + " (the `error` column says each)."
         )
         lines.append("")
     # by axis
+    final = _column(table, "track_final_mm")
+    steps = _column(table, "steps")
     for d in dims:
         column = d.name
-        values = table.column(column).to_pylist()
         header = f"| {column} | runs | every step ok | mean ok steps | median final error (mm) |"
         lines += [f"## By {column}", "", header,
                   "|---|---|---|---|---|"]  # fmt: skip
-        final = _column(table, "track_final_mm")
-        for value in d.values:
-            shown = (
-                plan.task_names[value] if column == "task" else plan.robot_names[value] if column == "robot" else value
-            )
-            match = np.array(
-                [v == shown or (isinstance(v, float) and isinstance(shown, float) and v == shown) for v in values]
-            )
-            if not match.any():
+        numeric = d.axis is not None and d.axis.numeric
+        if numeric:
+            keys = _column(table, column)
+            wanted = [(float(v), v) for v in d.values]
+        else:
+            names, keys = _text_codes(table, column)
+            code = {name: float(k) for k, name in enumerate(names)}
+            shown_of = plan.task_names if column == "task" else plan.robot_names if column == "robot" else None
+            wanted = []
+            for v in d.values:
+                shown = shown_of[v] if shown_of is not None else v
+                stored = shown if shown_of is not None or d.axis is None else text_value(shown)
+                wanted.append((code.get(stored, math.nan), shown))
+        distinct, members = _groups(keys)
+        where = {float(k): m for k, m in zip(distinct, members, strict=True) if not math.isnan(k)}
+        for key, shown in wanted:
+            match = where.get(key)
+            if match is None:
                 continue
-            n = int(match.sum())
+            f = final[match]
             lines.append(
-                f"| {_fmt(shown)} | {n} | {int(np.sum(ok[match] == 1.0))} "
-                f"| {_fmt(float(np.mean(ok[match])) * plan_steps(table, match))} "
-                f"| {_fmt(float(np.nanmedian(final[match])) if np.isfinite(final[match]).any() else None)} |"
+                f"| {_fmt(shown)} | {len(match)} | {int(np.sum(ok[match] == 1.0))} "
+                f"| {_fmt(float(np.mean(ok[match])) * float(np.mean(steps[match])))} "
+                f"| {_fmt(float(np.nanmedian(f)) if np.isfinite(f).any() else None)} |"
             )
         lines.append("")
     # margins and errors
@@ -158,9 +190,17 @@ def write_report(plan: Plan, folder: Path) -> Path:
     return _write(folder, lines, [])
 
 
-def plan_steps(table: Any, match: np.ndarray) -> float:
-    steps = _column(table, "steps")[match]
-    return float(np.mean(steps)) if len(steps) else 0.0
+def _counts(table: Any, name: str) -> Counter[str]:
+    """How often each value of a text column occurs (empty ones not counted), most common first."""
+    return _value_counts(table.column(name).combine_chunks())
+
+
+def _value_counts(array: Any) -> Counter[str]:
+    found: Counter[str] = Counter()
+    for item in array.drop_null().value_counts().to_pylist():
+        if item["values"]:
+            found[item["values"]] = int(item["counts"])
+    return found
 
 
 def _manifest(folder: Path) -> dict[str, Any]:
@@ -248,11 +288,12 @@ def _draw(spec: PlotSpec, table: Any, ax: Any, fig: Any) -> str:
         z = _column(table, spec.value)
         xs, ys = np.unique(x[np.isfinite(x)]), np.unique(y[np.isfinite(y)])
         grid = np.full((len(ys), len(xs)), np.nan)
-        for i, yv in enumerate(ys):
-            for j, xv in enumerate(xs):
-                sel = (x == xv) & (y == yv) & np.isfinite(z)
-                if sel.any():
-                    grid[i, j] = float(np.mean(z[sel]))
+        sel = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+        cell = np.searchsorted(ys, y[sel]) * len(xs) + np.searchsorted(xs, x[sel])
+        count = np.bincount(cell, minlength=grid.size)
+        total = np.bincount(cell, weights=z[sel], minlength=grid.size)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            grid.flat[:] = np.where(count > 0, total / np.maximum(count, 1), np.nan)
         extent = _edges(xs) + _edges(ys)
         image = ax.imshow(grid, origin="lower", aspect="auto", extent=extent, cmap="viridis")
         fig.colorbar(image, ax=ax, label=spec.value)
@@ -263,8 +304,11 @@ def _draw(spec: PlotSpec, table: Any, ax: Any, fig: Any) -> str:
         return f"{spec.value} over {spec.x} and {spec.y} (mean over the other axes)"
     value = spec.y or "ok_fraction"
     y = _column(table, value)
-    xs = np.unique(x[np.isfinite(x)])
-    med = [float(np.nanmedian(y[x == v])) if np.isfinite(y[x == v]).any() else np.nan for v in xs]
+    distinct, members = _groups(x)
+    keep = ~np.isnan(distinct)
+    xs = distinct[keep]
+    med = [float(np.nanmedian(y[m])) if np.isfinite(y[m]).any() else np.nan
+           for m, k in zip(members, keep, strict=True) if k]  # fmt: skip
     ax.plot(xs, med, "o-")
     ax.set_xlabel(spec.x)
     ax.set_ylabel(value)

@@ -10,8 +10,8 @@ solve-time statistics. A run that raises, cannot reach its start pose or runs ou
 a row too, with ``error`` and ``error_kind`` and the figures of the steps it made.
 
 Runs are independent of each other and of where they run: each starts with a fresh backend
-(no warm start carried from the run before), the task's weights and the robot's limits set
-anew, so that a run gives the same row, bit for bit, in any batch, worker or order.
+(no warm start carried from the run before), the task's weights, envelope margins and the
+robot's limits set anew, so that a run gives the same row, bit for bit, in any batch, worker or order.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -53,6 +53,8 @@ class Prepared:
     controller: Any
     weights: dict[str, Array]
     limits: tuple[Array, Array]
+    envelopes: dict[str, float] = field(default_factory=dict)
+    """The task's margin (mm) of each keep-in / keep-out constraint, set anew before each run."""
     error: str = ""
     """Why the controller could not be built (every run of it is then an error row)."""
 
@@ -66,9 +68,13 @@ def prepare(plan: Plan, run: RunSpec) -> Prepared:
         task, _ = plan.task_variant(run)
         controller = Controller(robot, task, run.backend)
     except Exception as exc:  # a bad variant or backend: every run of it is a row that says so
-        return Prepared(robot, None, {}, robot.limits, f"{type(exc).__name__}: {exc}")
+        return Prepared(robot, None, {}, robot.limits, error=f"{type(exc).__name__}: {exc}")
     weights = {o.name: np.array(o.weights) for o in controller.compiled.objectives}
-    return Prepared(robot, controller, weights, robot.limits)
+    envelopes = {}
+    for name in controller.envelope_names:  # keep-in / keep-out terms (they have a margin)
+        term: Any = controller.compiled.constraint(name)
+        envelopes[name] = float(term.margin)
+    return Prepared(robot, controller, weights, robot.limits, envelopes)
 
 
 class _TimeoutError(Exception):
@@ -156,6 +162,9 @@ def execute(plan: Plan, run: RunSpec, prepared: Prepared, extra_on_step: Any = N
             ctrl.compiled.objective(name).set_weights(weights)
         for name, value in run.weights:
             ctrl.set_weights(name, value)
+        margins = prepared.envelopes | dict(run.envelopes)
+        for name, margin in margins.items():
+            ctrl.set_envelope(name, margin=margin)
         ctrl.backend = make_backend(run.backend, ctrl.compiled)  # no warm start from another run
         q0 = start_joints(robot, run.start, run.pose)
         row["q0"] = [float(v) for v in q0]
@@ -196,13 +205,14 @@ def base_row(plan: Plan, run: RunSpec) -> dict[str, Any]:
     }
     axes = {a.column: a for a in plan.axes}
     for column, value in run.values:
-        row[column] = float(value) if axes[column].numeric else _text(value)
+        row[column] = float(value) if axes[column].numeric else text_value(value)
     row["q0"] = None
     row["steps"] = run.steps
     return row
 
 
-def _text(value: Any) -> str:
+def text_value(value: Any) -> str:
+    """A non-numeric axis value as its column shows it: text as it is, anything else as JSON."""
     import json
 
     def plain(v: Any) -> Any:

@@ -5,14 +5,17 @@ the smallest margin to any hard constraint. Each of the sweep's ``worst`` runs i
 in the driver, exactly as in the sweep (same inputs, fresh backend), with a
 :class:`~ccmc.steplog.StepLog` into ``DIR/worst/<rank>-<key>/run.jsonl``. A run whose task
 differs from its file (a ``bound`` or ``margin`` axis) gets its task file written beside the
-log, and one with swept joint limits a robot file (extending a copy of the robot's files),
-so that the log names files that give the run's very problem. The rerun's row is compared
-with the sweep's (every column but the timings): the report says if they differ.
+log (with copies of the meshes it names), and one with swept joint limits a robot file
+(extending a copy of the robot's files), so that the log names files that give the run's very
+problem. The rerun's row is compared with the sweep's (every column but the timings): the
+report says if they differ.
 """
 
 from __future__ import annotations
 
+import copy
 import math
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -40,22 +43,28 @@ def _score(row: dict[str, Any], constraints: list[str]) -> tuple[float, ...]:
 
 
 def worst_rows(plan: Plan, table: Any, count: int) -> list[dict[str, Any]]:
-    columns = ["index", "key", "ok_fraction", "track_final_mm", "error_kind"] + [
-        f"margin.{c}" for c in plan.constraints
-    ]
-    small = table.select(columns).to_pylist()
-    small.sort(key=lambda r: _score(r, plan.constraints))
-    wanted = {r["index"] for r in small[:count]}
-    rows = [r for r in table.filter(_mask(table, wanted)).to_pylist()]
+    """The ``count`` worst rows, worst first (the order of :func:`_score`), picked in columns:
+    only those rows become Python objects, however many runs the sweep has."""
+    from ccmc.sweep.report import _column
+
+    n = table.num_rows
+    margins = np.full(n, math.inf)
+    for c in plan.constraints:
+        m = _column(table, f"margin.{c}")
+        margins = np.fmin(margins, np.where(np.isnan(m), math.inf, m))
+    final = _column(table, "track_final_mm")
+    error = np.asarray(table.column("error_kind").is_valid().to_numpy(zero_copy_only=False), dtype=bool)
+    keys = (  # np.lexsort sorts by the last key first
+        _column(table, "index"),
+        margins,
+        -np.where(np.isfinite(final), final, math.inf),
+        np.nan_to_num(_column(table, "ok_fraction"), nan=0.0),
+        np.where(error, 0.0, 1.0),
+    )
+    picked = np.lexsort(keys)[:count]
+    rows = table.take(picked).to_pylist()
     rows.sort(key=lambda r: _score(r, plan.constraints))
     return rows
-
-
-def _mask(table: Any, wanted: set[int]) -> Any:
-    import pyarrow as pa
-    import pyarrow.compute as pc
-
-    return pc.is_in(table.column("index"), value_set=pa.array(sorted(wanted), pa.int64()))
 
 
 def write_worst(plan: Plan, table: Any, folder: Path) -> list[str]:
@@ -108,10 +117,8 @@ def rerun_with_log(plan: Plan, run: RunSpec, row: dict[str, Any], folder: Path) 
     folder.mkdir(parents=True, exist_ok=True)
     task_path = Path(plan.tasks[run.task].path)
     robot_path = Path(plan.robots[run.robot].path)
-    if run.variant:
-        _, data = plan.task_variant(run)
-        task_path = folder / "task.yaml"
-        write_text_file(task_path, _yaml(data), "the run's task file")
+    if run.variant or run.envelopes:
+        task_path = _task_file(plan, run, folder)
     if run.limits:
         robot_path = _robot_file(plan, run, prepared, folder)
     target = folder / "run.jsonl"
@@ -130,6 +137,25 @@ def _same(a: Any, b: Any) -> bool:
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
     return bool(a == b)
+
+
+def _task_file(plan: Plan, run: RunSpec, folder: Path) -> Path:
+    """The task file with the run's bounds and margins (its meshes copied beside it)."""
+    _, data = plan.task_variant(run)
+    if run.envelopes:
+        data = copy.deepcopy(data)
+        where = plan.constraint_index[(run.task, run.robot)]
+        for name, margin in run.envelopes:
+            data["constraints"][where[name]]["margin"] = margin
+    file = plan.tasks[run.task]
+    if file.meshes:
+        task_folder = folder / "task"
+        if task_folder.exists():
+            shutil.rmtree(task_folder)
+        return file.write_copy(task_folder, _yaml(data).encode())
+    path = folder / "task.yaml"
+    write_text_file(path, _yaml(data), "the run's task file")
+    return path
 
 
 def _yaml(data: Any) -> str:

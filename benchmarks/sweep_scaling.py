@@ -6,14 +6,16 @@ times: local pool with 1 and 2 workers, then a Dask ``LocalCluster`` (processes,
 with 1 and 2 workers, started before the timing. Printed per engine and worker count: wall time,
 runs/s, the runs' own time (the sum of each run's ``run_time_s``, measured inside the worker:
 its controller steps, and recording its row: margins, FK, statistics), the controller steps'
-part of it (``Controller.step`` alone), and the scheduling overhead
-``(workers * wall - runs' own time) / runs' own time`` (start-up of
-the local pool's processes, compiling, moving rows, writing Parquet, idle workers at the end);
-the speed-up of 2 workers over 1; and the load average before and after, since the machine
-may be shared. Then the driver's own costs per run, which bound a large cluster's throughput
-(docs/sweeps.md, "10^7 runs on 100 nodes"): keeping a row (Store.add and its share of
-writing a Parquet part), a run's key (what --resume computes for every run), and the report
-(reading the rows, the summary, the figures; no worst-run logs).
+part of it (``Controller.step`` alone), the scheduling overhead
+``(workers * wall - runs' own time) / runs' own time`` (start-up of the local pool's
+processes, compiling, moving rows, writing Parquet, idle workers at the end) and the CPU time
+per run (driver, scheduler and workers); the speed-up of 2 workers over 1, and the one the CPU
+time allows (2 x CPU per run with 1 worker / CPU per run with 2: what 2 workers give when each
+has a core of its own); the load average before and after, since the machine may be shared.
+Then the driver's own costs per run, which bound a large cluster's throughput (docs/sweeps.md,
+"10^7 runs on 100 nodes"): keeping a row (Store.add and its share of writing a Parquet part),
+a run's key (what --resume computes for every run), and the report of the rows (reading them,
+the summary, the figures; no worst-run logs).
 
     python benchmarks/sweep_scaling.py [--runs 10000] [--engines local,dask] [--json out.json]
     python benchmarks/sweep_scaling.py --engines '' --runs 2000    # the driver's costs alone
@@ -47,17 +49,21 @@ def one(plan: object, engine: str, workers: int, folder: Path) -> dict[str, floa
     from ccmc.sweep import run_sweep
 
     if engine == "local":
+        cpu0 = cpu_seconds()
         t0 = time.perf_counter()
         outcome = run_sweep(plan, folder, workers=workers, report=False)  # type: ignore[arg-type]
         wall = time.perf_counter() - t0
+        cpu = cpu_seconds() - cpu0  # the pool's processes have ended: their time is counted
     else:
         from distributed import Client, LocalCluster
 
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
         with cluster, Client(cluster) as client:
+            before = sum(client.run(_own_cpu).values()) + _own_cpu()
             t0 = time.perf_counter()
             outcome = run_sweep(plan, folder, client=client, report=False)  # type: ignore[arg-type]
             wall = time.perf_counter() - t0
+            cpu = sum(client.run(_own_cpu).values()) + _own_cpu() - before
     own = outcome.run_time_s
     from ccmc.sweep.store import read_rows
 
@@ -71,7 +77,21 @@ def one(plan: object, engine: str, workers: int, folder: Path) -> dict[str, floa
         "overhead": (workers * wall - own) / own,
         "errors": outcome.errors,
         "ran": outcome.ran,
+        "cpu_s": cpu,
+        "cpu_per_run_s": cpu / outcome.ran,
     }
+
+
+def cpu_seconds() -> float:
+    """CPU time (user + system) of this process and of its ended child processes."""
+    import resource
+
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def _own_cpu() -> float:
+    return time.process_time()
 
 
 def driver_costs(plan: object, folder: Path, scratch: Path) -> dict[str, float]:
@@ -127,13 +147,20 @@ def main() -> None:
                 print(
                     f"{engine:5s} {workers} workers: {figures['wall_s']:7.1f} s, {figures['runs_per_s']:6.1f} runs/s, "
                     f"runs' own time {figures['runs_own_time_s']:7.1f} s, overhead {100 * figures['overhead']:5.1f}%, "
-                    f"(controller steps alone {figures['controller_step_time_s']:7.1f} s), errors {figures['errors']}",
+                    f"(controller steps alone {figures['controller_step_time_s']:7.1f} s), errors {figures['errors']}, "
+                    f"CPU {1e3 * figures['cpu_per_run_s']:.1f} ms a run",
                     flush=True,
                 )
             one_, two = results[f"{engine}-1"], results[f"{engine}-2"]
             speedup = two["runs_per_s"] / one_["runs_per_s"]  # type: ignore[index]
             results[f"{engine}-speedup"] = speedup
-            print(f"{engine:5s} speed-up of 2 workers over 1: {speedup:.2f}x", flush=True)
+            bound = 2 * one_["cpu_per_run_s"] / two["cpu_per_run_s"]  # type: ignore[index]
+            results[f"{engine}-cpu-bound-speedup"] = bound
+            print(
+                f"{engine:5s} speed-up of 2 workers over 1: {speedup:.2f}x (with a core each, from the CPU time a run "
+                f"took: {bound:.2f}x)",
+                flush=True,
+            )
             last = Path(tmp) / f"{engine}-1"
         if not args.engines:
             from ccmc.sweep import run_sweep

@@ -108,8 +108,9 @@ MAX_QUANTITY_CHARS = 100
 MAX_SWEEP_RUNS = 100_000_000
 """Most runs of one sweep: 10^8 (every combination of its grid axes times its samples). Runs are
 made from their index where they run, so the driver holds none of them; but ``--resume`` has the
-driver compute every run's key (a SHA-256 of its inputs, about 50 us a run on a 2-core machine:
-over an hour for 10^8) and keep the finished runs' indices. Beyond 10^8, split the campaign."""
+driver compute every run's key (a SHA-256 of its inputs, about 120 us a run on a 2-core machine,
+benchmarks/sweep_scaling.py: over 3 hours for 10^8) and keep the finished runs' indices. Beyond
+10^8, split the campaign."""
 
 MAX_SWEEP_AXIS_VALUES = 100_000
 """Most values of one sweep axis (``values``, ``choice`` or a ``grid``'s count): 10^5."""

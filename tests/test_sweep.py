@@ -166,7 +166,13 @@ def test_task_variants_are_contiguous_groups(tmp_path: Path) -> None:
     assert [len(g) for g in groups] == [2, 2, 2]
     for g in groups:
         assert len({str(plan.run(i).compile_key()) for i in g}) == 1
+    from ccmc.sweep.worker import COMPILES
+
+    before = COMPILES[0]
     rows = run_batch(plan, range(plan.total))
+    assert COMPILES[0] - before == 3  # once per task variant, not once per run
+    run_batch(plan, [5, 0])
+    assert COMPILES[0] - before == 3  # a worker keeps them for its next batches
     assert [r["bound.interval gaze"] for r in rows] == ["0.01", "0.01", "0.02", "0.02", "0.05 mm", "0.05 mm"]
 
 

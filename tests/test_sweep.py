@@ -253,17 +253,24 @@ def test_validate_checks_sweep_files(tmp_path: Path) -> None:
     assert [i.field for i in report.issues] == ["axes[0].start"]
 
 
-def test_recorded_margins_are_controller_margins(tmp_path: Path) -> None:
-    """The row's margins come from the step's loaded problem: the same as Controller.margins."""
+@pytest.mark.parametrize(
+    ("task_name", "command"), [("pivot-gaze", [0, 0, 0, 0.01, 0, 0]), ("envelope-organ", [1, 0, 0, 0, 0, 0])]
+)
+def test_recorded_margins_are_controller_margins(task_name: str, command: list[float]) -> None:
+    """The row's margins come from the step's loaded problem: the same as Controller.margins
+    (also for a keep-out, whose rows a step may have tightened and solved again)."""
     from ccmc.checker import margins
 
-    robot, task = ccmc.load_robot(ROOT / "robots/plrcm.yaml"), ccmc.load_task(ROOT / "tasks/pivot-gaze.yaml")
+    if task_name.startswith("envelope"):
+        pytest.importorskip("trimesh", reason="the organ is a mesh (ccmc[mesh])")
+        pytest.importorskip("coal", reason="the organ is a mesh (ccmc[mesh])")
+    robot, task = ccmc.load_robot(ROOT / "robots/plrcm.yaml"), ccmc.load_task(ROOT / f"tasks/{task_name}.yaml")
     controller = ccmc.Controller(robot, task)
-    q = np.zeros(robot.n)
-    for _ in range(3):
-        result = controller.step(q, [0, 0, 0, 0.01, 0, 0])
+    q = np.array(robot.home, dtype=float)
+    for _ in range(12):
+        result = controller.step(q, command)
         fast = margins(controller.problem, result.dq)
-        assert fast == controller.margins(q, [0, 0, 0, 0.01, 0, 0], result.dq)
+        assert fast == controller.margins(q, command, result.dq)
         q = q + result.dq
 
 
@@ -322,9 +329,10 @@ def _retarget(sweep: Path, task: Path) -> Path:
 @pytest.mark.parametrize(
     ("body", "expected"),
     [
-        ("  - margin: organ\n    values: [-1]\n", "axes[0].values[0]: a margin must be >= 0, got -1"),
+        ("  - margin: organ\n    values: [-1]\n", "axes[0].values[0]: a margin is from 0 to 1e+09 mm"),
+        ("  - margin: organ\n    values: [[1, 2]]\n", "axes[0].values[0]: a margin is a number of mm"),
         ("  - margin: organ\n    normal: {mean: 1, sd: 1}\n", "axes[0].normal: a margin is >= 0 (mm): give the normal"),
-        ("  - margin: organ\n    uniform: {low: -1, high: 1}\n", "axes[0].uniform.low: a margin must be >= 0"),
+        ("  - margin: organ\n    uniform: {low: -1, high: 1}\n", "axes[0].uniform.low: a margin is from 0 to"),
         ("  - margin: orgn\n    values: [1]\n", "constraint 'orgn' is not in task 'envelope-organ' on robot 'plrcm'"),
     ],
 )

@@ -644,10 +644,12 @@ def _weight_converter(sizes: set[int]) -> Any:
 
 
 def _margin_converter(value: Any, path: PathKey) -> float:
-    """An envelope's margin: a number of mm (or text with a unit), >= 0."""
-    x = _scalar("mm")(value, path)
-    if x < 0:
-        raise AxisValueError(f"a margin must be >= 0, got {x:g}", path)
+    """An envelope's margin: a number of mm (or text with a unit), from 0 to MAX_VALUE."""
+    if isinstance(value, list | Relative):
+        raise AxisValueError("a margin is a number of mm (or text with a unit, e.g. '2 mm')", path)
+    x = number(value, "mm", path)
+    if not 0 <= x <= MAX_VALUE:
+        raise AxisValueError(f"a margin is from 0 to {MAX_VALUE:g} mm (ccmc.limits.MAX_VALUE), got {x:g}", path)
     return x
 
 

@@ -104,3 +104,21 @@ MAX_SPEC_NUMBER_CHARS = 400
 
 MAX_QUANTITY_CHARS = 100
 """Longest text read as a number with a unit ('-165.464 mm' is 11); longer text is not a number."""
+
+MAX_VIEW_STEPS = 10_000
+"""Most steps ``ccmc view`` draws from one run: 10 000 (the page holds every pose of every
+step, about 1 KB a step for the PLRCM: a 10 000-step view is about 13 MB)."""
+
+MAX_RUN_CSV_BYTES = 64 * 1024 * 1024
+"""Largest run CSV ``ccmc view`` reads: 64 MiB (a 10 000-step run of a 256-joint robot is
+about 45 MB; the PLRCM's 100 steps are 40 KB)."""
+
+MAX_RUN_SIDECAR_BYTES = 16 * 1024 * 1024
+"""Largest run JSON sidecar ``ccmc view`` reads: 16 MiB (with a per-step command profile of
+10 000 steps it is about 1.5 MB; with a constant command, 2 KB)."""
+
+MAX_VIEW_REGIONS = 256
+"""Most keep-in and keep-out regions one view draws: 256."""
+
+MAX_REGION_FACES = 100_000
+"""Most faces (triangles of a mesh, half-spaces of a polytope) of one drawn region: 100 000."""

@@ -11,6 +11,7 @@ from ccmc.cli import simulate  # noqa: F401  (registers simulate)
 from ccmc.cli import reproduce  # noqa: F401  (registers reproduce)
 from ccmc.cli import bench  # noqa: F401  (registers bench)
 from ccmc.cli import replay  # noqa: F401  (registers replay)
+from ccmc.cli import view  # noqa: F401  (registers view)
 
 # isort: on
 from ccmc.cli.app import app

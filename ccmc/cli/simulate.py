@@ -72,10 +72,13 @@ def simulate(
     plot_frame: Annotated[str | None, typer.Option(help="frame to plot (default: the command frame)")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
     log: Annotated[Path | None, typer.Option("--log", help="also write a step log (JSON lines) to replay")] = None,
+    view: Annotated[
+        Path | None, typer.Option("--view", help="also write the run's 3-D view (one HTML file, docs/view.md)")
+    ] = None,
 ) -> None:
     """Run TASK on a robot from its home pose and record every step (Section V's loop).
 
-    Every output (--out and its sidecar, --log, --plot) is checked before the run and written
+    Every output (--out and its sidecar, --log, --plot, --view) is checked before the run and written
     whole or not at all: a failure leaves no partial file and keeps a previous one.
     """
     with cli_errors():
@@ -116,6 +119,8 @@ def simulate(
                 outs.add(log, "--log")
             if plot is not None:
                 outs.add(plot, "--plot")
+            if view is not None:
+                outs.add(view, "--view")
             run, steplog = _run(r, t, steps, cmd, mode, controller, backend, log, outs, quiet)
             written = [str(p) for p in run.write(out, outputs=outs)]
             if steplog is not None:
@@ -127,6 +132,11 @@ def simulate(
 
                 plot_run(run, plot, frame=plot_frame, outputs=outs)
                 written.append(str(plot))
+            if view is not None:
+                from ccmc.view import write_html
+
+                write_html(run, view, outputs=outs)
+                written.append(str(view))
             outs.commit()
         _summary(run, mode, controller, written, quiet)
 

@@ -260,6 +260,11 @@ class Chain:
         elements, mounts = self._parts
         return Chain(elements, mounts, self.n)
 
+    @property
+    def elements(self) -> tuple[JointElement, ...]:
+        """The joint elements in chain order, as built (each joint's constant transform before it)."""
+        return tuple(self._parts[0])
+
     def frame_group(self, frame: str) -> int:
         """The group ``frame`` is mounted on (-1: the base)."""
         return self._frame_group.get(frame, -1)

@@ -1,0 +1,208 @@
+"""Drawable regions: the keep-in and keep-out shapes of a task, as the viewer draws them.
+
+A :class:`Region` is a shape in its own frame, placed by a pose in base coordinates (mm), fixed
+or one pose per drawn state: a half-space, a box, a sphere, a finite cylinder, a cone, a convex
+polytope or a triangle mesh, with a margin (mm) and whether the robot must stay inside it
+(``keep="in"``) or outside it (``keep="out"``). :func:`task_regions` collects the regions of a
+compiled task; the constraint kinds that will have them (motion envelopes) are not in ccmc
+yet, so today it finds none, and every kind is drawn and tested with regions made in Python.
+
+Shapes, in the region's own frame (its pose maps them to base coordinates):
+
+- ``half-space``: ``z <= 0``; the xy-plane is its boundary, +z points out of it.
+- ``box``: centred, half extents ``size = (hx, hy, hz)``.
+- ``sphere``: centred, ``size = (radius,)``.
+- ``cylinder``: axis z, centred, ``size = (radius, half_length)``.
+- ``cone``: apex at the origin, opening along +z, ``size = (half_angle_rad, height)``.
+- ``polytope``: ``{p : A p <= b}``, ``halfspaces`` rows ``[a_x, a_y, a_z, b]``; it must be bounded.
+- ``mesh``: ``vertices`` (V, 3) and ``faces`` (F, 3) vertex indices (triangles).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Literal, get_args
+
+import numpy as np
+
+from ccmc.errors import InputError
+from ccmc.kinematics.transforms import Array
+from ccmc.limits import MAX_REGION_FACES, MAX_VALUE, MAX_VIEW_REGIONS
+from ccmc.values import frozen
+
+if TYPE_CHECKING:
+    from ccmc.compiler import CompiledTask
+
+RegionKind = Literal["half-space", "box", "sphere", "cylinder", "cone", "polytope", "mesh"]
+Keep = Literal["in", "out"]
+REGION_KINDS: tuple[str, ...] = get_args(RegionKind)
+SIZES: dict[str, tuple[str, ...]] = {
+    "half-space": (),
+    "box": ("hx", "hy", "hz"),
+    "sphere": ("radius",),
+    "cylinder": ("radius", "half_length"),
+    "cone": ("half_angle", "height"),
+    "polytope": (),
+    "mesh": (),
+}
+"""The entries of ``Region.size`` per kind (mm; the cone's half angle in rad)."""
+
+
+def _finite(values: Any, what: str, shape: tuple[int | None, ...]) -> Array:
+    try:
+        arr = np.array(values, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{what} must be an array of numbers, got {type(values).__name__}") from None
+    if arr.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, arr.shape, strict=True)):
+        want = "x".join("N" if s is None else str(s) for s in shape)
+        raise InputError(f"{what} must have shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > MAX_VALUE):
+        raise InputError(f"{what} must be finite numbers within {MAX_VALUE:g}")
+    return arr
+
+
+@dataclass(frozen=True)
+class Region:
+    """A keep-in or keep-out shape to draw (mm, rad, base coordinates); see the module docstring.
+
+    ``pose`` is one 4x4 pose, or one per drawn state (``(states, 4, 4)``: the start, then
+    after each step) for a region that moves. Every value is checked when the region is made
+    (:class:`~ccmc.errors.InputError` names the field).
+    """
+
+    name: str
+    kind: RegionKind
+    keep: Keep
+    pose: Array
+    margin: float = 0.0
+    size: tuple[float, ...] = ()
+    halfspaces: Array | None = None
+    vertices: Array | None = None
+    faces: Array | None = None
+
+    def __post_init__(self) -> None:
+        label = f"region {str(self.name)[:80]!r}"
+        if not isinstance(self.name, str) or not self.name:
+            raise InputError(f"{label}: name must be a non-empty string")
+        if self.kind not in REGION_KINDS:
+            raise InputError(f"{label}: kind {str(self.kind)[:40]!r} is not one of {', '.join(REGION_KINDS)}")
+        if self.keep not in ("in", "out"):
+            raise InputError(f"{label}: keep must be 'in' or 'out', got {str(self.keep)[:40]!r}")
+        pose = np.array(self.pose, dtype=float) if isinstance(self.pose, np.ndarray | list | tuple) else None
+        if pose is None or pose.shape[-2:] != (4, 4) or pose.ndim not in (2, 3):
+            raise InputError(f"{label}: pose must be a 4x4 pose or one per state (states, 4, 4)")
+        pose = _finite(pose, f"{label}: pose", (None,) * pose.ndim)
+        object.__setattr__(self, "pose", frozen(pose))
+        margin = float(_finite(self.margin, f"{label}: margin", ()))
+        if margin < 0:
+            raise InputError(f"{label}: margin must be >= 0 mm, got {margin:g}")
+        object.__setattr__(self, "margin", margin)
+        names = SIZES[self.kind]
+        size = _finite(self.size, f"{label}: size", (len(names),))
+        if np.any(size <= 0):
+            raise InputError(f"{label}: size ({', '.join(names)}) must be > 0, got {tuple(size.tolist())}")
+        if self.kind == "cone" and not size[0] < np.pi / 2:
+            raise InputError(f"{label}: a cone's half angle must be below pi/2 rad, got {size[0]:g}")
+        object.__setattr__(self, "size", tuple(float(s) for s in size))
+        self._check_arrays(label)
+
+    def _check_arrays(self, label: str) -> None:
+        wanted = {"polytope": ("halfspaces",), "mesh": ("vertices", "faces")}.get(self.kind, ())
+        for name in ("halfspaces", "vertices", "faces"):
+            if name not in wanted and getattr(self, name) is not None:
+                raise InputError(f"{label}: a {self.kind} region has no {name}")
+            if name in wanted and getattr(self, name) is None:
+                raise InputError(f"{label}: a {self.kind} region needs {name}")
+        if self.kind == "polytope":
+            h = _finite(self.halfspaces, f"{label}: halfspaces", (None, 4))
+            if not 4 <= len(h) <= MAX_REGION_FACES:
+                raise InputError(f"{label}: a polytope needs 4 to {MAX_REGION_FACES} half-spaces, got {len(h)}")
+            if np.any(np.linalg.norm(h[:, :3], axis=1) == 0):
+                raise InputError(f"{label}: every half-space row [a, b] needs a non-zero a")
+            object.__setattr__(self, "halfspaces", frozen(h))
+        if self.kind == "mesh":
+            v = _finite(self.vertices, f"{label}: vertices", (None, 3))
+            f = _finite(self.faces, f"{label}: faces", (None, 3))
+            if not 1 <= len(f) <= MAX_REGION_FACES:
+                raise InputError(f"{label}: a mesh needs 1 to {MAX_REGION_FACES} faces, got {len(f)}")
+            if np.any(f != np.round(f)) or np.any(f < 0) or np.any(f >= len(v)):
+                raise InputError(f"{label}: faces must be indices into vertices (0 to {len(v) - 1})")
+            object.__setattr__(self, "vertices", frozen(v))
+            object.__setattr__(self, "faces", frozen(f, dtype=np.int64))
+
+    @property
+    def moves(self) -> bool:
+        """True when the region has a pose per state."""
+        return self.pose.ndim == 3
+
+    def pose_at(self, state: int) -> Array:
+        """The region's pose at drawn state ``state`` (0: the start)."""
+        return self.pose[state] if self.moves else self.pose
+
+    def mesh(self) -> tuple[Array, Array]:
+        """(vertices (V, 3), triangles (F, 3)) in the region's frame: a mesh's own, a polytope's hull.
+
+        InputError for a polytope that is empty or unbounded.
+        """
+        if self.kind == "mesh":
+            assert self.vertices is not None and self.faces is not None
+            return np.asarray(self.vertices), np.asarray(self.faces)
+        if self.kind != "polytope":
+            raise InputError(f"region '{self.name}': a {self.kind} is drawn from its size, not a mesh")
+        assert self.halfspaces is not None
+        return polytope_mesh(np.asarray(self.halfspaces), self.name)
+
+
+def polytope_mesh(halfspaces: Array, name: str = "polytope") -> tuple[Array, Array]:
+    """Vertices and outward triangles of the bounded polytope ``{p : A p <= b}`` (rows ``[A | b]``)."""
+    from scipy.optimize import linprog
+    from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
+
+    A, b = halfspaces[:, :3], halfspaces[:, 3]
+    norms = np.linalg.norm(A, axis=1)
+    # an interior point: the centre of the largest ball inside (Chebyshev centre)
+    lp = linprog(np.r_[0.0, 0.0, 0.0, -1.0], A_ub=np.c_[A, norms], b_ub=b, bounds=[(None, None)] * 3 + [(0, None)])
+    if lp.status == 3:
+        raise InputError(f"region '{name}': the polytope is unbounded; add half-spaces that close it")
+    if lp.status != 0 or lp.x[3] <= 1e-9:
+        raise InputError(f"region '{name}': the polytope is empty (its half-spaces have no common interior)")
+    try:
+        points = HalfspaceIntersection(np.c_[A, -b], lp.x[:3]).intersections
+        hull = ConvexHull(points)
+    except (QhullError, ValueError):
+        raise InputError(f"region '{name}': the polytope has no volume to draw") from None
+    faces = hull.simplices.copy()
+    # orient every triangle outward (its normal away from the interior point)
+    centre = points[hull.vertices].mean(axis=0)
+    tri = points[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    inward = np.einsum("ij,ij->i", normal, tri[:, 0] - centre) < 0
+    faces[inward] = faces[inward][:, ::-1]
+    return points, faces
+
+
+def task_regions(compiled: CompiledTask) -> list[Region]:
+    """The keep-in and keep-out regions of a compiled task's constraints, to draw.
+
+    No shipped constraint kind is a region yet (the motion-envelope kinds will be), so this
+    returns an empty list; the rcm port is drawn from the task's ``rcm`` constraints
+    (:func:`ccmc.view.scene.task_ports`).
+    """
+    return []
+
+
+def check_regions(regions: Sequence[Region], states: int) -> list[Region]:
+    """``regions`` as a list, each a :class:`Region` whose per-state pose (if any) has ``states`` entries."""
+    out = list(regions)
+    if len(out) > MAX_VIEW_REGIONS:
+        raise InputError(f"{len(out)} regions; the viewer draws at most {MAX_VIEW_REGIONS} (ccmc.limits)")
+    for r in out:
+        if not isinstance(r, Region):
+            raise InputError(f"regions must be ccmc.view.Region objects, got {type(r).__name__}")
+        if r.moves and len(r.pose) != states:
+            raise InputError(
+                f"region '{r.name}' has {len(r.pose)} poses; a moving region needs one per drawn state ({states}: "
+                "the start and one after each step)"
+            )
+    return out

@@ -130,11 +130,13 @@ def reproduce(
     steps: int | None = None,
     plot: bool = True,
     progress: Progress | None = None,
+    view: bool = True,
 ) -> Reproduction:
     """Run Section V and write ``fig3.png``, the run CSVs and ``report.md`` into ``out``.
 
     ``steps`` overrides the protocols' 100 steps (for a quick look; the report's claims are
-    about the full runs). ``progress`` receives a line of text before each run.
+    about the full runs). ``progress`` receives a line of text before each run. ``view``: also
+    a 3-D view beside each CSV (``.html``, :mod:`ccmc.view`) and ``index.html`` linking them.
     """
     if plot:
         from ccmc.plots import require_matplotlib
@@ -191,5 +193,35 @@ def reproduce(
 
         outs.write_text(report, render_report(result, plot=plot))
         files.append(report)
+        if view:
+            say("writing a view per run and index.html")
+            files += _views(result, outs)
         outs.commit()
     return result
+
+
+def _views(rep: Reproduction, outs: Outputs) -> list[Path]:
+    """A view beside each run's CSV (same name, ``.html``) and ``index.html`` linking them and the report."""
+    from ccmc.view import write_html
+    from ccmc.view.index import IndexEntry, render_index
+
+    out = rep.out
+    groups = [
+        ("Constrained controller (ccmc)", ".", rep.runs),
+        ("Pseudoinverse baseline, eq. (1)", "pinv", rep.baseline),
+    ]
+    entries: list[IndexEntry] = []
+    for title, sub, runs in groups:
+        entries += [IndexEntry(title, out / sub / f"{t}_{r}.html", run) for (t, r), run in runs.items()]
+    entries += [
+        IndexEntry("Closed loop", out / "closed-loop" / f"{t}_{REDUNDANT_ROBOT}.html", run)
+        for t, run in rep.closed_loop.items()
+    ]
+    tuned = f"{TUNED_TASK}_{DEFICIENT_ROBOT}_joints-{TUNED_WEIGHT:g}.html"
+    entries.append(IndexEntry(f"Tuning: joint weights {TUNED_WEIGHT:g}", out / "tuning" / tuned, rep.tuned))
+    written = [write_html(e.run, e.view, outputs=outs) for e in entries]
+    extras = [("report.md", out / "report.md")] + ([("fig3.png", out / "fig3.png")] if rep.fig3 else [])
+    index = out / "index.html"
+    outs.add(index, "index.html")
+    outs.write_text(index, render_index(out, "Section V of Funda et al. (1996), reproduced by ccmc", entries, extras))
+    return [*written, index]

@@ -24,6 +24,7 @@ def reproduce(
     backend: Annotated[str | None, typer.Option(help="solver backend of the ccmc controller")] = None,
     steps: Annotated[int | None, typer.Option(help="steps per run instead of the protocols' (a quick look)")] = None,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="draw fig3.png (needs matplotlib)")] = True,
+    view: Annotated[bool, typer.Option("--view/--no-view", help="write a 3-D view per run and index.html")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
 ) -> None:
     """Run the four view tasks on the 8- and 5-axis PLRCM, the pinv baseline and the tuning experiment.
@@ -48,7 +49,7 @@ def reproduce(
         find_root(root)
         prepare_directory(out, "--out")  # before the runs, after everything that could refuse them
         echo = (lambda _text: None) if quiet else typer.echo
-        rep = run_reproduction(out, root=root, backend=backend, steps=steps, plot=plot, progress=echo)
+        rep = run_reproduction(out, root=root, backend=backend, steps=steps, plot=plot, progress=echo, view=view)
         _summary(rep, echo)
 
 

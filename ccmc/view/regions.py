@@ -160,15 +160,18 @@ def polytope_mesh(halfspaces: Array, name: str = "polytope") -> tuple[Array, Arr
     from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
     A, b = halfspaces[:, :3], halfspaces[:, 3]
-    norms = np.linalg.norm(A, axis=1)
+    free = [(None, None)] * 3
+    for c in np.vstack([np.eye(3), -np.eye(3)]):  # bounded: no coordinate grows without end
+        if linprog(-c, A_ub=A, b_ub=b, bounds=free).status == 3:
+            raise InputError(f"region '{name}': the polytope is unbounded; add half-spaces that close it")
     # an interior point: the centre of the largest ball inside (Chebyshev centre)
-    lp = linprog(np.r_[0.0, 0.0, 0.0, -1.0], A_ub=np.c_[A, norms], b_ub=b, bounds=[(None, None)] * 3 + [(0, None)])
-    if lp.status == 3:
-        raise InputError(f"region '{name}': the polytope is unbounded; add half-spaces that close it")
+    norms = np.linalg.norm(A, axis=1)
+    lp = linprog(np.r_[0.0, 0.0, 0.0, -1.0], A_ub=np.c_[A, norms], b_ub=b, bounds=[*free, (0, None)])
     if lp.status != 0 or lp.x[3] <= 1e-9:
         raise InputError(f"region '{name}': the polytope is empty (its half-spaces have no common interior)")
     try:
-        points = HalfspaceIntersection(np.c_[A, -b], lp.x[:3]).intersections
+        with np.errstate(divide="ignore", invalid="ignore"):
+            points = HalfspaceIntersection(np.c_[A, -b], lp.x[:3]).intersections
         hull = ConvexHull(points)
     except (QhullError, ValueError):
         raise InputError(f"region '{name}': the polytope has no volume to draw") from None

@@ -107,7 +107,7 @@ def page_data(scene: Scene, geometry: Geometry | None = None) -> dict[str, Any]:
         regions.append(entry)
     info = [["task", scene.task], ["robot", robot.name], ["steps", str(scene.steps)]]
     info += [[k, v] for k, v in scene.info.items()]
-    info.append(["ccmc", __version__])
+    info.append(["view by ccmc", __version__])
     return {
         "format": FORMAT,
         "title": scene.title,

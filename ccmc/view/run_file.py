@@ -255,7 +255,7 @@ def read_sidecar(path: str | Path) -> RunSidecar:
         issues = []
         for err in exc.errors(include_url=False)[:MAX_CSV_ISSUES]:
             loc = [p for p in err["loc"] if not (isinstance(p, str) and p.startswith(("list[", "function-")))]
-            issues.append(_issue(file, 0, 0, format_path(loc), cut(str(err["msg"]))))
+            issues.append(_issue(file, 0, 0, format_path(loc), cut(str(err["msg"]).removeprefix("Value error, "), 200)))
         raise SpecError(issues) from None
 
 
@@ -318,6 +318,8 @@ class RunFiles:
     robot_file: Path
     task_file: Path
     notes: list[str] = field(default_factory=list)
+    shown_files: tuple[str, str] = ("", "")
+    """The robot and task files as the command line or the sidecar named them (for the page)."""
 
 
 def read_run_files(csv_path: str | Path, robot: str | Path | None = None, task: str | Path | None = None) -> RunFiles:
@@ -349,7 +351,11 @@ def read_run_files(csv_path: str | Path, robot: str | Path | None = None, task: 
         )
     if sidecar is not None:
         _check_sidecar(sidecar, side_file, table, r, t, notes)
-    return RunFiles(path, table, sidecar, r, t, robot_path, task_path, notes)
+    shown = (
+        str(robot) if robot is not None else str(named["robot"]),
+        str(task) if task is not None else str(named["task"]),
+    )
+    return RunFiles(path, table, sidecar, r, t, robot_path, task_path, notes, shown)
 
 
 def _check_sidecar(side: RunSidecar, file: str, table: RunTable, robot: Robot, task: Task, notes: list[str]) -> None:
@@ -472,12 +478,12 @@ def run_scene(run: RunFiles, *, camera_frame: str | None = CAMERA_FRAME, gaze_fr
     messages, blocking = _diagnosed(run, q, notes)
     compiled = compile_task(r, run.task)
     info = {
-        "run": str(run.csv_path),
+        "run": run.csv_path.name,
         "mode": side.mode if side is not None and side.mode else "",
         "controller": side.controller if side is not None and side.controller else "",
         "backend": side.backend if side is not None and side.backend else "",
-        "task file": str(run.task_file),
-        "robot file": str(run.robot_file),
+        "task file": run.shown_files[1],
+        "robot file": run.shown_files[0],
         "run by ccmc": side.ccmc_version if side is not None and side.ccmc_version else "",
     }
     return Scene(

@@ -27,7 +27,7 @@ import pytest
 from typer.testing import CliRunner
 
 from ccmc.cli.main import app
-from ccmc.view.run_file import read_table
+from ccmc.view.run_data import read_table
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")

@@ -2,12 +2,7 @@
 
 The files come from anywhere (a colleague's run, a CI artifact), so nothing in them is trusted:
 
-- each is read as a regular file of bounded size (``MAX_RUN_CSV_BYTES``, ``MAX_RUN_SIDECAR_BYTES``),
-  must be UTF-8, and every value is checked where it is read: the CSV's header (``step``,
-  ``status``, the joints, the commanded and achieved pose, ``solve_time_s``), every row's
-  length, step number (1, 2, ... in order), status (one of ccmc's) and numbers (finite, at
-  most ``MAX_VALUE``); the sidecar is strict JSON (no NaN, no duplicate keys) of the fields
-  below. A problem is a :class:`~ccmc.errors.SpecError`, ``file:line:col: field: message``.
+- the CSV and the sidecar are read by :mod:`ccmc.view.run_data`, every value checked;
 - the robot and task files the sidecar names are used only when they are ``.yaml`` / ``.yml``
   files inside the current folder or the run's folder (after resolving links and ``..``): a
   sidecar cannot make the view read, and embed in a page, another file of the machine.
@@ -20,243 +15,24 @@ the first step of each stretch that is not ok, re-solved from the recorded joint
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from ccmc.errors import CcmcError, InputError, SpecError, SpecIssue
+from ccmc.errors import CcmcError, InputError, SpecError
 from ccmc.kinematics.transforms import Array, pose_displacement
-from ccmc.limits import MAX_RUN_CSV_BYTES, MAX_RUN_SIDECAR_BYTES, MAX_SPEC_NUMBER_CHARS, MAX_VALUE, MAX_VIEW_STEPS
-from ccmc.result import STATUSES
 from ccmc.robot import Robot
-from ccmc.spec.files import UnreadableFileError, read_bounded
-from ccmc.spec.loader import format_path
 from ccmc.spec.text import cut
 from ccmc.task_file import Task
+from ccmc.view.run_data import RunSidecar, RunTable, issue, read_sidecar, read_table
 from ccmc.view.scene import CAMERA_FRAME, GAZE_FRAME, Scene, known_frame, task_ports, task_regions
 
-POSE_COLUMNS = ("x_mm", "y_mm", "z_mm", "rx_rad", "ry_rad", "rz_rad")
-TRAILER = (*(f"commanded_{c}" for c in POSE_COLUMNS), *(f"achieved_{c}" for c in POSE_COLUMNS), "solve_time_s")
 SPEC_SUFFIXES = (".yaml", ".yml")
-MAX_CSV_ISSUES = 10
-"""Most problems of a CSV listed in one error (the first ones, in file order)."""
 FK_TOLERANCE = 1e-6
 """Largest difference (mm) between a recorded achieved position and the robot file's FK at the
 recorded joints before the view warns that the robot file is not the run's."""
-
-
-# -- the CSV ---------------------------------------------------------------------------------
-
-
-@dataclass
-class RunTable:
-    """The rows of a run's CSV: per step the status, the joints after it, commanded and achieved poses."""
-
-    file: str
-    joint_names: tuple[str, ...]
-    status: list[str]
-    q: Array
-    """(steps, n) joints after each step (mm, rad)."""
-    commanded: Array
-    """(steps, 6) commanded pose of the command frame, [x, y, z, rx, ry, rz] (mm, rad)."""
-    achieved: Array
-
-    @property
-    def steps(self) -> int:
-        return len(self.status)
-
-
-def _issue(file: str, line: int, column: int, fld: str, message: str) -> SpecIssue:
-    return SpecIssue(file, line, column, fld, message)
-
-
-def _text(path: Path, limit: int, what: str) -> str:
-    """The UTF-8 text of a regular file of at most ``limit`` bytes; SpecError naming it otherwise."""
-    file = str(path)
-    try:
-        raw = read_bounded(path, limit)
-    except UnreadableFileError as exc:
-        message = exc.message
-        if exc.too_large:
-            message = f"{what} is larger than {limit} bytes (ccmc.limits), more than ccmc view reads"
-        raise SpecError([_issue(file, 0, 0, "", message)]) from None
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = raw.count(b"\n", 0, exc.start) + 1
-        column = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
-        message = f"byte 0x{raw[exc.start]:02x} is not UTF-8 text: not a file ccmc wrote"
-        raise SpecError([_issue(file, line, column, "", message)]) from None
-
-
-def _number(text: str) -> float | None:
-    """``text`` as a finite float within MAX_VALUE, or None."""
-    if len(text) > MAX_SPEC_NUMBER_CHARS:
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        return None
-    return value if abs(value) <= MAX_VALUE else None  # NaN fails too
-
-
-def read_table(path: str | Path) -> RunTable:
-    """Read and check a run's CSV (see the module docstring); SpecError listing its first problems."""
-    csv_path = Path(path)
-    file = str(csv_path)
-    text = _text(csv_path, MAX_RUN_CSV_BYTES, "the run CSV")
-    if not text.strip():
-        raise SpecError([_issue(file, 1, 1, "", "the file is empty; give a run CSV written by ccmc simulate")])
-    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
-    issues: list[SpecIssue] = []
-    try:
-        header = next(reader)
-        fixed = len(TRAILER) + 2
-        if len(header) <= fixed or header[:2] != ["step", "status"] or tuple(header[-len(TRAILER) :]) != TRAILER:
-            shown = cut(",".join(header[:3]))
-            expected = "step,status,<joints>,commanded_x_mm,...,achieved_rz_rad,solve_time_s (ccmc simulate --out)"
-            raise SpecError(
-                [_issue(file, 1, 1, "", f"not a ccmc run: the header starts {shown!r}; expected {expected}")]
-            )
-        joints = tuple(header[2 : -len(TRAILER)])
-        width = len(header)
-        statuses: list[str] = []
-        values: list[list[float]] = []
-        names = ["step", "status", *joints, *TRAILER]
-        for row in reader:
-            line = reader.line_num
-            if not row:
-                continue
-            k = len(statuses) + 1
-            if k > MAX_VIEW_STEPS:
-                too_long = f"the run has more than {MAX_VIEW_STEPS} steps (ccmc.limits.MAX_VIEW_STEPS); simulate fewer"
-                raise SpecError([_issue(file, line, 1, "", too_long)])
-            if len(row) != width:
-                short = f"the row has {len(row)} fields, the header {width} (a truncated or edited file?)"
-                issues.append(_issue(file, line, 1, "", short))
-            else:
-                numbers = _row_numbers(row, names, file, line, k, issues)
-                statuses.append(row[1])
-                values.append(numbers)
-            if len(issues) >= MAX_CSV_ISSUES:
-                break
-    except csv.Error as exc:
-        issues.append(_issue(file, reader.line_num, 1, "", f"not valid CSV: {cut(str(exc))}"))
-    if issues:
-        raise SpecError(issues[:MAX_CSV_ISSUES])
-    if not statuses:
-        raise SpecError([_issue(file, 2, 1, "", "the run has no steps (only a header)")])
-    data = np.array(values, dtype=float)
-    n = len(joints)
-    return RunTable(file, joints, statuses, data[:, :n], data[:, n : n + 6], data[:, n + 6 : n + 12])
-
-
-def _row_numbers(
-    row: list[str], names: list[str], file: str, line: int, k: int, issues: list[SpecIssue]
-) -> list[float]:
-    """The numbers of one data row (joints, poses; solve time dropped), each checked; problems to ``issues``."""
-
-    def column(i: int) -> int:
-        return sum(len(f) + 1 for f in row[:i]) + 1
-
-    if row[0] != str(k):
-        issues.append(_issue(file, line, 1, "step", f"is {cut(row[0])!r}, expected {k} (steps are 1, 2, ... in order)"))
-    if row[1] not in STATUSES:
-        issues.append(
-            _issue(
-                file, line, column(1), "status", f"{cut(row[1])!r} is not a ccmc status; one of {', '.join(STATUSES)}"
-            )
-        )
-    out: list[float] = []
-    for i in range(2, len(row) - 1):
-        value = _number(row[i])
-        if value is None:
-            bad = f"{cut(row[i])!r} is not a finite number within {MAX_VALUE:g}"
-            issues.append(_issue(file, line, column(i), cut(names[i]), bad))
-            value = 0.0
-        out.append(value)
-    return out
-
-
-# -- the sidecar -----------------------------------------------------------------------------
-
-
-class RunSidecar(BaseModel):
-    """The fields of a run's JSON sidecar (:meth:`ccmc.simulate.Trajectory.metadata`) the view reads."""
-
-    model_config = ConfigDict(extra="ignore")
-
-    task: str | None = Field(default=None, max_length=1000)
-    task_file: str | None = Field(default=None, max_length=4096)
-    robot: str | None = Field(default=None, max_length=1000)
-    robot_file: str | None = Field(default=None, max_length=4096)
-    command_frame: str | None = Field(default=None, max_length=1000)
-    command: list[float] | list[list[float]] | None = None
-    steps: int | None = Field(default=None, ge=0)
-    mode: Literal["incremental", "closed-loop"] | None = None
-    controller: str | None = Field(default=None, max_length=100)
-    backend: str | None = Field(default=None, max_length=100)
-    ccmc_version: str | None = Field(default=None, max_length=100)
-    q0: list[float] | None = None
-    joint_names: list[str] | None = None
-
-    @field_validator("q0", "command", mode="before")
-    @classmethod
-    def _real_numbers(cls, value: Any) -> Any:
-        def check(v: Any) -> None:
-            if isinstance(v, list):
-                for x in v:
-                    check(x)
-            elif isinstance(v, bool) or not isinstance(v, int | float) or not abs(v) <= MAX_VALUE:
-                raise ValueError(f"must hold numbers (finite, within {MAX_VALUE:g}), got {cut(repr(v))}")
-
-        check(value)
-        return value
-
-
-def _strict_json(text: str, file: str) -> Any:
-    def refuse_constant(name: str) -> Any:
-        raise ValueError(f"{name} is not a JSON number")
-
-    def pairs(items: list[tuple[str, Any]]) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for key, value in items:
-            if key in out:
-                raise ValueError(f"the key {cut(key)!r} appears twice")
-            out[key] = value
-        return out
-
-    try:
-        return json.loads(text, parse_constant=refuse_constant, object_pairs_hook=pairs)
-    except json.JSONDecodeError as exc:
-        raise SpecError([_issue(file, exc.lineno, exc.colno, "", f"not valid JSON: {exc.msg}")]) from None
-    except ValueError as exc:
-        raise SpecError([_issue(file, 0, 0, "", f"not strict JSON: {cut(str(exc))}")]) from None
-    except RecursionError:
-        raise SpecError([_issue(file, 0, 0, "", "the JSON is nested too deeply to be a run's sidecar")]) from None
-
-
-def read_sidecar(path: str | Path) -> RunSidecar:
-    """Read and check a run's JSON sidecar; SpecError with the field of each problem."""
-    file = str(path)
-    data = _strict_json(_text(Path(path), MAX_RUN_SIDECAR_BYTES, "the sidecar"), file)
-    if not isinstance(data, dict):
-        raise SpecError([_issue(file, 1, 1, "", "the top level must be an object (a run's sidecar)")])
-    try:
-        return RunSidecar.model_validate(data)
-    except ValidationError as exc:
-        issues = []
-        for err in exc.errors(include_url=False)[:MAX_CSV_ISSUES]:
-            loc = [p for p in err["loc"] if not (isinstance(p, str) and p.startswith(("list[", "function-")))]
-            issues.append(_issue(file, 0, 0, format_path(loc), cut(str(err["msg"]).removeprefix("Value error, "), 200)))
-        raise SpecError(issues) from None
 
 
 # -- the robot and task files it names ---------------------------------------------------------
@@ -271,7 +47,7 @@ def named_file(sidecar_file: str, kind: str, name: str | None, csv_path: Path) -
     fix = f"give the {kind} file with --{kind}"
     fld = f"{kind}_file"
     if not name:
-        raise SpecError([_issue(sidecar_file, 0, 0, fld, f"the run names no {kind} file (built in Python?); {fix}")])
+        raise SpecError([issue(sidecar_file, 0, 0, fld, f"the run names no {kind} file (built in Python?); {fix}")])
     given = Path(name)
     folders = []
     for folder in (Path.cwd(), csv_path.parent):
@@ -281,26 +57,28 @@ def named_file(sidecar_file: str, kind: str, name: str | None, csv_path: Path) -
             continue
     candidates = [given] if given.is_absolute() else [Path.cwd() / given, csv_path.parent / given]
     shown = cut(repr(name))
+    outside = False
     for candidate in candidates:
         try:
             real = Path(os.path.realpath(candidate))
-            exists = real.exists()
+            if not _inside(real, folders):  # refused whether it exists or not: nothing is learnt of it
+                outside = True
+                continue
+            exists = real.is_file()
         except (OSError, ValueError):
-            raise SpecError(
-                [_issue(sidecar_file, 0, 0, fld, f"{shown} cannot be used as a file name; {fix}")]
-            ) from None
+            unusable = f"{shown} cannot be used as a file name; {fix}"
+            raise SpecError([issue(sidecar_file, 0, 0, fld, unusable)]) from None
         if not exists:
             continue
-        if not _inside(real, folders):
-            outside = f"{shown} is outside the current folder and the run's folder, where a run may name files; {fix}"
-            raise SpecError([_issue(sidecar_file, 0, 0, fld, outside)])
         if real.suffix.lower() not in SPEC_SUFFIXES:
-            raise SpecError(
-                [_issue(sidecar_file, 0, 0, fld, f"{shown} is not a ccmc {kind} file (.yaml, .yml); {fix}")]
-            )
+            not_ours = f"{shown} is not a ccmc {kind} file (.yaml, .yml); {fix}"
+            raise SpecError([issue(sidecar_file, 0, 0, fld, not_ours)])
         return real
+    if outside:
+        refused = f"{shown} is outside the current folder and the run's folder, where a run may name files; {fix}"
+        raise SpecError([issue(sidecar_file, 0, 0, fld, refused)])
     missing = f"{shown} not found (looked in the current folder and the run's folder); {fix}"
-    raise SpecError([_issue(sidecar_file, 0, 0, fld, missing)])
+    raise SpecError([issue(sidecar_file, 0, 0, fld, missing)])
 
 
 # -- the run -----------------------------------------------------------------------------------
@@ -361,11 +139,11 @@ def read_run_files(csv_path: str | Path, robot: str | Path | None = None, task: 
 def _check_sidecar(side: RunSidecar, file: str, table: RunTable, robot: Robot, task: Task, notes: list[str]) -> None:
     if side.steps is not None and side.steps != table.steps:
         mismatch = f"is {side.steps}, but the CSV has {table.steps} steps: one is truncated or from another run"
-        raise SpecError([_issue(file, 0, 0, "steps", mismatch)])
+        raise SpecError([issue(file, 0, 0, "steps", mismatch)])
     if side.joint_names is not None and tuple(side.joint_names) != table.joint_names:
-        raise SpecError([_issue(file, 0, 0, "joint_names", "are not the CSV's joints: not this run's sidecar")])
+        raise SpecError([issue(file, 0, 0, "joint_names", "are not the CSV's joints: not this run's sidecar")])
     if side.q0 is not None and len(side.q0) != robot.n:
-        raise SpecError([_issue(file, 0, 0, "q0", f"has {len(side.q0)} values, the robot {robot.n} joints")])
+        raise SpecError([issue(file, 0, 0, "q0", f"has {len(side.q0)} values, the robot {robot.n} joints")])
     if side.command_frame is not None and side.command_frame != task.spec.command:
         notes.append(
             f"the run's command frame is {side.command_frame!r}, the task file's {task.spec.command!r}: "

@@ -536,7 +536,7 @@
   }
   function resetCamera() {
     var dir = new THREE.Vector3(1.0, -1.35, 0.75).normalize();
-    var dist = (R / Math.sin((camera.fov * Math.PI) / 360)) * 0.9;
+    var dist = (R / Math.sin((camera.fov * Math.PI) / 360)) * 1.05;
     camera.position.copy(center).addScaledVector(dir, dist);
     camera.lookAt(center);
     if (controls) { controls.target.copy(center); controls.update(); }

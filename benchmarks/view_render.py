@@ -1,0 +1,74 @@
+"""Benchmark: how long the view of a 100-step run takes to show in headless Chromium, and its size.
+
+Run from the repository root (needs Chromium, e.g. Debian's ``apt-get install -y chromium``,
+and playwright from the test extra)::
+
+    python benchmarks/view_render.py              # median and p90 over 10 fresh page loads
+
+It writes the view of pivot-gaze on the 8-axis PLRCM (Section V, 100 steps) as ``ccmc view``
+does, then opens it ``--runs`` times, each in a new page of one browser, and reads from the
+page: the time from the start of navigation to the viewer script starting (HTML and three.js
+parsed), to the scene built, and to the first frame drawn (``performance.now()`` after the first
+``renderer.render``; the browser's clock starts at navigation). Chromium runs headless without a
+GPU, with SwiftShader's software WebGL: a browser with a GPU draws faster. The target (issue 12)
+is a first frame within 2 s. This is a script, not a timed test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import statistics
+import tempfile
+from pathlib import Path
+
+from ccmc import load_robot, load_task
+from ccmc.simulate import simulate
+from ccmc.view import write_html
+
+ROOT = Path(__file__).resolve().parent.parent
+ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=10, help="page loads (default 10)")
+    parser.add_argument("--chromium", default=shutil.which("chromium") or "chromium", help="Chromium executable")
+    parser.add_argument("--width", type=int, default=1280)
+    parser.add_argument("--height", type=int, default=800)
+    args = parser.parse_args()
+
+    from playwright.sync_api import sync_playwright
+
+    run = simulate(load_robot(ROOT / "robots" / "plrcm.yaml"), load_task(ROOT / "tasks" / "pivot-gaze.yaml"))
+    with tempfile.TemporaryDirectory() as folder:
+        page_file = write_html(run, Path(folder) / "pivot-gaze_plrcm.html")
+        size = page_file.stat().st_size
+        samples: dict[str, list[float]] = {"script": [], "built": [], "first frame": []}
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=args.chromium, args=ARGS)
+            version = browser.version
+            for _ in range(args.runs):
+                page = browser.new_page(viewport={"width": args.width, "height": args.height})
+                page.goto(page_file.as_uri())
+                page.wait_for_function("window.ccmcView && window.ccmcView.ready", timeout=60_000)
+                t = page.evaluate("ccmcView.timing")
+                samples["script"].append(t["start"])
+                samples["built"].append(t["built"])
+                samples["first frame"].append(t["first"])
+                page.close()
+            browser.close()
+    print(f"view of pivot-gaze on plrcm, {run.steps} steps: {size} bytes ({size / 1e6:.2f} MB)")
+    print(f"Chromium {version}, headless, SwiftShader WebGL, {args.width}x{args.height}; {platform.machine()}, "
+          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")  # fmt: skip
+    print(f"from navigation start, over {args.runs} page loads (ms): median / p90")
+    for name, values in samples.items():
+        ordered = sorted(values)
+        p90 = ordered[min(len(ordered) - 1, int(round(0.9 * (len(ordered) - 1))))]
+        print(f"  {name:12s} {statistics.median(values):7.0f} / {p90:7.0f}")
+
+
+if __name__ == "__main__":
+    main()

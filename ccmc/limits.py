@@ -120,5 +120,13 @@ MAX_RUN_SIDECAR_BYTES = 16 * 1024 * 1024
 MAX_VIEW_REGIONS = 256
 """Most keep-in and keep-out regions one view draws: 256."""
 
+MAX_VIEW_POSES = 1_000_000
+"""Most poses one view holds: drawn states (the start and each step) times drawn frames (two per
+joint, the named frames, the regions): 1 000 000, 48 MB in the page (the PLRCM's 100 steps hold
+1 919; a 256-joint robot with 64 frames can be drawn for about 1 700 steps)."""
+
 MAX_REGION_FACES = 100_000
-"""Most faces (triangles of a mesh, half-spaces of a polytope) of one drawn region: 100 000."""
+"""Most mesh triangles of all the regions of one view together (and 3 times as many vertices)."""
+
+MAX_POLYTOPE_HALFSPACES = 1000
+"""Most half-spaces of one drawn polytope region (an envelope has a few dozen)."""

@@ -181,7 +181,7 @@ def test_polytope_triangles_face_outward() -> None:
         ({"size": (0,)}, r"size \(radius\) must be > 0"),
         ({"size": (1, 2)}, "size must have shape 1"),
         ({"kind": "cone", "size": (2.0, 10)}, "half angle must be below pi/2"),
-        ({"kind": "polytope", "size": (), "halfspaces": CUBE[:3]}, "needs 4 to 100000 half-spaces"),
+        ({"kind": "polytope", "size": (), "halfspaces": CUBE[:3]}, "needs 4 to 1000 half-spaces"),
         (
             {"kind": "mesh", "size": (), "vertices": TETRA[0], "faces": TETRA[1] + 1},
             "faces must be indices into vertices",
@@ -328,3 +328,14 @@ def test_frames_a_robot_lacks_are_refused_unless_default(pivot: Trajectory) -> N
 
 def test_grid_squares_are_round_numbers() -> None:
     assert [grid_step(r) for r in (131.2, 503.5, 10.0, 0.01, 2e4)] == [50.0, 200.0, 2.0, 0.002, 5000.0]
+
+
+def test_a_view_holds_a_bounded_number_of_poses_and_faces(pivot: Trajectory, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("ccmc.view.scene.MAX_VIEW_POSES", 1000)
+    with pytest.raises(InputError, match=r"the view would hold 101 states x 19 drawn frames, more than 1000 poses"):
+        scene_from_trajectory(pivot)
+    monkeypatch.undo()
+    monkeypatch.setattr("ccmc.view.regions.MAX_REGION_FACES", 6)
+    two = [Region(f"t{i}", "mesh", "out", np.eye(4), vertices=TETRA[0], faces=TETRA[1]) for i in range(2)]
+    with pytest.raises(InputError, match="more than 6 mesh faces together"):
+        scene_from_trajectory(pivot, regions=two)

@@ -28,7 +28,7 @@ import numpy as np
 
 from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
-from ccmc.limits import MAX_REGION_FACES, MAX_VALUE, MAX_VIEW_REGIONS
+from ccmc.limits import MAX_POLYTOPE_HALFSPACES, MAX_REGION_FACES, MAX_VALUE, MAX_VIEW_REGIONS
 from ccmc.values import frozen
 
 if TYPE_CHECKING:
@@ -116,16 +116,19 @@ class Region:
                 raise InputError(f"{label}: a {self.kind} region needs {name}")
         if self.kind == "polytope":
             h = _finite(self.halfspaces, f"{label}: halfspaces", (None, 4))
-            if not 4 <= len(h) <= MAX_REGION_FACES:
-                raise InputError(f"{label}: a polytope needs 4 to {MAX_REGION_FACES} half-spaces, got {len(h)}")
+            if not 4 <= len(h) <= MAX_POLYTOPE_HALFSPACES:
+                raise InputError(f"{label}: a polytope needs 4 to {MAX_POLYTOPE_HALFSPACES} half-spaces, got {len(h)}")
             if np.any(np.linalg.norm(h[:, :3], axis=1) == 0):
                 raise InputError(f"{label}: every half-space row [a, b] needs a non-zero a")
             object.__setattr__(self, "halfspaces", frozen(h))
         if self.kind == "mesh":
             v = _finite(self.vertices, f"{label}: vertices", (None, 3))
             f = _finite(self.faces, f"{label}: faces", (None, 3))
-            if not 1 <= len(f) <= MAX_REGION_FACES:
-                raise InputError(f"{label}: a mesh needs 1 to {MAX_REGION_FACES} faces, got {len(f)}")
+            if not 1 <= len(f) <= MAX_REGION_FACES or len(v) > 3 * MAX_REGION_FACES:
+                raise InputError(
+                    f"{label}: a mesh needs 1 to {MAX_REGION_FACES} faces and at most {3 * MAX_REGION_FACES} vertices, "
+                    f"got {len(f)} and {len(v)}"
+                )
             if np.any(f != np.round(f)) or np.any(f < 0) or np.any(f >= len(v)):
                 raise InputError(f"{label}: faces must be indices into vertices (0 to {len(v) - 1})")
             object.__setattr__(self, "vertices", frozen(v))
@@ -200,9 +203,13 @@ def check_regions(regions: Sequence[Region], states: int) -> list[Region]:
     out = list(regions)
     if len(out) > MAX_VIEW_REGIONS:
         raise InputError(f"{len(out)} regions; the viewer draws at most {MAX_VIEW_REGIONS} (ccmc.limits)")
+    faces = 0
     for r in out:
         if not isinstance(r, Region):
             raise InputError(f"regions must be ccmc.view.Region objects, got {type(r).__name__}")
+        faces += 0 if r.faces is None else len(r.faces)
+        if faces > MAX_REGION_FACES:
+            raise InputError(f"the regions have more than {MAX_REGION_FACES} mesh faces together (ccmc.limits)")
         if r.moves and len(r.pose) != states:
             raise InputError(
                 f"region '{r.name}' has {len(r.pose)} poses; a moving region needs one per drawn state ({states}: "

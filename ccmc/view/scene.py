@@ -19,7 +19,7 @@ import numpy as np
 from ccmc.errors import InputError
 from ccmc.kinematics.chain import Chain, FrameMount
 from ccmc.kinematics.transforms import Array
-from ccmc.limits import MAX_VALUE, MAX_VIEW_STEPS
+from ccmc.limits import MAX_VALUE, MAX_VIEW_POSES, MAX_VIEW_STEPS
 from ccmc.robot import Robot
 from ccmc.view.regions import Region, check_regions, task_regions
 
@@ -135,6 +135,12 @@ class Scene:
             raise InputError(
                 f"the run has {steps} steps; a view draws at most {MAX_VIEW_STEPS} (ccmc.limits.MAX_VIEW_STEPS): "
                 "simulate fewer steps"
+            )
+        drawn = 2 * len(robot.chain.elements) + len(robot.frames) + len(self.regions)
+        if self.states * drawn > MAX_VIEW_POSES:
+            raise InputError(
+                f"the view would hold {self.states} states x {drawn} drawn frames, more than {MAX_VIEW_POSES} poses "
+                "(ccmc.limits.MAX_VIEW_POSES): simulate fewer steps"
             )
         q = np.asarray(self.q, dtype=float)
         if q.shape != (self.states, n):

@@ -581,7 +581,7 @@
   function nextStop() {
     for (var d = 1; d <= STEPS; d++) {
       var k = ((step + d - 1) % STEPS) + 1;
-      if (D.status[k - 1] !== "ok" && (k === 1 || D.status[k - 2] === "ok" || d === 1)) { setStep(k); return; }
+      if (D.status[k - 1] !== "ok" && (k === 1 || D.status[k - 2] === "ok")) { setStep(k); return; }
     }
   }
   $("ccmc-play").addEventListener("click", function () { setPlaying(!playing); });

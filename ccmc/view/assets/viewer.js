@@ -196,27 +196,50 @@
     m.scale.set(m.userData.radius, len, m.userData.radius);
   }
 
-  function label(text, color) {
-    var c = document.createElement("canvas");
-    var g = c.getContext("2d");
-    var px = 28;
-    g.font = "600 " + px + "px system-ui, sans-serif";
-    var w = Math.ceil(g.measureText(text).width) + 12;
-    c.width = w; c.height = px + 12;
-    g.font = "600 " + px + "px system-ui, sans-serif";
-    g.fillStyle = "rgba(255,255,255,0.75)";
-    g.fillRect(0, 0, w, c.height);
-    g.fillStyle = color || "#222";
-    g.textBaseline = "middle";
-    g.fillText(text, 6, c.height / 2);
-    var tex = new THREE.CanvasTexture(c);
-    tex.colorSpace = THREE.SRGBColorSpace;
-    var s = new THREE.Sprite(new THREE.SpriteMaterial({ map: tex, depthTest: false, transparent: true }));
-    s.center.set(0, 0);
-    s.scale.set(sizes.label * w / c.height, sizes.label, 1);
-    s.renderOrder = 10;
-    labelLayer.add(s);
-    return s;
+  // labels are text over the canvas, placed where their point projects (no texture to upload)
+  var labelBox = $("ccmc-labels");
+  var labels = [];
+  var tmpL = new THREE.Vector3();
+  function label(text, color, group) {
+    var e = el("div", text, "ccmc-label");
+    e.style.color = color || "#222";
+    labelBox.appendChild(e);
+    var item = { el: e, position: new THREE.Vector3(), group: group };
+    labels.push(item);
+    return item;
+  }
+  function placeLabels() {
+    var w = canvas.clientWidth, h = canvas.clientHeight, on = labelLayer.visible;
+    labels.forEach(function (l) {
+      var show = on && l.group.visible;
+      if (show) {
+        tmpL.copy(l.position).project(camera);
+        show = tmpL.z > -1 && tmpL.z < 1 && Math.abs(tmpL.x) <= 1 && Math.abs(tmpL.y) <= 1;
+      }
+      l.el.style.display = show ? "" : "none";
+      if (show) l.el.style.transform = "translate(" + (((tmpL.x + 1) / 2) * w + 4).toFixed(1) + "px," + (((1 - tmpL.y) / 2) * h - 14).toFixed(1) + "px)";
+    });
+  }
+  // dashes cut from a polyline (points: x, y, z, ...), for line segments of the one line material
+  function dashes(points, dash, gap) {
+    var out = [], a = new THREE.Vector3(), b = new THREE.Vector3(), d = new THREE.Vector3();
+    var phase = 0;  // where in the dash + gap period the next point falls
+    for (var i = 0; i + 5 < points.length; i += 3) {
+      a.fromArray(points, i);
+      b.fromArray(points, i + 3);
+      var len = a.distanceTo(b), t = 0;
+      if (!(len > 0)) continue;
+      d.subVectors(b, a).divideScalar(len);
+      while (t < len) {
+        var inDash = phase < dash, left = inDash ? dash - phase : dash + gap - phase, run = Math.min(left, len - t);
+        if (inDash) out.push(a.x + d.x * t, a.y + d.y * t, a.z + d.z * t, a.x + d.x * (t + run), a.y + d.y * (t + run), a.z + d.z * (t + run));
+        t += run;
+        phase = (phase + run) % (dash + gap);
+      }
+    }
+    var g = new THREE.BufferGeometry();
+    g.setAttribute("position", new THREE.BufferAttribute(new Float32Array(out), 3));
+    return g;
   }
 
   // the robot: links between consecutive joint frames, and a marker per joint
@@ -247,10 +270,9 @@
     }
     robotLayer.add(g);
     var text = j.name + (j.locked ? " (locked)" : j.passive ? " (passive)" : "");
-    return { group: g, slot: j.after, label: label(text, "#444") };
+    return { group: g, slot: j.after, label: label(text, "#444", robotLayer) };
   });
-  var baseLabel = label("base", "#444");
-  baseLabel.position.set(0, 0, -sizes.label);
+  label("base", "#444", frameLayer).position.set(0, 0, -sizes.label);
 
   // named frames: axis triads, a line from where each is mounted
   var axisMats = [0xd62728, 0x2ca02c, 0x1f5fd6].map(function (c) { return new THREE.MeshLambertMaterial({ color: c }); });
@@ -282,9 +304,9 @@
     frameLayer.add(t);
     var geom = new THREE.BufferGeometry();
     geom.setAttribute("position", new THREE.BufferAttribute(new Float32Array(6), 3));
-    var line = new THREE.Line(geom, new THREE.LineDashedMaterial({ color: 0x777777, dashSize: R * 0.015, gapSize: R * 0.01 }));
+    var line = new THREE.Line(geom, new THREE.LineBasicMaterial({ color: 0x9a9a9a }));
     frameLayer.add(line);
-    return { f: f, triad: t, line: line, label: label(f.name + (f.command ? " (command)" : ""), f.command ? "#1a6b30" : "#333") };
+    return { f: f, triad: t, line: line, label: label(f.name + (f.command ? " (command)" : ""), f.command ? "#1a6b30" : "#333", frameLayer) };
   });
 
   // the camera's view cone and the gaze point
@@ -306,16 +328,10 @@
   }
 
   // commanded and achieved paths of the command frame
-  function pathLine(values, material) {
-    var geom = new THREE.BufferGeometry();
-    geom.setAttribute("position", new THREE.BufferAttribute(values, 3));
-    var line = new THREE.Line(geom, material);
-    line.computeLineDistances();
-    pathLayer.add(line);
-    return line;
-  }
-  pathLine(commanded, new THREE.LineDashedMaterial({ color: COLORS.commanded, dashSize: R * 0.012, gapSize: R * 0.008 }));
-  pathLine(achieved, new THREE.LineBasicMaterial({ color: COLORS.achieved }));
+  pathLayer.add(new THREE.LineSegments(dashes(commanded, R * 0.012, R * 0.008), new THREE.LineBasicMaterial({ color: COLORS.commanded })));
+  var achievedGeom = new THREE.BufferGeometry();
+  achievedGeom.setAttribute("position", new THREE.BufferAttribute(achieved, 3));
+  pathLayer.add(new THREE.Line(achievedGeom, new THREE.LineBasicMaterial({ color: COLORS.achieved })));
   var markGeom = new THREE.SphereGeometry(sizes.joint * 0.3, 16, 10);
   var commandedMark = new THREE.Mesh(markGeom, seeThrough(COLORS.commanded, 0.9));
   commandedMark.material.wireframe = true;
@@ -331,8 +347,7 @@
     var tol = new THREE.Mesh(new THREE.SphereGeometry(p.bound, 20, 12), seeThrough(COLORS.port, 0.35));
     tol.position.fromArray(p.position);
     portLayer.add(ring, tol);
-    var lab = label("port " + p.name, css(COLORS.port));
-    lab.position.fromArray(p.position);
+    label("port " + p.name, css(COLORS.port), portLayer).position.fromArray(p.position);
     return { p: p, shafts: shafts, distance: distance, ring: ring, shaft: rod(portLayer, COLORS.shaft, sizes.link * 0.7) };
   });
 
@@ -340,16 +355,16 @@
   function regionGeometry(r, grow) {
     var s = r.size, m = grow;
     switch (r.kind) {
-      case "half-space": { var g = new THREE.PlaneGeometry(2.4 * R, 2.4 * R, 8, 8); g.translate(0, 0, m); return g; }
+      case "half-space": { var g = new THREE.PlaneGeometry(2.4 * R, 2.4 * R, 4, 4); g.translate(0, 0, m); return g; }
       case "box": return new THREE.BoxGeometry(2 * (s[0] + m), 2 * (s[1] + m), 2 * (s[2] + m));
-      case "sphere": return new THREE.SphereGeometry(Math.max(s[0] + m, 1e-6), 32, 16);
+      case "sphere": return new THREE.SphereGeometry(Math.max(s[0] + m, 1e-6), 24, 12);
       case "cylinder": {
-        var c = new THREE.CylinderGeometry(Math.max(s[0] + m, 1e-6), Math.max(s[0] + m, 1e-6), Math.max(2 * (s[1] + m), 1e-6), 36, 1);
+        var c = new THREE.CylinderGeometry(Math.max(s[0] + m, 1e-6), Math.max(s[0] + m, 1e-6), Math.max(2 * (s[1] + m), 1e-6), 24, 1);
         c.rotateX(Math.PI / 2);
         return c;
       }
       case "cone": {
-        var k = new THREE.ConeGeometry(s[1] * Math.tan(s[0]), s[1], 36, 1);
+        var k = new THREE.ConeGeometry(s[1] * Math.tan(s[0]), s[1], 24, 1);
         k.translate(0, -s[1] / 2, 0);
         k.rotateX(-Math.PI / 2);
         return k;
@@ -371,20 +386,26 @@
     var curved = r.kind === "sphere" || r.kind === "cylinder" || r.kind === "cone";
     if (keepIn) {
       g.add(new THREE.Mesh(geom, seeThrough(color, 0.05)));
-      g.add(new THREE.LineSegments(curved || r.kind === "half-space" ? new THREE.WireframeGeometry(geom) : new THREE.EdgesGeometry(geom, 15), new THREE.LineBasicMaterial({ color: color })));
+      var cage = r.kind === "half-space" ? new THREE.WireframeGeometry(geom) : new THREE.EdgesGeometry(geom, curved ? 1 : 15);
+      g.add(new THREE.LineSegments(cage, new THREE.LineBasicMaterial({ color: color })));
     } else {
       g.add(new THREE.Mesh(geom, seeThrough(color, 0.3)));
       g.add(new THREE.LineSegments(new THREE.EdgesGeometry(geom, 15), new THREE.LineBasicMaterial({ color: 0x7f1010 })));
     }
     var shellGrow = keepIn ? -r.margin : r.margin;
     if (r.margin > 0 && r.kind !== "cone" && r.kind !== "polytope" && r.kind !== "mesh") {
-      var shell = new THREE.LineSegments(new THREE.EdgesGeometry(regionGeometry(r, shellGrow), 15), new THREE.LineDashedMaterial({ color: color, dashSize: R * 0.01, gapSize: R * 0.01 }));
-      shell.computeLineDistances();
-      g.add(shell);
+      var edges = new THREE.EdgesGeometry(regionGeometry(r, shellGrow), 15).attributes.position.array;
+      var cut = [];
+      for (var e = 0; e + 5 < edges.length; e += 6) cut.push(dashes(edges.subarray(e, e + 6), R * 0.01, R * 0.01).attributes.position.array);
+      var all = new Float32Array(cut.reduce(function (n, c) { return n + c.length; }, 0));
+      cut.reduce(function (at, c) { all.set(c, at); return at + c.length; }, 0);
+      var shellGeom = new THREE.BufferGeometry();
+      shellGeom.setAttribute("position", new THREE.BufferAttribute(all, 3));
+      g.add(new THREE.LineSegments(shellGeom, new THREE.LineBasicMaterial({ color: color })));
     }
     regionLayer.add(g);
     var text = r.name + " (keep " + r.keep + (r.margin > 0 ? ", margin " + fmt(r.margin, 2) + " mm" : "") + ")";
-    return { r: r, group: g, label: label(text, css(keepIn ? 0x1d6e1d : 0x9c1b1b)) };
+    return { r: r, group: g, label: label(text, css(keepIn ? 0x1d6e1d : 0x9c1b1b), regionLayer) };
   });
 
   // grid in the base xy-plane, its squares D.grid mm
@@ -418,7 +439,6 @@
       pos.setXYZ(0, tmpA.x, tmpA.y, tmpA.z);
       pos.setXYZ(1, tmpB.x, tmpB.y, tmpB.z);
       pos.needsUpdate = true;
-      fr.line.computeLineDistances();
       fr.line.geometry.computeBoundingSphere();
       fr.label.position.copy(tmpB).addScalar(sizes.triad * 0.15);
     });
@@ -522,6 +542,7 @@
     requestAnimationFrame(function () {
       pending = false;
       renderer.render(scene, camera);
+      placeLabels();
       if (!view.firstFrameMs) view.firstFrameMs = view.timing.first = performance.now();
     });
   }

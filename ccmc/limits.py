@@ -107,7 +107,7 @@ MAX_QUANTITY_CHARS = 100
 
 MAX_VIEW_STEPS = 10_000
 """Most steps ``ccmc view`` draws from one run: 10 000 (the page holds every pose of every
-step, about 1 KB a step for the PLRCM: a 10 000-step view is about 13 MB)."""
+step, about 1.3 kB a step for the PLRCM: a 10 000-step view would be about 14 MB)."""
 
 MAX_RUN_CSV_BYTES = 64 * 1024 * 1024
 """Largest run CSV ``ccmc view`` reads: 64 MiB (a 10 000-step run of a 256-joint robot is

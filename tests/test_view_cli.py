@@ -179,6 +179,7 @@ def field_edit(index: int, value: str):
         (5, field_edit(0, "3"), r"run\.csv:5:1: step: is '3', expected 4 \(steps are 1, 2, \.\.\. in order\)"),
         (5, lambda row: row[: len(row) // 2] + "\r\n", r"run\.csv:5:1: the row has \d+ fields, the header 23 \(a truncated or edited file\?\)"),
         (1, lambda row: "time,x,y\r\n", r"run\.csv:1:1: not a ccmc run: the header starts 'time,x,y'; expected step,status,.*"),
+        (1, lambda row: row.replace(",d1,", "," + "j," * 300), r"run\.csv:1:1: the header names 307 joints, more than a ccmc robot has \(256, ccmc\.limits\)"),
         (5, lambda row: row.replace(",", "\x00", 1), r"run\.csv:5:1: .*"),
         (5, lambda row: '"' + "x" * 200_000 + '"\r\n', r"run\.csv:5:1: not valid CSV: field larger than field limit.*"),
     ],

@@ -23,7 +23,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from ccmc.errors import SpecError, SpecIssue
 from ccmc.kinematics.transforms import Array
-from ccmc.limits import MAX_RUN_CSV_BYTES, MAX_RUN_SIDECAR_BYTES, MAX_SPEC_NUMBER_CHARS, MAX_VALUE, MAX_VIEW_STEPS
+from ccmc.limits import (
+    MAX_JOINTS,
+    MAX_RUN_CSV_BYTES,
+    MAX_RUN_SIDECAR_BYTES,
+    MAX_SPEC_NUMBER_CHARS,
+    MAX_VALUE,
+    MAX_VIEW_STEPS,
+)
 from ccmc.result import STATUSES
 from ccmc.spec.files import UnreadableFileError, read_bounded
 from ccmc.spec.loader import format_path
@@ -109,6 +116,9 @@ def read_table(path: str | Path) -> RunTable:
                 [issue(file, 1, 1, "", f"not a ccmc run: the header starts {shown!r}; expected {expected}")]
             )
         joints = tuple(header[2 : -len(TRAILER)])
+        if len(joints) > MAX_JOINTS:
+            many = f"the header names {len(joints)} joints, more than a ccmc robot has ({MAX_JOINTS}, ccmc.limits)"
+            raise SpecError([issue(file, 1, 1, "", many)])
         width = len(header)
         statuses: list[str] = []
         values: list[list[float]] = []

@@ -66,7 +66,7 @@ def main() -> None:
     print(f"from navigation start, over {args.runs} page loads (ms): median / p90")
     for name, values in samples.items():
         ordered = sorted(values)
-        p90 = ordered[min(len(ordered) - 1, int(round(0.9 * (len(ordered) - 1))))]
+        p90 = ordered[min(len(ordered) - 1, round(0.9 * (len(ordered) - 1)))]
         print(f"  {name:12s} {statistics.median(values):7.0f} / {p90:7.0f}")
 
 

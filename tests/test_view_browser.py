@@ -49,7 +49,9 @@ def find_chromium() -> str | None:
 def playwright() -> Iterator[Any]:
     """Playwright's driver, to launch the system's Chromium (playwright downloads no browser here)."""
     if find_chromium() is None:
-        pytest.skip("no Chromium on this machine: install it with `apt-get install -y chromium` (README, 'Seeing a run')")
+        pytest.skip(
+            "no Chromium on this machine: install it with `apt-get install -y chromium` (README, 'Seeing a run')"
+        )
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:

@@ -120,7 +120,11 @@ def test_outputs_that_cannot_be_written(run_dir: Path) -> None:
     located(ccmc("view", run_dir / "run.csv", "--out", run_dir / "run.json"), EXIT_USAGE, r"error: .*would replace.*")
     located(ccmc("view", run_dir / "run.csv", "--out", run_dir / "run.csv" / "x.html"), EXIT_IO,
             r"error: cannot write --out .*: .*run\.csv is not a directory")  # fmt: skip
-    located(ccmc("view", run_dir / "run.csv", "--out", run_dir), EXIT_IO, r"error: cannot write --out .*: it is a directory.*")
+    located(
+        ccmc("view", run_dir / "run.csv", "--out", run_dir),
+        EXIT_IO,
+        r"error: cannot write --out .*: it is a directory.*",
+    )
     no_view(run_dir)
 
 
@@ -171,15 +175,31 @@ def field_edit(index: int, value: str):
 @pytest.mark.parametrize(
     ("line", "edit", "pattern"),
     [
-        (5, field_edit(1, "exploded"), r"run\.csv:5:\d+: status: 'exploded' is not a ccmc status; one of ok, outside-limits, .*"),
+        (
+            5,
+            field_edit(1, "exploded"),
+            r"run\.csv:5:\d+: status: 'exploded' is not a ccmc status; one of ok, outside-limits, .*",
+        ),
         (5, field_edit(4, "nan"), r"run\.csv:5:\d+: d3: 'nan' is not a finite number within 1e\+09"),
         (5, field_edit(3, "1e400"), r"run\.csv:5:\d+: d2: '1e400' is not a finite number within 1e\+09"),
         (5, field_edit(3, "0x10"), r"run\.csv:5:\d+: d2: '0x10' is not a finite number within 1e\+09"),
         (5, field_edit(3, "9" * 500), r"run\.csv:5:\d+: d2: '9999.*\.\.\.' is not a finite number within 1e\+09"),
         (5, field_edit(0, "3"), r"run\.csv:5:1: step: is '3', expected 4 \(steps are 1, 2, \.\.\. in order\)"),
-        (5, lambda row: row[: len(row) // 2] + "\r\n", r"run\.csv:5:1: the row has \d+ fields, the header 23 \(a truncated or edited file\?\)"),
-        (1, lambda row: "time,x,y\r\n", r"run\.csv:1:1: not a ccmc run: the header starts 'time,x,y'; expected step,status,.*"),
-        (1, lambda row: row.replace(",d1,", "," + "j," * 300), r"run\.csv:1:1: the header names 307 joints, more than a ccmc robot has \(256, ccmc\.limits\)"),
+        (
+            5,
+            lambda row: row[: len(row) // 2] + "\r\n",
+            r"run\.csv:5:1: the row has \d+ fields, the header 23 \(a truncated or edited file\?\)",
+        ),
+        (
+            1,
+            lambda row: "time,x,y\r\n",
+            r"run\.csv:1:1: not a ccmc run: the header starts 'time,x,y'; expected step,status,.*",
+        ),
+        (
+            1,
+            lambda row: row.replace(",d1,", "," + "j," * 300),
+            r"run\.csv:1:1: the header names 307 joints, more than a ccmc robot has \(256, ccmc\.limits\)",
+        ),
         (5, lambda row: row.replace(",", "\x00", 1), r"run\.csv:5:1: .*"),
         (5, lambda row: '"' + "x" * 200_000 + '"\r\n', r"run\.csv:5:1: not valid CSV: field larger than field limit.*"),
     ],
@@ -204,7 +224,11 @@ def test_a_truncated_csv(run_dir: Path) -> None:
     (run_dir / "run.csv").write_text("")
     located(ccmc("view", run_dir / "run.csv"), EXIT_SPEC, r".*run\.csv:1:1: the file is empty; .*")
     (run_dir / "run.csv").write_bytes(text.encode()[:300] + b"\xff\xfe" + text.encode()[300:])
-    located(ccmc("view", run_dir / "run.csv"), EXIT_SPEC, r".*run\.csv:\d+:\d+: byte 0xff is not UTF-8 text: not a file ccmc wrote")
+    located(
+        ccmc("view", run_dir / "run.csv"),
+        EXIT_SPEC,
+        r".*run\.csv:\d+:\d+: byte 0xff is not UTF-8 text: not a file ccmc wrote",
+    )
     no_view(run_dir)
 
 
@@ -249,11 +273,26 @@ def edit_sidecar(folder: Path, **changes) -> None:
 @pytest.mark.parametrize(
     ("changes", "pattern"),
     [
-        ({"robot_file": "/etc/passwd"}, r"run\.json: robot_file: '/etc/passwd' is outside the current folder and the run's folder, .*; give the robot file with --robot"),
-        ({"robot_file": "../outside.yaml"}, r"run\.json: robot_file: '\.\./outside\.yaml' is outside the current folder and the run's folder, .*"),
-        ({"task_file": "README.md"}, r"run\.json: task_file: 'README\.md' is not a ccmc task file \(\.yaml, \.yml\); give the task file with --task"),
-        ({"task_file": "tasks/gone.yaml"}, r"run\.json: task_file: 'tasks/gone\.yaml' not found \(looked in the current folder and the run's folder\); .*"),
-        ({"robot_file": None}, r"run\.json: robot_file: the run names no robot file \(built in Python\?\); give the robot file with --robot"),
+        (
+            {"robot_file": "/etc/passwd"},
+            r"run\.json: robot_file: '/etc/passwd' is outside the current folder and the run's folder, .*; give the robot file with --robot",
+        ),
+        (
+            {"robot_file": "../outside.yaml"},
+            r"run\.json: robot_file: '\.\./outside\.yaml' is outside the current folder and the run's folder, .*",
+        ),
+        (
+            {"task_file": "README.md"},
+            r"run\.json: task_file: 'README\.md' is not a ccmc task file \(\.yaml, \.yml\); give the task file with --task",
+        ),
+        (
+            {"task_file": "tasks/gone.yaml"},
+            r"run\.json: task_file: 'tasks/gone\.yaml' not found \(looked in the current folder and the run's folder\); .*",
+        ),
+        (
+            {"robot_file": None},
+            r"run\.json: robot_file: the run names no robot file \(built in Python\?\); give the robot file with --robot",
+        ),
         ({"robot_file": "x\x00y.yaml"}, r"run\.json: robot_file: 'x\\x00y\.yaml' cannot be used as a file name; .*"),
         ({"robot_file": 7}, r"run\.json: robot_file: Input should be a valid string"),
         ({"q0": [0, "x", 0, 0, 0, 0, 0, 0]}, r"run\.json: q0: must hold numbers \(finite, within 1e\+09\), got 'x'"),

@@ -13,32 +13,30 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shipped import ROOT, robot, task
 
-from ccmc import InputError, Robot, load_robot, load_task
+from ccmc import InputError, Robot
 from ccmc.kinematics.transforms import elementary
 from ccmc.robot_file import build_robot
 from ccmc.simulate import Trajectory, simulate
 from ccmc.spec.loader import parse_source, validate
 from ccmc.spec.robot import RobotSpec
-from ccmc.view import REGION_KINDS, Region, render_html, scene_from_trajectory, task_ports, task_regions, write_html
+from ccmc.view import REGION_KINDS, Region, render_html, scene_from_trajectory, task_ports, write_html
 from ccmc.view.html import asset, grid_step, page_data
 from ccmc.view.regions import polytope_mesh
 from ccmc.view.scene import _blocking_steps
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def pivot(plrcm: Robot) -> Trajectory:
     """pivot-gaze on the 8-axis PLRCM: ok for 70 steps, then infeasible (Section V)."""
-    return simulate(plrcm, load_task(ROOT / "tasks" / "pivot-gaze.yaml"))
+    return simulate(plrcm, task("pivot-gaze"))
 
 
 @pytest.fixture(scope="module")
 def rcm_run() -> Trajectory:
     """rcm-pivot-gaze on the Panda holding a laparoscope: a virtual RCM, 20 steps."""
-    robot = load_robot(ROOT / "robots" / "panda-laparoscope.yaml")
-    return simulate(robot, load_task(ROOT / "tasks" / "rcm-pivot-gaze.yaml"), steps=20)
+    return simulate(robot("panda-laparoscope"), task("rcm-pivot-gaze"), steps=20)
 
 
 def decode(data: dict, key: str, dtype: str) -> np.ndarray:
@@ -106,16 +104,7 @@ def test_ports_and_shafts_of_rcm_constraints(rcm_run: Trajectory) -> None:
         ta, tb = z @ (a - p), z @ (b - p)  # both ends on the tool's z-axis, one at its origin
         assert np.allclose(a, p + ta * z) and np.allclose(b, p + tb * z) and min(abs(ta), abs(tb)) == 0
         assert min(ta, tb) + 5 < z @ (ports[0].position - p) < max(ta, tb) - 5  # the port is on it, not at an end
-    assert task_ports(compile_task(rcm_run.robot, load_task(ROOT / "tasks" / "pivot-gaze.yaml"))) == []
-
-
-def test_no_shipped_task_has_regions_yet(plrcm: Robot) -> None:
-    from ccmc.compiler import compile_task
-
-    for task in sorted((ROOT / "tasks").glob("*.yaml")):
-        if "rcm" in task.name or "aim-laser" in task.name:
-            continue
-        assert task_regions(compile_task(plrcm, load_task(task))) == []
+    assert task_ports(compile_task(rcm_run.robot, task("pivot-gaze"))) == []
 
 
 # -- regions ------------------------------------------------------------------------------------------
@@ -181,7 +170,7 @@ def test_polytope_triangles_face_outward() -> None:
         ({"size": (0,)}, r"size \(radius\) must be > 0"),
         ({"size": (1, 2)}, "size must have shape 1"),
         ({"kind": "cone", "size": (2.0, 10)}, "half angle must be below pi/2"),
-        ({"kind": "polytope", "size": (), "halfspaces": CUBE[:3]}, "needs 4 to 1000 half-spaces"),
+        ({"kind": "polytope", "size": (), "halfspaces": CUBE[:0]}, "needs 1 to 1000 half-spaces"),
         (
             {"kind": "mesh", "size": (), "vertices": TETRA[0], "faces": TETRA[1] + 1},
             "faces must be indices into vertices",
@@ -204,6 +193,12 @@ def test_polytopes_that_cannot_be_drawn(pivot: Trajectory) -> None:
     empty = np.vstack([CUBE, [[1, 0, 0, -20]]])
     with pytest.raises(InputError, match="empty"):
         Region("e", "polytope", "out", np.eye(4), halfspaces=empty).mesh()
+    wedge = Region("x", "polytope", "out", np.eye(4), halfspaces=CUBE[:1])  # x <= 10: unbounded, cut to a cube
+    assert not wedge.bounded and wedge.corners() is None
+    vertices, _ = wedge.mesh(clip=(np.zeros(3), 50.0))
+    assert vertices[:, 0].max() == pytest.approx(10) and np.abs(vertices).max(axis=0) == pytest.approx([50, 50, 50])
+    with pytest.raises(InputError, match="empty"):
+        wedge.mesh(clip=(np.array([100.0, 0, 0]), 50.0))  # a cube beyond it: nothing to draw
     wrong_states = Region("w", "sphere", "out", np.stack([np.eye(4)] * 3), size=(1,))
     with pytest.raises(InputError, match="needs one per drawn state"):
         scene_from_trajectory(pivot, regions=[wrong_states])
@@ -228,13 +223,12 @@ def test_pivot_gaze_stops_at_its_first_infeasible_step_with_the_rows_it_names(pi
 
 
 def test_locked_and_passive_joints_are_marked(distal: Robot) -> None:
-    run = simulate(distal, load_task(ROOT / "tasks" / "zoom-gaze.yaml"), steps=2)
+    run = simulate(distal, task("zoom-gaze"), steps=2)
     joints = {j["name"]: j for j in page_data(scene_from_trajectory(run))["joints"]}
     assert [n for n, j in joints.items() if j["locked"]] == ["d1", "d2", "d3"]
     assert joints["d1"]["lock"] == pytest.approx(0.0001) and joints["d1"]["type"] == "prismatic"
     assert joints["theta4"]["type"] == "revolute" and joints["theta4"]["axis"] == "x"
-    wrist = load_robot(ROOT / "robots" / "passive-wrist.yaml")
-    run = simulate(wrist, load_task(ROOT / "tasks" / "rcm-zoom-gaze.yaml"), steps=2)
+    run = simulate(robot("passive-wrist"), task("rcm-zoom-gaze"), steps=2)
     passive = [j["name"] for j in page_data(scene_from_trajectory(run))["joints"] if j["passive"]]
     assert passive == ["theta6", "theta7"]
 

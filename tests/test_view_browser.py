@@ -24,12 +24,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from shipped import ROOT
 from typer.testing import CliRunner
 
 from ccmc.cli.main import app
 from ccmc.view.run_data import read_table
 
-ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 CHROMIUM_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 VIEWPORT = {"width": 1280, "height": 800}
@@ -182,6 +182,70 @@ def test_the_first_infeasible_step_reads_as_such(view: Page, pivot_view: Path) -
         view.page.click("#ccmc-prev")
         view.page.wait_for_timeout(300)
         SCREENSHOT.write_bytes(view.page.screenshot())
+
+
+@pytest.fixture(scope="module")
+def cavity_view(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The view of envelope-cavity on the Panda (a mesh keep-in, a sphere keep-out, a port)."""
+    folder = tmp_path_factory.mktemp("envelopes")
+    runner = CliRunner()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(ROOT)
+        csv = str(folder / "cavity.csv")
+        run = ["simulate", "tasks/envelope-cavity.yaml", "--robot", "robots/panda-laparoscope.yaml", "--out", csv, "-q"]
+        assert runner.invoke(app, run).exit_code == 0
+        assert runner.invoke(app, ["view", csv, "-q"]).exit_code == 0
+    return folder / "cavity.html"
+
+
+def test_envelopes_are_drawn_keep_in_and_keep_out_apart_with_their_clearances(chromium: Any, cavity_view: Path) -> None:
+    from ccmc.view.envelopes import AT_MARGIN
+    from ccmc.view.run_file import scene_from_run
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(ROOT)
+        scene = scene_from_run(cavity_view.with_suffix(".csv"))
+    cavity, organ = scene.envelopes
+    k = int(np.argmax(organ.clearance <= organ.margin + AT_MARGIN))  # the tip sliding around the organ
+    assert organ.clearance[k] <= organ.margin + AT_MARGIN
+    view = Page(chromium, cavity_view.as_uri())
+    try:
+        assert view.errors() == []
+        view.page.evaluate(f"ccmcView.setStep({k})")
+        view.page.wait_for_timeout(50)
+        lines = view.page.locator("#ccmc-ports .ccmc-envelope")
+        assert lines.all_inner_texts() == [
+            f"keep-in cavity: shaft clearance {cavity.clearance[k]:.3f} mm (margin 5.000 mm)",
+            f"keep-out organ: tip clearance {organ.clearance[k]:.3f} mm (margin 3.000 mm)",
+        ]
+        assert lines.nth(1).get_attribute("class") == "ccmc-envelope ccmc-touch"  # at its margin
+        labels = view.page.inner_text("#ccmc-labels")
+        assert "cavity (keep in, margin 5.00 mm)" in labels and "organ (keep out, margin 3.00 mm)" in labels
+        assert "shaft (cavity)" in labels and "tip (organ)" in labels
+        clip = view.canvas_clip()
+        shown = view.pixels(clip)
+        for layer, least in (("regions", 0.005), ("envelope parts", 0.0005)):  # the parts are thin
+            box = view.page.get_by_label(layer, exact=True)
+            box.uncheck()
+            view.page.wait_for_timeout(50)
+            hidden = view.pixels(clip)
+            box.check()
+            changed = np.abs(shown - hidden).max(axis=2) > 20
+            assert changed.mean() > least, f"hiding the {layer} changed only {changed.mean():.2%} of the canvas"
+            if layer == "regions":  # the keep-in region is green, the keep-out red
+                r, g = shown[changed][:, 0], shown[changed][:, 1]
+                assert (g > r + 10).sum() > 200 and (r > g + 10).sum() > 200
+        view.page.click("#ccmc-focus")  # the camera closes in on the regions and parts
+        view.page.wait_for_timeout(50)
+        close = view.pixels(clip)
+        assert (np.abs(close - shown).max(axis=2) > 40).mean() > 0.1
+        assert view.errors() == []
+        if os.environ.get("CCMC_UPDATE_SCREENSHOT"):  # docs/view.md's picture of envelopes
+            view.page.evaluate("document.getElementById('ccmc-side').scrollTop = 0")
+            view.page.wait_for_timeout(300)
+            (ROOT / "docs" / "view-envelopes.png").write_bytes(view.page.screenshot())
+    finally:
+        view.page.close()
 
 
 def test_without_webgl_the_page_says_so_and_still_steps(playwright: Any, pivot_view: Path) -> None:

@@ -15,15 +15,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from shipped import ROOT, task
 from typer.testing import CliRunner
 
-from ccmc import load_task
 from ccmc.cli.app import EXIT_IO, EXIT_OK, EXIT_SPEC, EXIT_USAGE
 from ccmc.cli.main import app
 from ccmc.limits import MAX_RUN_CSV_BYTES, MAX_RUN_SIDECAR_BYTES, MAX_VIEW_STEPS
 from ccmc.simulate import simulate
 
-ROOT = Path(__file__).resolve().parents[1]
 STEPS = 75  # pivot-gaze on plrcm: ok to step 70, infeasible from 71
 
 
@@ -91,7 +90,7 @@ def test_view_writes_the_page_beside_the_csv(run_dir: Path, plrcm) -> None:
         f"({page.stat().st_size / 1e6:.2f} MB)\n"  # fmt: skip
     data = page_data(page)
     # the blocking rows, found again from the CSV, are those of the run itself
-    trajectory = simulate(plrcm, load_task(ROOT / "tasks" / "pivot-gaze.yaml"), steps=STEPS)
+    trajectory = simulate(plrcm, task("pivot-gaze"), steps=STEPS)
     assert data["status"] == trajectory.statuses
     assert data["blocking"][70] == list(trajectory.results[70].blocking) and data["blocking"][70]
     assert data["blocking_step"][70:] == [71] * 5

@@ -6,17 +6,21 @@
 kinematics; the page (three.js, vendored) only draws them. docs/view.md says what it shows.
 """
 
+from ccmc.view.envelopes import DrawnEnvelope, DrawnPart, task_envelopes, task_regions
 from ccmc.view.html import render_html, write_html, write_scene
-from ccmc.view.regions import REGION_KINDS, Region, task_regions
+from ccmc.view.regions import REGION_KINDS, Region
 from ccmc.view.scene import Port, Scene, scene_from_trajectory, task_ports
 
 __all__ = [
     "REGION_KINDS",
+    "DrawnEnvelope",
+    "DrawnPart",
     "Port",
     "Region",
     "Scene",
     "render_html",
     "scene_from_trajectory",
+    "task_envelopes",
     "task_ports",
     "task_regions",
     "write_html",

@@ -22,7 +22,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ccmc.errors import InputError
 from ccmc.result import STATUSES
+from ccmc.view.envelopes import AT_MARGIN
 from ccmc.view.scene import Geometry, Scene
 
 if TYPE_CHECKING:
@@ -91,6 +93,7 @@ def page_data(scene: Scene, geometry: Geometry | None = None) -> dict[str, Any]:
         for f in robot.frames
     ]
     regions = []
+    notes = list(scene.notes)
     for region, slot in zip(scene.regions, g.region_slot, strict=True):
         entry: dict[str, Any] = {
             "name": region.name,
@@ -99,12 +102,37 @@ def page_data(scene: Scene, geometry: Geometry | None = None) -> dict[str, Any]:
             "margin": region.margin,
             "size": list(region.size),
             "slot": slot,
+            "bounded": region.bounded,
+            "closed": region.closed,
+            "scene": region.scene,
+            "enabled": region.enabled,
         }
         if region.kind in ("polytope", "mesh"):
-            vertices, faces = region.mesh()
+            try:
+                vertices, faces = region.mesh(clip=_view_cube(g, slot))
+            except InputError as exc:  # an unbounded polytope that does not reach the view
+                notes.append(f"region '{region.name}' is not drawn: {exc} (cut to the view's extent)")
+                vertices, faces = np.zeros((0, 3)), np.zeros((0, 3))
             entry["vertices"] = _b64(vertices, "<f4")
             entry["faces"] = _b64(faces, "<u4")
         regions.append(entry)
+    slots = g.frame_slot
+    parts = [
+        {"name": p.name, "frame": p.frame, "slot": slots[p.frame], "points": p.points.tolist(), "radius": p.radius}
+        for p in scene.parts
+    ]
+    envelopes = [
+        {
+            "name": e.name,
+            "keep": e.keep,
+            "part": e.part,
+            "region": e.region,
+            "margin": e.margin,
+            "clearance": _b64(e.clearance, "<f4") if len(e.clearance) else None,
+            "at_margin": AT_MARGIN,
+        }
+        for e in scene.envelopes
+    ]
     info = [["task", scene.task], ["robot", robot.name], ["steps", str(scene.steps)]]
     info += [[k, v] for k, v in scene.info.items()]
     info.append(["view by ccmc", __version__])
@@ -142,11 +170,20 @@ def page_data(scene: Scene, geometry: Geometry | None = None) -> dict[str, Any]:
             for i, p in enumerate(scene.ports)
         ],
         "regions": regions,
+        "parts": parts,
+        "envelopes": envelopes,
         "center": [float(v) for v in g.center],
         "radius": g.radius,
         "grid": grid_step(g.radius),
-        "notes": list(scene.notes),
+        "notes": notes,
     }
+
+
+def _view_cube(g: Geometry, slot: int) -> tuple[Any, float]:
+    """The cube around the view's extent in the frame of the region at ``slot`` (at the start):
+    where an unbounded polytope is cut."""
+    R, p = g.poses[0, slot, :, :3], g.poses[0, slot, :, 3]
+    return R.T @ (g.center - p), 1.2 * g.radius
 
 
 def _message(message: str) -> str:

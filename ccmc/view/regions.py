@@ -3,9 +3,9 @@
 A :class:`Region` is a shape in its own frame, placed by a pose in base coordinates (mm), fixed
 or one pose per drawn state: a half-space, a box, a sphere, a finite cylinder, a cone, a convex
 polytope or a triangle mesh, with a margin (mm) and whether the robot must stay inside it
-(``keep="in"``) or outside it (``keep="out"``). :func:`task_regions` collects the regions of a
-compiled task; the constraint kinds that will have them (motion envelopes) are not in ccmc
-yet, so today it finds none, and every kind is drawn and tested with regions made in Python.
+(``keep="in"``) or outside it (``keep="out"``). The safety envelopes of a task
+(``keep-in`` / ``keep-out`` constraints) become regions in :mod:`ccmc.view.envelopes`; a
+region can also be made in Python and added to a view.
 
 Shapes, in the region's own frame (its pose maps them to base coordinates):
 
@@ -14,15 +14,17 @@ Shapes, in the region's own frame (its pose maps them to base coordinates):
 - ``sphere``: centred, ``size = (radius,)``.
 - ``cylinder``: axis z, centred, ``size = (radius, half_length)``.
 - ``cone``: apex at the origin, opening along +z, ``size = (half_angle_rad, height)``.
-- ``polytope``: ``{p : A p <= b}``, ``halfspaces`` rows ``[a_x, a_y, a_z, b]``; it must be bounded.
-- ``mesh``: ``vertices`` (V, 3) and ``faces`` (F, 3) vertex indices (triangles).
+- ``polytope``: ``{p : A p <= b}``, ``halfspaces`` rows ``[a_x, a_y, a_z, b]``; one that is
+  unbounded is drawn cut to the view's extent.
+- ``mesh``: ``vertices`` (V, 3) and ``faces`` (F, 3) vertex indices (triangles); ``closed``
+  False for an open surface (the region is on the side opposite its face normals).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -30,9 +32,6 @@ from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_POLYTOPE_HALFSPACES, MAX_REGION_FACES, MAX_VALUE, MAX_VIEW_REGIONS
 from ccmc.values import frozen
-
-if TYPE_CHECKING:
-    from ccmc.compiler import CompiledTask
 
 RegionKind = Literal["half-space", "box", "sphere", "cylinder", "cone", "polytope", "mesh"]
 Keep = Literal["in", "out"]
@@ -80,6 +79,12 @@ class Region:
     halfspaces: Array | None = None
     vertices: Array | None = None
     faces: Array | None = None
+    closed: bool = True
+    """A mesh: False for an open surface (the region lies on the side opposite its normals)."""
+    scene: str | None = None
+    """The scene frame the region is given in (shown on the page; the pose already holds it)."""
+    enabled: bool = True
+    """False: the constraint ignores the region until it is enabled at run time."""
 
     def __post_init__(self) -> None:
         label = f"region {str(self.name)[:80]!r}"
@@ -105,6 +110,12 @@ class Region:
         if self.kind == "cone" and not size[0] < np.pi / 2:
             raise InputError(f"{label}: a cone's half angle must be below pi/2 rad, got {size[0]:g}")
         object.__setattr__(self, "size", tuple(float(s) for s in size))
+        for flag in ("closed", "enabled"):
+            if not isinstance(getattr(self, flag), bool | np.bool_):
+                raise InputError(f"{label}: {flag} must be true or false")
+            object.__setattr__(self, flag, bool(getattr(self, flag)))
+        if self.scene is not None and (not isinstance(self.scene, str) or not self.scene):
+            raise InputError(f"{label}: scene must be a scene frame's name or None")
         self._check_arrays(label)
 
     def _check_arrays(self, label: str) -> None:
@@ -116,11 +127,12 @@ class Region:
                 raise InputError(f"{label}: a {self.kind} region needs {name}")
         if self.kind == "polytope":
             h = _finite(self.halfspaces, f"{label}: halfspaces", (None, 4))
-            if not 4 <= len(h) <= MAX_POLYTOPE_HALFSPACES:
-                raise InputError(f"{label}: a polytope needs 4 to {MAX_POLYTOPE_HALFSPACES} half-spaces, got {len(h)}")
+            if not 1 <= len(h) <= MAX_POLYTOPE_HALFSPACES:
+                raise InputError(f"{label}: a polytope needs 1 to {MAX_POLYTOPE_HALFSPACES} half-spaces, got {len(h)}")
             if np.any(np.linalg.norm(h[:, :3], axis=1) == 0):
                 raise InputError(f"{label}: every half-space row [a, b] needs a non-zero a")
             object.__setattr__(self, "halfspaces", frozen(h))
+            object.__setattr__(self, "_bounded", polytope_bounded(h, self.name))
         if self.kind == "mesh":
             v = _finite(self.vertices, f"{label}: vertices", (None, 3))
             f = _finite(self.faces, f"{label}: faces", (None, 3))
@@ -143,10 +155,37 @@ class Region:
         """The region's pose at drawn state ``state`` (0: the start)."""
         return self.pose[state] if self.moves else self.pose
 
-    def mesh(self) -> tuple[Array, Array]:
+    @property
+    def bounded(self) -> bool:
+        """False for a half-space and an unbounded polytope (drawn cut to the view's extent)."""
+        if self.kind == "half-space":
+            return False
+        return bool(getattr(self, "_bounded", True))
+
+    def corners(self) -> Array | None:
+        """The 8 corners (8, 3) of a box around the shape in its own frame (mm); None when unbounded."""
+        if not self.bounded:
+            return None
+        s = self.size
+        if self.kind == "box":
+            lo, hi = -np.array(s), np.array(s)
+        elif self.kind == "sphere":
+            lo, hi = -np.full(3, s[0]), np.full(3, s[0])
+        elif self.kind == "cylinder":
+            lo, hi = -np.array([s[0], s[0], s[1]]), np.array([s[0], s[0], s[1]])
+        elif self.kind == "cone":
+            r = s[1] * np.tan(s[0])
+            lo, hi = np.array([-r, -r, 0.0]), np.array([r, r, s[1]])
+        else:
+            vertices = self.mesh()[0]
+            lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        return np.array([[(lo, hi)[i >> k & 1][k] for k in range(3)] for i in range(8)], dtype=float)
+
+    def mesh(self, clip: tuple[Array, float] | None = None) -> tuple[Array, Array]:
         """(vertices (V, 3), triangles (F, 3)) in the region's frame: a mesh's own, a polytope's hull.
 
-        InputError for a polytope that is empty or unbounded.
+        An unbounded polytope is cut by the cube ``clip = (centre, half edge)`` (its frame,
+        mm); without ``clip`` it is an InputError, and so is a cut that leaves nothing.
         """
         if self.kind == "mesh":
             assert self.vertices is not None and self.faces is not None
@@ -154,7 +193,36 @@ class Region:
         if self.kind != "polytope":
             raise InputError(f"region '{self.name}': a {self.kind} is drawn from its size, not a mesh")
         assert self.halfspaces is not None
-        return polytope_mesh(np.asarray(self.halfspaces), self.name)
+        cached = getattr(self, "_hull", None)
+        if cached is not None:
+            return cached
+        rows = np.asarray(self.halfspaces)
+        if not self.bounded:
+            if clip is None:
+                raise InputError(f"region '{self.name}': the polytope is unbounded; add half-spaces that close it")
+            centre, half = np.asarray(clip[0], dtype=float), float(clip[1])
+            cube = np.vstack([np.eye(3), -np.eye(3)])
+            rows = np.vstack([rows, np.c_[cube, cube @ centre + half]])
+            return polytope_mesh(rows, self.name)
+        hull = polytope_mesh(rows, self.name)
+        object.__setattr__(self, "_hull", hull)
+        return hull
+
+
+def polytope_bounded(halfspaces: Array, name: str = "polytope") -> bool:
+    """Whether ``{p : A p <= b}`` (rows ``[A | b]``) is bounded; InputError when it has no interior."""
+    from scipy.optimize import linprog
+
+    A, b = halfspaces[:, :3], halfspaces[:, 3]
+    free = [(None, None)] * 3
+    # an interior point: the centre of the largest ball inside (its radius capped, so that the
+    # program is bounded for an unbounded polytope too)
+    norms = np.linalg.norm(A, axis=1)
+    lp = linprog(np.r_[0.0, 0.0, 0.0, -1.0], A_ub=np.c_[A, norms], b_ub=b, bounds=[*free, (0, 1.0)])
+    if lp.status != 0 or lp.x[3] <= 1e-9:
+        raise InputError(f"region '{name}': the polytope is empty (its half-spaces have no common interior)")
+    # bounded: no coordinate grows without end
+    return all(linprog(-c, A_ub=A, b_ub=b, bounds=free).status != 3 for c in np.vstack([np.eye(3), -np.eye(3)]))
 
 
 def polytope_mesh(halfspaces: Array, name: str = "polytope") -> tuple[Array, Array]:
@@ -162,12 +230,10 @@ def polytope_mesh(halfspaces: Array, name: str = "polytope") -> tuple[Array, Arr
     from scipy.optimize import linprog
     from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
+    if not polytope_bounded(halfspaces, name):
+        raise InputError(f"region '{name}': the polytope is unbounded; add half-spaces that close it")
     A, b = halfspaces[:, :3], halfspaces[:, 3]
     free = [(None, None)] * 3
-    for c in np.vstack([np.eye(3), -np.eye(3)]):  # bounded: no coordinate grows without end
-        if linprog(-c, A_ub=A, b_ub=b, bounds=free).status == 3:
-            raise InputError(f"region '{name}': the polytope is unbounded; add half-spaces that close it")
-    # an interior point: the centre of the largest ball inside (Chebyshev centre)
     norms = np.linalg.norm(A, axis=1)
     lp = linprog(np.r_[0.0, 0.0, 0.0, -1.0], A_ub=np.c_[A, norms], b_ub=b, bounds=[*free, (0, None)])
     if lp.status != 0 or lp.x[3] <= 1e-9:
@@ -186,16 +252,6 @@ def polytope_mesh(halfspaces: Array, name: str = "polytope") -> tuple[Array, Arr
     inward = np.einsum("ij,ij->i", normal, tri[:, 0] - centre) < 0
     faces[inward] = faces[inward][:, ::-1]
     return points, faces
-
-
-def task_regions(compiled: CompiledTask) -> list[Region]:
-    """The keep-in and keep-out regions of a compiled task's constraints, to draw.
-
-    No shipped constraint kind is a region yet (the motion-envelope kinds will be), so this
-    returns an empty list; the rcm port is drawn from the task's ``rcm`` constraints
-    (:func:`ccmc.view.scene.task_ports`).
-    """
-    return []
 
 
 def check_regions(regions: Sequence[Region], states: int) -> list[Region]:

@@ -26,8 +26,9 @@ from ccmc.kinematics.transforms import Array, pose_displacement
 from ccmc.robot import Robot
 from ccmc.spec.text import cut
 from ccmc.task_file import Task
+from ccmc.view.envelopes import task_envelopes
 from ccmc.view.run_data import RunSidecar, RunTable, issue, read_sidecar, read_table
-from ccmc.view.scene import CAMERA_FRAME, GAZE_FRAME, Scene, known_frame, task_ports, task_regions
+from ccmc.view.scene import CAMERA_FRAME, GAZE_FRAME, Scene, known_frame, task_ports
 
 SPEC_SUFFIXES = (".yaml", ".yml")
 FK_TOLERANCE = 1e-6
@@ -255,6 +256,7 @@ def run_scene(run: RunFiles, *, camera_frame: str | None = CAMERA_FRAME, gaze_fr
         )
     messages, blocking = _diagnosed(run, q, notes)
     compiled = compile_task(r, run.task)
+    envelopes = task_envelopes(compiled, q)
     info = {
         "run": run.csv_path.name,
         "mode": side.mode if side is not None and side.mode else "",
@@ -275,9 +277,11 @@ def run_scene(run: RunFiles, *, camera_frame: str | None = CAMERA_FRAME, gaze_fr
         commanded=np.vstack([start[:3, 3], table.commanded[:, :3]]),
         achieved=np.vstack([start[:3, 3], table.achieved[:, :3]]),
         ports=task_ports(compiled),
-        regions=task_regions(compiled),
+        regions=envelopes.regions,
+        parts=envelopes.parts,
+        envelopes=envelopes.envelopes,
         camera_frame=known_frame(r, camera_frame),
         gaze_frame=known_frame(r, gaze_frame),
         info={k: v for k, v in info.items() if v},
-        notes=notes,
+        notes=[*notes, *envelopes.notes],
     ).check()

@@ -4,8 +4,9 @@ A scene has one *state* per drawn instant: the start (q0), then the joints after
 Every pose the page draws is computed here, by the robot's :class:`~ccmc.kinematics.Chain`
 (never in the browser): each joint's frame before and after its own transform (a prismatic
 joint slides between the two, a revolute one turns about its axis there), every named frame,
-the instrument shaft of each ``rcm`` constraint, and each region. :meth:`Scene.geometry`
-returns them as one (states, slots, 3, 4) array, which :mod:`ccmc.view.html` embeds.
+the instrument shaft of each ``rcm`` constraint, and each region (the safety envelopes' regions
+and parts: :mod:`ccmc.view.envelopes`). :meth:`Scene.geometry` returns them as one (states,
+slots, 3, 4) array, which :mod:`ccmc.view.html` embeds.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from ccmc.kinematics.chain import Chain, FrameMount
 from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_VALUE, MAX_VIEW_POSES, MAX_VIEW_STEPS
 from ccmc.robot import Robot
-from ccmc.view.regions import Region, check_regions, task_regions
+from ccmc.view.envelopes import DrawnEnvelope, DrawnPart, check_envelopes, task_envelopes, task_regions
+from ccmc.view.regions import Region, check_regions
 
 if TYPE_CHECKING:
     from ccmc.compiler import CompiledTask
@@ -105,6 +107,10 @@ class Scene:
     achieved: Array
     ports: list[Port] = field(default_factory=list)
     regions: list[Region] = field(default_factory=list)
+    parts: list[DrawnPart] = field(default_factory=list)
+    """The robot parts the envelopes keep in or out, drawn at their frames' poses."""
+    envelopes: list[DrawnEnvelope] = field(default_factory=list)
+    """Which part each envelope keeps in or out of which region, and its clearance per state."""
     camera_frame: str | None = CAMERA_FRAME
     gaze_frame: str | None = GAZE_FRAME
     info: dict[str, str] = field(default_factory=dict)
@@ -162,6 +168,9 @@ class Scene:
         for port in self.ports:
             robot.check_frame(port.frame)
         self.regions = check_regions(self.regions, self.states)
+        self.parts, self.envelopes = check_envelopes(self.parts, self.envelopes, self.regions, self.states)
+        for part in self.parts:
+            robot.check_frame(part.frame)
         self.blocking_step = _blocking_steps(self.status, self.blocking)
         return self
 
@@ -191,11 +200,22 @@ class Scene:
         view = self._view_lengths(poses, frame_slot)
         points = [origins.reshape(-1, 3), self.commanded, self.achieved]
         points += [np.array([p.position for p in self.ports]).reshape(-1, 3), shafts.reshape(-1, 3)]
-        points += [poses[:, len(mounts) + r, :, 3] for r in range(n_regions)]
+        for r, region in enumerate(self.regions):  # a bounded region's box at each of its poses
+            corners = region.corners()
+            if corners is not None:
+                placed = poses[:, len(mounts) + r] if region.moves else poses[:1, len(mounts) + r]
+                points.append(np.einsum("kij,cj->kci", placed[:, :, :3], corners).reshape(-1, 3)
+                              + np.repeat(placed[:, :, 3], 8, axis=0))  # fmt: skip
         cloud = np.concatenate(points)
         lo, hi = cloud.min(axis=0), cloud.max(axis=0)
         center = (lo + hi) / 2
         radius = max(float(np.linalg.norm(hi - lo)) / 2, 10.0)
+        for r, region in enumerate(self.regions):
+            if region.kind == "half-space":  # drawn around the point of its plane nearest the centre
+                at = poses[:, len(mounts) + r]
+                normal = at[:, :, 2]
+                depth = np.einsum("ki,ki->k", normal, center - at[:, :, 3])
+                at[:, :, 3] = center - depth[:, None] * normal
         view = np.where(view > 0, view, 0.15 * radius)
         return Geometry(
             poses=poses,
@@ -285,9 +305,10 @@ def scene_from_trajectory(
 ) -> Scene:
     """The scene of a simulated run (:func:`ccmc.simulate.simulate`).
 
-    The ports and regions come from the task compiled for the run's robot (``compiled``, else
-    compiled here); ``regions`` adds more. A camera or gaze frame the robot does not have is
-    not drawn (None: never).
+    The ports and the envelopes (regions, parts, clearances) come from the task compiled for
+    the run's robot (``compiled``, else compiled here; give a controller's ``compiled`` to draw
+    the scene poses set on it); ``regions`` adds more. A camera or gaze frame the robot does not
+    have is not drawn (None: never).
     """
     from ccmc.compiler import compile_task
 
@@ -296,6 +317,7 @@ def scene_from_trajectory(
         compiled = compile_task(robot, run.task)
     start = robot.fk(run.q0, run.command_frame)[:3, 3]
     q = np.vstack([run.q0, run.q])
+    envelopes = task_envelopes(compiled, q)
     info: dict[str, Any] = {
         "mode": run.mode,
         "controller": run.controller,
@@ -314,7 +336,10 @@ def scene_from_trajectory(
         commanded=np.vstack([start, run.desired[:, :3, 3]]),
         achieved=np.vstack([start, run.achieved[:, :3, 3]]),
         ports=task_ports(compiled),
-        regions=[*task_regions(compiled), *(regions or ())],
+        regions=[*envelopes.regions, *(regions or ())],
+        parts=envelopes.parts,
+        envelopes=envelopes.envelopes,
+        notes=list(envelopes.notes),
         camera_frame=known_frame(robot, camera_frame),
         gaze_frame=known_frame(robot, gaze_frame),
         info={k: str(v) for k, v in info.items() if v},

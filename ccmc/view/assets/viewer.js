@@ -43,7 +43,8 @@
   var COLORS = {
     revolute: 0xe8832a, prismatic: 0x2f6fdf, locked: 0x8a8a8a, passive: 0x9b59b6,
     link: 0x9aa3ab, keepIn: 0x2ca02c, keepOut: 0xd62728, port: 0x008b8b, shaft: 0x34495e,
-    commanded: 0x555555, achieved: 0x1a9850, gaze: 0xf5b400, view: 0x1f9bd1
+    commanded: 0x555555, achieved: 0x1a9850, gaze: 0xf5b400, view: 0x1f9bd1,
+    part: 0xa0522d, partAtMargin: 0xe6007e
   };
   function css(c) { return "#" + ("000000" + c.toString(16)).slice(-6); }
 
@@ -75,6 +76,10 @@
     [COLORS.keepIn, "keep-in region (wireframe)"],
     [COLORS.keepOut, "keep-out region (solid, see-through)"]
   ];
+  if (D.parts.length) {
+    legend.push([COLORS.part, "robot part an envelope keeps in or out (point, ball, segment, capsule)"]);
+    legend.push([COLORS.partAtMargin, "part at its envelope's margin this step"]);
+  }
   legend.forEach(function (item) {
     var li = el("li");
     var sw = el("span", null, "ccmc-swatch");
@@ -152,6 +157,7 @@
   var pathLayer = layer("paths", "paths", true);
   var portLayer = layer("ports", "port and shaft", true);
   var regionLayer = layer("regions", "regions", true);
+  var partLayer = D.parts.length ? layer("parts", "envelope parts", true) : null;
   var labelLayer = layer("labels", "labels", true);
   var gridLayer = layer("grid", "grid", true);
 
@@ -378,22 +384,32 @@
       }
     }
   }
+  function meshFaces(r) { return r.faces ? decode(r.faces, Uint32Array).length / 3 : 0; }
   var regions = D.regions.map(function (r) {
     var g = placed(new THREE.Group());
     var keepIn = r.keep === "in";
     var color = keepIn ? COLORS.keepIn : COLORS.keepOut;
-    var geom = regionGeometry(r, 0);
+    var faint = r.enabled ? 1 : 0.4;  // a disabled envelope's region is drawn fainter
+    var hasShape = !(r.kind === "polytope" || r.kind === "mesh") || meshFaces(r) > 0;
+    var geom = hasShape ? regionGeometry(r, 0) : null;
     var curved = r.kind === "sphere" || r.kind === "cylinder" || r.kind === "cone";
-    if (keepIn) {
-      g.add(new THREE.Mesh(geom, seeThrough(color, 0.05)));
+    if (geom && r.kind === "mesh") {
+      // a mesh is lit (its front faces, the lit material of the joints) over a faint fill,
+      // so that the shape of an organ or a cavity reads; its sharp edges outlined
+      var lit = new THREE.MeshLambertMaterial({ color: color, transparent: true, opacity: (keepIn ? 0.16 : 0.5) * faint, depthWrite: false });
+      g.add(new THREE.Mesh(geom, seeThrough(color, (keepIn ? 0.04 : 0.12) * faint)));
+      g.add(new THREE.Mesh(geom, lit));
+      g.add(new THREE.LineSegments(new THREE.EdgesGeometry(geom, 40), new THREE.LineBasicMaterial({ color: keepIn ? color : 0x7f1010, transparent: true, opacity: 0.6 * faint })));
+    } else if (geom && keepIn) {
+      g.add(new THREE.Mesh(geom, seeThrough(color, 0.05 * faint)));
       var cage = r.kind === "half-space" ? new THREE.WireframeGeometry(geom) : new THREE.EdgesGeometry(geom, curved ? 1 : 15);
-      g.add(new THREE.LineSegments(cage, new THREE.LineBasicMaterial({ color: color })));
-    } else {
-      g.add(new THREE.Mesh(geom, seeThrough(color, 0.3)));
-      g.add(new THREE.LineSegments(new THREE.EdgesGeometry(geom, 15), new THREE.LineBasicMaterial({ color: 0x7f1010 })));
+      g.add(new THREE.LineSegments(cage, new THREE.LineBasicMaterial({ color: color, transparent: !r.enabled, opacity: faint })));
+    } else if (geom) {
+      g.add(new THREE.Mesh(geom, seeThrough(color, 0.3 * faint)));
+      g.add(new THREE.LineSegments(new THREE.EdgesGeometry(geom, 15), new THREE.LineBasicMaterial({ color: 0x7f1010, transparent: !r.enabled, opacity: faint })));
     }
     var shellGrow = keepIn ? -r.margin : r.margin;
-    if (r.margin > 0 && r.kind !== "cone" && r.kind !== "polytope" && r.kind !== "mesh") {
+    if (geom && r.margin > 0 && r.kind !== "cone" && r.kind !== "polytope" && r.kind !== "mesh") {
       var edges = new THREE.EdgesGeometry(regionGeometry(r, shellGrow), 15).attributes.position.array;
       var cut = [];
       for (var e = 0; e + 5 < edges.length; e += 6) cut.push(dashes(edges.subarray(e, e + 6), R * 0.01, R * 0.01).attributes.position.array);
@@ -404,9 +420,47 @@
       g.add(new THREE.LineSegments(shellGeom, new THREE.LineBasicMaterial({ color: color })));
     }
     regionLayer.add(g);
-    var text = r.name + " (keep " + r.keep + (r.margin > 0 ? ", margin " + fmt(r.margin, 2) + " mm" : "") + ")";
-    return { r: r, group: g, label: label(text, css(keepIn ? 0x1d6e1d : 0x9c1b1b), regionLayer) };
+    var notes = [];
+    if (r.margin > 0) notes.push("margin " + fmt(r.margin, 2) + " mm");
+    if (r.scene) notes.push("in scene frame " + r.scene);
+    if (r.kind === "mesh" && !r.closed) notes.push("an open surface, the region on its back");
+    if (!r.bounded && r.kind === "polytope") notes.push("unbounded, cut to the view");
+    if (!r.enabled) notes.push("disabled");
+    var text = r.name + " (keep " + r.keep + (notes.length ? ", " + notes.join(", ") : "") + ")";
+    // a mesh's label at its middle, not at its frame's origin (the base, for a file's mesh)
+    var middle = new THREE.Vector3();
+    if (geom && (r.kind === "mesh" || r.kind === "polytope")) { geom.computeBoundingBox(); geom.boundingBox.getCenter(middle); }
+    return { r: r, group: g, middle: middle, label: label(text, css(keepIn ? 0x1d6e1d : 0x9c1b1b), regionLayer) };
   });
+
+  // the robot parts the envelopes keep in or out, in their frames' coordinates
+  var parts = D.parts.map(function (p, pi) {
+    var g = placed(new THREE.Group());
+    var mat = new THREE.MeshLambertMaterial({ color: COLORS.part, transparent: true, opacity: 0.6, depthWrite: false });
+    var r = p.radius, a = new THREE.Vector3().fromArray(p.points[0]);
+    var dot = r > 0 ? r : sizes.joint * 0.25;
+    var ball = new THREE.SphereGeometry(dot, 20, 12);
+    var end = new THREE.Mesh(ball, mat);
+    end.position.copy(a);
+    g.add(end);
+    if (p.points.length === 2) {
+      var b = new THREE.Vector3().fromArray(p.points[1]);
+      var far = new THREE.Mesh(ball, mat);
+      far.position.copy(b);
+      var body = new THREE.Mesh(unitCylinder, mat);
+      body.userData.radius = r > 0 ? r : sizes.link * 0.8;
+      stretch(body, a, b);
+      g.add(far, body);
+    }
+    partLayer.add(g);
+    var mine = D.envelopes.filter(function (e) { return e.part === pi; }).map(function (e) { return e.name; });
+    var item = label(p.name + " (" + mine.join(", ") + ")", css(COLORS.part), partLayer);
+    return { p: p, group: g, material: mat, label: item, local: a.clone() };
+  });
+  var envelopes = D.envelopes.map(function (e) {
+    return { e: e, clearance: e.clearance ? decode(e.clearance, Float32Array) : null };
+  });
+  function atMargin(ev, k) { return ev.clearance !== null && ev.clearance[k] <= ev.e.margin + ev.e.at_margin; }
 
   // grid in the base xy-plane, its squares D.grid mm
   var cells = Math.max(2, Math.min(400, 2 * Math.ceil(1.3 * R / D.grid)));
@@ -460,7 +514,13 @@
     });
     regions.forEach(function (rg) {
       place(rg.group, k, rg.r.slot);
-      slotPoint(k, rg.r.slot, rg.label.position);
+      rg.label.position.copy(rg.middle).applyMatrix4(rg.group.matrix);
+    });
+    parts.forEach(function (pt, pi) {
+      place(pt.group, k, pt.p.slot);
+      var touching = envelopes.some(function (ev) { return ev.e.part === pi && atMargin(ev, k); });
+      pt.material.color.setHex(touching ? COLORS.partAtMargin : COLORS.part);
+      pt.label.position.copy(pt.local).applyMatrix4(pt.group.matrix);
     });
   }
 
@@ -493,6 +553,13 @@
     ports.forEach(function (pt) {
       pp.appendChild(el("div", "port " + pt.p.name + ": the shaft (" + pt.p.frame + " z) passes " + fmt(pt.distance[k], 4) +
         " mm from it (bound " + fmt(pt.p.bound, 3) + " mm)"));
+    });
+    envelopes.forEach(function (ev) {
+      var e = ev.e, part = D.parts[e.part].name, c = ev.clearance;
+      var text = "keep-" + e.keep + " " + e.name + ": " + part + (c === null ? "" : " clearance " + fmt(c[k], 3) + " mm") +
+        " (margin " + fmt(e.margin, 3) + " mm)";
+      var line = el("div", text, c !== null && c[k] < e.margin - 1e-6 ? "ccmc-envelope ccmc-bad" : atMargin(ev, k) ? "ccmc-envelope ccmc-touch" : "ccmc-envelope");
+      pp.appendChild(line);
     });
     drawPlot(k);
   }
@@ -555,13 +622,39 @@
     camera.updateProjectionMatrix();
     render();
   }
-  function resetCamera() {
+  function aim(middle, radius) {
     var dir = new THREE.Vector3(1.0, -1.35, 0.75).normalize();
-    var dist = (R / Math.sin((camera.fov * Math.PI) / 360)) * 1.05;
-    camera.position.copy(center).addScaledVector(dir, dist);
-    camera.lookAt(center);
-    if (controls) { controls.target.copy(center); controls.update(); }
+    var dist = (radius / Math.sin((camera.fov * Math.PI) / 360)) * 1.05;
+    camera.position.copy(middle).addScaledVector(dir, dist);
+    camera.lookAt(middle);
+    if (controls) { controls.target.copy(middle); controls.update(); }
     render();
+  }
+  function resetCamera() { aim(center, R); }
+  // the envelopes up close: the box around the bounded regions and the parts at this step
+  function focusEnvelopes() {
+    var lo = new THREE.Vector3(Infinity, Infinity, Infinity), hi = new THREE.Vector3(-Infinity, -Infinity, -Infinity);
+    var v = new THREE.Vector3();
+    var groups = regions.filter(function (rg) { return rg.r.bounded; }).map(function (rg) { return rg.group; });
+    parts.forEach(function (pt) { groups.push(pt.group); });
+    groups.forEach(function (g) {
+      g.updateMatrixWorld(true);
+      g.traverse(function (o) {
+        if (!o.isMesh) return;
+        var b = o.geometry.boundingBox || (o.geometry.computeBoundingBox(), o.geometry.boundingBox);
+        for (var c = 0; c < 8; c++) {
+          v.set(c & 1 ? b.max.x : b.min.x, c & 2 ? b.max.y : b.min.y, c & 4 ? b.max.z : b.min.z).applyMatrix4(o.matrixWorld);
+          lo.min(v);
+          hi.max(v);
+        }
+      });
+    });
+    if (!(lo.x <= hi.x)) return;
+    aim(lo.clone().add(hi).multiplyScalar(0.5), Math.max(lo.distanceTo(hi) / 2, R * 0.02));
+  }
+  if (D.parts.length || D.regions.some(function (r) { return r.bounded; })) {
+    $("ccmc-focus").hidden = false;
+    $("ccmc-focus").addEventListener("click", focusEnvelopes);
   }
   if (controls) controls.addEventListener("change", render);
   window.addEventListener("resize", resize);
@@ -621,6 +714,7 @@
     else if (ev.key === "End") setStep(STEPS);
     else if (ev.key === "n") nextStop();
     else if (ev.key === "r") resetCamera();
+    else if (ev.key === "e" && !$("ccmc-focus").hidden) focusEnvelopes();
   });
 
   // where the robot is on the screen (CSS pixels of the canvas): for tests and screenshots

@@ -4,14 +4,16 @@ Run from the repository root (needs Chromium, e.g. Debian's ``apt-get install -y
 and playwright from the test extra)::
 
     python benchmarks/view_render.py              # median and p90 over 10 fresh page loads
+    python benchmarks/view_render.py --task envelope-cavity --robot panda-laparoscope
 
-It writes the view of pivot-gaze on the 8-axis PLRCM (Section V, 100 steps) as ``ccmc view``
-does, then opens it ``--runs`` times, each in a new page of one browser, and reads from the
+It writes the view of a shipped task's protocol run (default: pivot-gaze on the 8-axis PLRCM,
+Section V, 100 steps; envelope-cavity adds a 4 512-face mesh region, a sphere and two parts)
+as ``ccmc view`` does, then opens it ``--runs`` times, each in a new page of one browser, and reads from the
 page: the time from the start of navigation to the viewer script starting (HTML and three.js
 parsed), to the scene built, and to the first frame drawn (``performance.now()`` after the first
 ``renderer.render``; the browser's clock starts at navigation). Chromium runs headless without a
-GPU, with SwiftShader's software WebGL: a browser with a GPU draws faster. The target (issue 12)
-is a first frame within 2 s. This is a script, not a timed test.
+GPU, with SwiftShader's software WebGL: a browser with a GPU draws faster. The target is a first
+frame within 2 s. This is a script, not a timed test.
 """
 
 from __future__ import annotations
@@ -38,13 +40,15 @@ def main() -> None:
     parser.add_argument("--chromium", default=shutil.which("chromium") or "chromium", help="Chromium executable")
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=800)
+    parser.add_argument("--task", default="pivot-gaze", help="a shipped task (tasks/NAME.yaml), its protocol run")
+    parser.add_argument("--robot", default="plrcm", help="a shipped robot (robots/NAME.yaml)")
     args = parser.parse_args()
 
     from playwright.sync_api import sync_playwright
 
-    run = simulate(load_robot(ROOT / "robots" / "plrcm.yaml"), load_task(ROOT / "tasks" / "pivot-gaze.yaml"))
+    run = simulate(load_robot(ROOT / "robots" / f"{args.robot}.yaml"), load_task(ROOT / "tasks" / f"{args.task}.yaml"))
     with tempfile.TemporaryDirectory() as folder:
-        page_file = write_html(run, Path(folder) / "pivot-gaze_plrcm.html")
+        page_file = write_html(run, Path(folder) / f"{args.task}_{args.robot}.html")
         size = page_file.stat().st_size
         samples: dict[str, list[float]] = {"script": [], "built": [], "first frame": []}
         with sync_playwright() as p:
@@ -60,7 +64,7 @@ def main() -> None:
                 samples["first frame"].append(t["first"])
                 page.close()
             browser.close()
-    print(f"view of pivot-gaze on plrcm, {run.steps} steps: {size} bytes ({size / 1e6:.2f} MB)")
+    print(f"view of {args.task} on {args.robot}, {run.steps} steps: {size} bytes ({size / 1e6:.2f} MB)")
     print(f"Chromium {version}, headless, SwiftShader WebGL, {args.width}x{args.height}; {platform.machine()}, "
           f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")  # fmt: skip
     print(f"from navigation start, over {args.runs} page loads (ms): median / p90")

@@ -145,6 +145,8 @@ def test_the_view_renders_the_robot_without_errors_or_fetches(view: Page, pivot_
     assert drawn.mean() > 0.03, f"only {drawn.mean():.1%} of the robot's region is drawn"
     colours = {tuple(c) for c in region[drawn].reshape(-1, 3)[::7] // 16}
     assert len(colours) >= 8  # links, joints of both kinds, triads: not one flat colour
+    # few shader programs: a software renderer takes a few tenths of a second for each (docs/view.md)
+    assert len(view.page.evaluate("ccmcView.programs()")) <= 6
 
 
 def test_two_steps_of_the_slider_are_two_pictures(view: Page) -> None:
@@ -211,6 +213,7 @@ def test_envelopes_are_drawn_keep_in_and_keep_out_apart_with_their_clearances(ch
     view = Page(chromium, cavity_view.as_uri())
     try:
         assert view.errors() == []
+        assert len(view.page.evaluate("ccmcView.programs()")) <= 6  # the envelopes add none (docs/view.md)
         view.page.evaluate(f"ccmcView.setStep({k})")
         view.page.wait_for_timeout(50)
         lines = view.page.locator("#ccmc-ports .ccmc-envelope")

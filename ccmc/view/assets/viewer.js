@@ -181,13 +181,19 @@
   function seeThrough(color, opacity) {
     return new THREE.MeshBasicMaterial({ color: color, transparent: true, opacity: opacity, side: THREE.DoubleSide, depthWrite: false });
   }
+  // every lit surface shares one material kind too: all "transparent" (an opaque one at opacity 1,
+  // writing depth), since three.js compiles an opaque and a transparent variant apart
+  function lit(color, opacity) {
+    var see = opacity !== undefined && opacity < 1;
+    return new THREE.MeshLambertMaterial({ color: color, transparent: true, opacity: see ? opacity : 1, depthWrite: !see });
+  }
   function placed(obj) { obj.matrixAutoUpdate = false; return obj; }
   function place(obj, k, s) { slotMatrix(k, s, obj.matrix); obj.matrixWorldNeedsUpdate = true; }
 
   var unitCylinder = new THREE.CylinderGeometry(1, 1, 1, 16);
   var tmpA = new THREE.Vector3(), tmpB = new THREE.Vector3(), tmpD = new THREE.Vector3();
   function rod(parent, color, radius) {
-    var m = new THREE.Mesh(unitCylinder, new THREE.MeshLambertMaterial({ color: color }));
+    var m = new THREE.Mesh(unitCylinder, lit(color));
     m.userData.radius = radius;
     parent.add(m);
     return m;
@@ -268,7 +274,7 @@
     var geom = j.type === "prismatic" ? new THREE.BoxGeometry(0.9 * r, 2.6 * r, 0.9 * r) : new THREE.CylinderGeometry(r, r, 1.1 * r, 28);
     if (j.axis === "x") geom.rotateZ(-Math.PI / 2);
     if (j.axis === "z") geom.rotateX(Math.PI / 2);
-    var mat = new THREE.MeshLambertMaterial({ color: jointColor(j), transparent: j.passive, opacity: j.passive ? 0.45 : 1 });
+    var mat = lit(jointColor(j), j.passive ? 0.45 : 1);
     var g = placed(new THREE.Group());
     g.add(new THREE.Mesh(geom, mat));
     if (j.locked || j.passive) {
@@ -281,7 +287,7 @@
   label("base", "#444", frameLayer).position.set(0, 0, -sizes.label);
 
   // named frames: axis triads, a line from where each is mounted
-  var axisMats = [0xd62728, 0x2ca02c, 0x1f5fd6].map(function (c) { return new THREE.MeshLambertMaterial({ color: c }); });
+  var axisMats = [0xd62728, 0x2ca02c, 0x1f5fd6].map(function (c) { return lit(c); });
   var arrowHead = new THREE.ConeGeometry(2.2, 4, 12);
   arrowHead.translate(0, 2, 0);
   function triad(length) {
@@ -329,7 +335,7 @@
     frameLayer.add(cone);
   }
   if (D.gaze !== null) {
-    gazeMark = new THREE.Mesh(new THREE.SphereGeometry(sizes.joint * 0.45, 20, 12), new THREE.MeshLambertMaterial({ color: COLORS.gaze }));
+    gazeMark = new THREE.Mesh(new THREE.SphereGeometry(sizes.joint * 0.45, 20, 12), lit(COLORS.gaze));
     frameLayer.add(gazeMark);
   }
 
@@ -341,14 +347,14 @@
   var markGeom = new THREE.SphereGeometry(sizes.joint * 0.3, 16, 10);
   var commandedMark = new THREE.Mesh(markGeom, seeThrough(COLORS.commanded, 0.9));
   commandedMark.material.wireframe = true;
-  var achievedMark = new THREE.Mesh(markGeom, new THREE.MeshLambertMaterial({ color: COLORS.achieved }));
+  var achievedMark = new THREE.Mesh(markGeom, lit(COLORS.achieved));
   pathLayer.add(commandedMark, achievedMark);
 
   // ports and shafts
   var ports = D.ports.map(function (p) {
     var shafts = decode(p.shaft, Float32Array), distance = decode(p.distance, Float32Array);
     var ringR = Math.max(p.bound, sizes.joint * 0.8);
-    var ring = new THREE.Mesh(new THREE.TorusGeometry(ringR, ringR * 0.12, 10, 40), new THREE.MeshLambertMaterial({ color: COLORS.port }));
+    var ring = new THREE.Mesh(new THREE.TorusGeometry(ringR, ringR * 0.12, 10, 40), lit(COLORS.port));
     ring.position.fromArray(p.position);
     var tol = new THREE.Mesh(new THREE.SphereGeometry(p.bound, 20, 12), seeThrough(COLORS.port, 0.35));
     tol.position.fromArray(p.position);
@@ -396,10 +402,10 @@
     if (geom && r.kind === "mesh") {
       // a mesh is lit (its front faces, the lit material of the joints) over a faint fill,
       // so that the shape of an organ or a cavity reads; its sharp edges outlined
-      var lit = new THREE.MeshLambertMaterial({ color: color, transparent: true, opacity: (keepIn ? 0.16 : 0.5) * faint, depthWrite: false });
+      var surface = lit(color, (keepIn ? 0.16 : 0.5) * faint);
       g.add(new THREE.Mesh(geom, seeThrough(color, (keepIn ? 0.04 : 0.12) * faint)));
-      g.add(new THREE.Mesh(geom, lit));
-      g.add(new THREE.LineSegments(new THREE.EdgesGeometry(geom, 40), new THREE.LineBasicMaterial({ color: keepIn ? color : 0x7f1010, transparent: true, opacity: 0.6 * faint })));
+      g.add(new THREE.Mesh(geom, surface));
+      g.add(new THREE.LineSegments(new THREE.EdgesGeometry(geom, 40), new THREE.LineBasicMaterial({ color: keepIn ? color : 0x7f1010, transparent: !r.enabled, opacity: faint })));
     } else if (geom && keepIn) {
       g.add(new THREE.Mesh(geom, seeThrough(color, 0.05 * faint)));
       var cage = r.kind === "half-space" ? new THREE.WireframeGeometry(geom) : new THREE.EdgesGeometry(geom, curved ? 1 : 15);
@@ -436,7 +442,7 @@
   // the robot parts the envelopes keep in or out, in their frames' coordinates
   var parts = D.parts.map(function (p, pi) {
     var g = placed(new THREE.Group());
-    var mat = new THREE.MeshLambertMaterial({ color: COLORS.part, transparent: true, opacity: 0.6, depthWrite: false });
+    var mat = lit(COLORS.part, 0.6);
     var r = p.radius, a = new THREE.Vector3().fromArray(p.points[0]);
     var dot = r > 0 ? r : sizes.joint * 0.25;
     var ball = new THREE.SphereGeometry(dot, 20, 12);
@@ -732,6 +738,8 @@
     return { x: Math.max(r.left, lo[0] - pad), y: Math.max(r.top, lo[1] - pad),
       right: Math.min(r.right, hi[0] + pad), bottom: Math.min(r.bottom, hi[1] + pad) };
   };
+  // the shader programs compiled so far: each costs a software renderer a few tenths of a second
+  view.programs = function () { return renderer ? renderer.info.programs.map(function (p) { return p.cacheKey.split(",")[0]; }) : []; };
   view.setStep = setStep;
   view.step = function () { return step; };
   view.steps = STEPS;

@@ -24,8 +24,9 @@ def view(
 
     It animates the run (play, pause, step slider, speed) and shows the robot's joints and
     links, its frames, the camera's view and the gaze point, the port and shaft of rcm
-    constraints, the commanded and achieved paths, and per step the status, the blocking
-    constraints and the joint values (docs/view.md). The robot and task files are the ones the
+    constraints, the keep-in / keep-out regions and the parts they keep, the commanded and
+    achieved paths, and per step the status, the blocking constraints, the envelopes'
+    clearances and the joint values (docs/view.md). The robot and task files are the ones the
     run's sidecar names (inside the current folder or the run's folder), or --robot, --task.
     """
     with cli_errors():

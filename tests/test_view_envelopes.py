@@ -245,3 +245,45 @@ def test_an_empty_region_is_a_note_not_a_failure(plrcm: Robot, tmp_path: Path) -
         "region 'nothing' is not drawn: region 'nothing': the polytope is empty (its half-spaces have no common interior)"
     ]
     assert write_html(run, tmp_path / "v.html").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ({"points": [[0, 0]]}, r"points must be 1 or 2 points \[x, y, z\] \(mm\), got shape \(1, 2\)"),
+        ({"points": [[0, 0, 0]] * 3}, "points must be 1 or 2 points"),
+        ({"points": "abc"}, "points must be 1 or 2 points"),
+        ({"points": [[0, 0, math.nan]]}, "must be finite numbers within 1e"),
+        ({"points": [[0, 0, 1e300]]}, "must be finite numbers within 1e"),
+        ({"radius": -1.0}, r"radius >= 0"),
+        ({"radius": "5 mm"}, r"radius >= 0"),
+        ({"name": ""}, "name must be a non-empty string"),
+    ],
+)
+def test_a_wrong_part_says_which_field(args: dict, message: str) -> None:
+    from ccmc import InputError
+    from ccmc.view import DrawnPart
+
+    with pytest.raises(InputError, match=message):
+        DrawnPart(**{"name": "tip", "frame": "camera", "points": [[0, 0, 0]], "radius": 1.0, **args})
+
+
+def test_a_scene_checks_its_parts_and_envelopes(kinds_run: Trajectory) -> None:
+    import dataclasses
+
+    from ccmc import InputError
+    from ccmc.view import DrawnEnvelope, DrawnPart
+
+    scene = scene_from_trajectory(kinds_run)
+    wrong = [
+        ({"envelopes": [DrawnEnvelope("x", "out", 3, 0, 1.0)]}, "envelope 'x': its part or region is not one of"),
+        ({"envelopes": [DrawnEnvelope("x", "out", 0, 0, 1.0)]}, "envelope 'x' is keep-out, its region keep-in"),
+        ({"envelopes": [DrawnEnvelope("x", "out", 0, 1, 1.0, np.zeros(2))]}, "clearance must be 4 finite values"),
+        ({"parts": [DrawnPart("p", "nope", [[0, 0, 0]])]}, "frame 'nope' does not exist"),
+        ({"parts": ["p"]}, "parts must be ccmc.view.envelopes.DrawnPart objects"),
+    ]
+    for change, message in wrong:
+        with pytest.raises(InputError, match=message):
+            dataclasses.replace(scene, **change).check()
+    with pytest.raises(InputError, match="closed must be true or false"):
+        Region("m", "sphere", "out", np.eye(4), size=(1,), closed="yes")  # type: ignore[arg-type]

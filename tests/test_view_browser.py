@@ -30,6 +30,8 @@ from typer.testing import CliRunner
 from ccmc.cli.main import app
 from ccmc.view.run_data import read_table
 
+pytestmark = pytest.mark.slow  # a browser start and page loads with software WebGL: about 20 s
+
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 CHROMIUM_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 VIEWPORT = {"width": 1280, "height": 800}

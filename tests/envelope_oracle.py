@@ -84,15 +84,32 @@ def _member(shape: Shape, y: cp.Expression) -> list[cp.Constraint]:
 def distance_outside(shape: Shape, a: np.ndarray, b: np.ndarray | None) -> float:
     """The Euclidean distance from the point ``a`` (or the segment ``a b``) to the region (0 when
     they meet)."""
-    y = cp.Variable(3)
-    tv = cp.Variable()
-    x = a if b is None else a + tv * (b - a)
-    cons = [*_member(shape, y), tv >= 0, tv <= 1]
-    prob = cp.Problem(cp.Minimize(cp.norm(y - x)), cons)
+    prob, start, along = _distance_problem(shape)
+    start.value = np.asarray(a, dtype=float)
+    along.value = np.zeros(3) if b is None else np.asarray(b, dtype=float) - a
     prob.solve(solver=cp.CLARABEL, **TIGHT)
     if prob.status not in ("optimal", "optimal_inaccurate"):
         raise RuntimeError(f"oracle: {prob.status}")
     return max(0.0, float(prob.value))
+
+
+_PROBLEMS: dict[int, tuple[Shape, cp.Problem, cp.Parameter, cp.Parameter]] = {}
+
+
+def _distance_problem(shape: Shape) -> tuple[cp.Problem, cp.Parameter, cp.Parameter]:
+    """min |y - (a + t (b - a))| over y in the region, t in [0, 1]: made once per shape (a and
+    b - a are Parameters), as a region of many faces takes longer to build than to solve."""
+    known = _PROBLEMS.get(id(shape))
+    if known is not None and known[0] is shape:
+        return known[1], known[2], known[3]
+    y, tv = cp.Variable(3), cp.Variable()
+    start, along = cp.Parameter(3), cp.Parameter(3)
+    x = start + tv * along
+    prob = cp.Problem(cp.Minimize(cp.norm(y - x)), [*_member(shape, y), tv >= 0, tv <= 1])
+    if len(_PROBLEMS) > 64:
+        _PROBLEMS.clear()
+    _PROBLEMS[id(shape)] = (shape, prob, start, along)
+    return prob, start, along
 
 
 def depth_inside(shape: Shape, x: np.ndarray) -> float:

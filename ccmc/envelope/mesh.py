@@ -300,7 +300,8 @@ def _read(res: Resolver, trimesh: Any, file: Path, spec: MeshSpec, where: PathKe
         res.error(where, f"{file.name[:80]} is empty: export the mesh again")
         return None
     try:
-        mesh = trimesh.load(io.BytesIO(data), file_type=FORMATS[file.suffix.lower()], force="mesh", process=True)
+        # unprocessed first: processing would drop non-finite vertices and their faces unsaid
+        mesh = trimesh.load(io.BytesIO(data), file_type=FORMATS[file.suffix.lower()], force="mesh", process=False)
     except Exception as exc:  # the readers raise many kinds of errors on a broken file
         res.error(where, f"{file.name[:80]}: not a readable {file.suffix[1:].upper()} mesh ({type(exc).__name__})")
         return None
@@ -316,6 +317,16 @@ def _read(res: Resolver, trimesh: Any, file: Path, spec: MeshSpec, where: PathKe
     if not np.isfinite(vertices).all():
         res.error(where, f"{file.name[:80]} has vertices that are not finite numbers")
         return None
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        res.error(where, f"{file.name[:80]} has triangles that name vertices it does not have")
+        return None
+    try:  # merge the vertices the file repeats (an STL's triangles each have their own)
+        merged = trimesh.Trimesh(vertices, faces, process=True, validate=False)
+    except Exception as exc:
+        res.error(where, f"{file.name[:80]}: not a usable mesh ({type(exc).__name__})")
+        return None
+    faces = np.asarray(merged.faces, dtype=np.int64).reshape(-1, 3)
+    vertices = np.asarray(merged.vertices, dtype=float).reshape(-1, 3)
     vertices = vertices * UNITS[spec.units]
     A, B, C = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
     keep = np.linalg.norm(np.cross(B - A, C - A), axis=1) > 1e-12

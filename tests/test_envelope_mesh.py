@@ -1,0 +1,192 @@
+"""Mesh regions' files: every bad file is a located SpecError that says how to fix it.
+
+A task's ``region: {mesh: {file: ...}}`` names a file relative to the task file's folder. Each
+case below writes a task beside (or away from) a mesh and loads it: the error must point at the
+``file:`` key of the task (file:line:col) and say what is wrong with the mesh.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shipped import robot
+
+import ccmc
+from ccmc.envelope import mesh as mesh_module
+from ccmc.errors import SpecError
+
+pytest.importorskip("trimesh", reason="mesh regions need the mesh extra: pip install 'ccmc[mesh]'")
+pytest.importorskip("coal", reason="mesh regions need the mesh extra: pip install 'ccmc[mesh]'")
+
+FILE_LINE = 11  # the line of `region: {mesh: {file: ...}}` in TASK (1-based)
+
+TASK = """\
+command: gaze
+geometry:
+  tip: {{frame: camera, point: [0, 0, 0], radius: 1 mm}}
+objectives:
+  - frame: gaze
+    target: command
+    weights: [H, H, H, L, L, H]
+constraints:
+  - kind: {keep}
+    geometry: tip
+    region: {{mesh: {{file: {file}{units}}}}}
+    margin: 2 mm
+"""
+
+
+def tetrahedron(scale: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float) * scale + [0, 0, -300]
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    return v, f
+
+
+def binary_stl(vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    out = bytearray(b"\0" * 80 + struct.pack("<I", len(faces)))
+    for tri in faces:
+        out += struct.pack("<3f", 0, 0, 0)
+        for i in tri:
+            out += struct.pack("<3f", *vertices[i])
+        out += b"\0\0"
+    return bytes(out)
+
+
+def obj(vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in vertices.tolist()]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces.tolist()]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def load(folder: Path, file: str, keep: str = "out", units: str = "") -> ccmc.Controller:
+    task = folder / "task.yaml"
+    task.write_text(TASK.format(keep=f"keep-{keep}", file=file, units=f", units: {units}" if units else ""))
+    return ccmc.Controller(robot("plrcm"), ccmc.load_task(task))
+
+
+def refused(folder: Path, file: str, keep: str = "out", units: str = "") -> str:
+    with pytest.raises(SpecError) as info:
+        load(folder, file, keep, units)
+    text = str(info.value)
+    assert text.startswith(f"{folder / 'task.yaml'}:{FILE_LINE}:"), text
+    assert "\n" not in text.strip(), text
+    return text
+
+
+def test_a_good_mesh_in_a_subfolder_loads(tmp_path: Path) -> None:
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "tet.stl").write_bytes(binary_stl(*tetrahedron()))
+    ctrl = load(tmp_path, "meshes/tet.stl")
+    assert len(ctrl.envelope_names) == 1
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("../outside.stl", "must be inside the task file's folder"),
+        ("/etc/passwd.stl", "relative to the task file's folder, not absolute"),
+        ("mesh.step", "a mesh file is .stl, .obj or .ply"),
+        ("missing.stl", "missing.stl"),
+    ],
+)
+def test_paths_that_are_not_a_mesh_of_the_folder(tmp_path: Path, name: str, message: str) -> None:
+    (tmp_path.parent / "outside.stl").write_bytes(binary_stl(*tetrahedron()))
+    assert message in refused(tmp_path, name)
+
+
+def test_a_symlink_out_of_the_folder_is_refused(tmp_path: Path) -> None:
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "tet.stl").write_bytes(binary_stl(*tetrahedron()))
+    task_folder = tmp_path / "task"
+    task_folder.mkdir()
+    os.symlink(elsewhere / "tet.stl", task_folder / "tet.stl")
+    assert "leads out of it" in refused(task_folder, "tet.stl")
+
+
+def test_special_files_are_refused_unread(tmp_path: Path) -> None:
+    os.mkfifo(tmp_path / "pipe.stl")  # reading it would block forever
+    assert "pipe.stl" in refused(tmp_path, "pipe.stl")
+    (tmp_path / "dir.stl").mkdir()
+    assert "dir.stl" in refused(tmp_path, "dir.stl")
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"", "is empty: export the mesh again"),
+        (b"solid nothing\nendsolid nothing\n", "no triangles"),
+        (b"\x00\x01garbage" * 50, "tet.stl"),
+    ],
+)
+def test_empty_and_broken_files(tmp_path: Path, content: bytes, message: str) -> None:
+    (tmp_path / "tet.stl").write_bytes(content)
+    assert message in refused(tmp_path, "tet.stl")
+
+
+def test_non_finite_and_degenerate_meshes(tmp_path: Path) -> None:
+    v, f = tetrahedron()
+    bad = v.copy()
+    bad[1, 0] = np.nan
+    (tmp_path / "nan.obj").write_bytes(obj(bad, f))
+    text = refused(tmp_path, "nan.obj")
+    assert "not finite" in text or "nan.obj" in text
+    flat = v.copy()
+    flat[:, 2] = -300.0
+    flat[:, 1] = 0.0  # every triangle on one line
+    (tmp_path / "flat.obj").write_bytes(obj(flat, f))
+    assert "flat.obj" in refused(tmp_path, "flat.obj")
+    (tmp_path / "index.obj").write_bytes(obj(v, f) + b"f 1 2 99\n")  # a vertex it does not have
+    assert "index.obj" in refused(tmp_path, "index.obj")
+
+
+def test_a_non_manifold_mesh_says_how_to_repair_it(tmp_path: Path) -> None:
+    v, f = tetrahedron()
+    v = np.vstack([v, [[25, -40, -280]]])
+    f = np.vstack([f, [[0, 1, 4]]])  # a third triangle on the edge 0-1
+    (tmp_path / "fin.obj").write_bytes(obj(v, f))
+    text = refused(tmp_path, "fin.obj")
+    assert "not manifold" in text and "repair" in text
+
+
+def test_a_keep_in_mesh_must_be_closed(tmp_path: Path) -> None:
+    v, f = tetrahedron()
+    (tmp_path / "open.obj").write_bytes(obj(v, f[:3]))  # one face missing
+    load(tmp_path, "open.obj", keep="out")  # an open surface bounds a keep-out
+    assert "closed (watertight)" in refused(tmp_path, "open.obj", keep="in")
+
+
+def test_a_mesh_in_meters_says_to_give_its_units(tmp_path: Path) -> None:
+    v, f = tetrahedron(scale=0.05)  # 50 mm written in meters
+    v[:, 2] += 300 - 0.3
+    (tmp_path / "tet.stl").write_bytes(binary_stl(v, f))
+    assert "units: m" in refused(tmp_path, "tet.stl")
+    ctrl = load(tmp_path, "tet.stl", units="m")
+    assert len(ctrl.envelope_names) == 1
+
+
+def test_huge_meshes_are_refused_with_the_limit_named(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    v, f = tetrahedron()
+    (tmp_path / "tet.stl").write_bytes(binary_stl(v, f))
+    monkeypatch.setattr(mesh_module, "MAX_MESH_FACES", 3)
+    assert "MAX_MESH_FACES" in refused(tmp_path, "tet.stl")
+    monkeypatch.setattr(mesh_module, "MAX_MESH_FACES", 10**6)
+    monkeypatch.setattr(mesh_module, "MAX_MESH_BYTES", 100)
+    text = refused(tmp_path, "tet.stl")
+    assert "tet.stl" in text and ("larger" in text or "bytes" in text or "MB" in text)
+
+
+def test_a_binary_stl_claiming_more_triangles_than_it_has(tmp_path: Path) -> None:
+    data = bytearray(binary_stl(*tetrahedron()))
+    data[80:84] = struct.pack("<I", 2**31)  # the header's count: far more than the file holds
+    (tmp_path / "tet.stl").write_bytes(bytes(data))
+    try:
+        ctrl = load(tmp_path, "tet.stl")
+    except SpecError as exc:
+        assert str(exc).startswith(f"{tmp_path / 'task.yaml'}:{FILE_LINE}:")
+    else:  # a reader that trusts the file's length instead of its header reads the 4 faces
+        assert len(ctrl.envelope_names) == 1

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ccmc.envelope.parts import Part
 from ccmc.errors import InputError, unknown_name
 from ccmc.kinematics.chain import Chain, FrameKinematics
 from ccmc.kinematics.transforms import Array
@@ -41,7 +42,7 @@ class Robot(Sealed):
 
     FIXED = frozenset(
         {"name", "source", "joint_names", "n", "prismatic", "passive", "lock", "locked", "home", "chain",
-         "frames", "n_free", "redundant", "revision"}
+         "frames", "n_free", "redundant", "revision", "parts"}
     )  # fmt: skip
     REBUILD = "build a new robot (ccmc.load_robot)"
 
@@ -58,6 +59,7 @@ class Robot(Sealed):
         home: Array,
         redundant: bool | None = None,
         source: str = "",
+        parts: Mapping[str, Part] | None = None,
     ) -> None:
         self.name = name
         self.source = source
@@ -78,6 +80,8 @@ class Robot(Sealed):
         self.frames: tuple[str, ...] = chain.frame_names
         self.n_free = int(np.sum(~self.locked & ~self.passive))
         self.redundant = bool(self.n_free >= 6) if redundant is None else bool(redundant)
+        self.parts: MappingProxyType[str, Part] = MappingProxyType(dict(parts or {}))
+        """Named parts of the mechanism (the robot file's ``geometry:``) that envelopes name."""
         self.seal()
 
     def __repr__(self) -> str:

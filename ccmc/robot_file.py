@@ -6,9 +6,11 @@ import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ccmc.envelope.parts import Part
 from ccmc.errors import SpecError, SpecIssue, did_you_mean, unknown_name
 from ccmc.kinematics.chain import Chain, FrameMount, JointElement
 from ccmc.kinematics.transforms import AXES, Array, elementary
@@ -30,7 +32,7 @@ from ccmc.spec.quantity import looks_like_quantity, parse_quantity
 from ccmc.spec.robot import RobotSpec
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
-_MERGED_KEYS = ("constants", "joints", "frames", "lock")
+_MERGED_KEYS = ("constants", "joints", "frames", "geometry", "lock")
 _SUGGEST_FROM = 128
 """Did-you-mean looks among at most this many names (joints first, then constants)."""
 
@@ -173,6 +175,7 @@ def _check_sizes(spec: RobotSpec, issues: _Issues) -> None:
         ("chain", None, len(spec.chain), MAX_LIST_ITEMS, "MAX_LIST_ITEMS", "the chain has {} transforms"),
         ("constants", list(spec.constants), len(spec.constants), MAX_LIST_ITEMS, "MAX_LIST_ITEMS", "{} constants"),
         ("lock", list(spec.lock), len(spec.lock), MAX_JOINTS, "MAX_JOINTS", "{} locked joints"),
+        ("geometry", list(spec.geometry), len(spec.geometry), MAX_FRAMES, "MAX_FRAMES", "{} parts"),
     ]
     for key, names, count, limit, name, what in sizes:
         if count > limit:
@@ -354,6 +357,7 @@ def _build(spec: RobotSpec, source: Source | None, default_name: str, issues: _I
                 issues.add(lpath, f"lock band must be >= 0, got {_fmt(value)}")
             lock[jname] = value
 
+    parts = _parts(spec, mounts, value_of, issues)
     issues.raise_if_any()
     chain = Chain(elements, mounts, len(joint_names))
     name = spec.name or default_name
@@ -369,7 +373,37 @@ def _build(spec: RobotSpec, source: Source | None, default_name: str, issues: _I
         home=home,
         redundant=spec.redundant,
         source=source.file if source else "",
+        parts=parts,
     )
+
+
+def _parts(spec: RobotSpec, mounts: dict[str, FrameMount], value_of: Any, issues: _Issues) -> dict[str, Part]:
+    """The robot's named parts (``geometry:``): each in one of its frames, a radius >= 0."""
+    parts: dict[str, Part] = {}
+    frames = list(mounts)
+    for pname, pspec in spec.geometry.items():
+        ppath: tuple[str | int, ...] = ("geometry", pname)
+        if not _NAME.match(pname):
+            issues.add(ppath, f"'{cut(pname)}' is not a valid name (letters, digits, _ and -)")
+            continue
+        if pspec.frame not in mounts:
+            hint = _suggest(pspec.frame, frames)
+            shown = ", ".join(frames[:_SUGGEST_FROM])
+            issues.add((*ppath, "frame"), f"'{cut(pspec.frame)}' is not a frame of this robot{hint}; frames: {shown}")
+            continue
+        radius = value_of(pspec.radius, "length", (*ppath, "radius"))
+        if radius is None:
+            continue
+        if radius < 0:
+            issues.add((*ppath, "radius"), f"must be >= 0 mm, got {_fmt(radius)}")
+            continue
+        raw = [pspec.point] if pspec.point is not None else list(pspec.segment or [])
+        points = tuple((float(x[0]), float(x[1]), float(x[2])) for x in raw)
+        if len(points) == 2 and points[0] == points[1]:
+            issues.add((*ppath, "segment"), "the two points of a segment must differ (or give point:)")
+            continue
+        parts[pname] = Part(pname, pspec.frame, points, radius)
+    return parts
 
 
 _AXIS_SPELLING = re.compile(r"^(?P<op>rot(ate)?|r|trans(late)?|t)[\s_\-]*(?P<axis>[xyz])$", re.IGNORECASE)

@@ -83,3 +83,7 @@ frames:
   elbow: {after: q4, description: "the Panda's elbow: on the axis of joint 4 (for safety envelopes)"}
   port: {after: base, description: "the port in the body wall: the origin"}
   panda-base: {after: base, offset: [{tx: mount_x}, {tz: mount_z}], description: "the Panda's own base frame"}
+
+# Named parts of the mechanism, for a task's keep-in / keep-out constraints (docs/envelopes.md).
+geometry:
+  forearm: {frame: elbow, segment: [[0, 0, 0], [-82.5, 384, 0]], radius: 60 mm, description: "elbow to wrist, a capsule"}

@@ -1,16 +1,14 @@
 # envelope-elbow: pivot-gaze through a port on the Panda (virtual RCM), with its forearm kept out
 # of a box: the patient's shoulder and the table edge beside the port, which the arm swings toward
-# as the view pivots (docs/envelopes.md). The forearm is a capsule of 60 mm radius from the elbow
-# (frame `elbow`, on the axis of joint 4) to the wrist; the box is given in the scene frame
+# as the view pivots (docs/envelopes.md). The forearm is a part the robot file names (its
+# geometry: section): a capsule of 60 mm radius from the elbow (frame `elbow`, on the axis of
+# joint 4) to the wrist; the box is given in the scene frame
 # `patient`, so that a registration can move it at run time (Controller.set_scene_pose). Near the
 # end of the pivot the arm's redundancy keeps the forearm 10 mm from the box while the view keeps
 # turning. Run on robots/panda-laparoscope.yaml.
 name: envelope-elbow
 description: rcm-pivot-gaze with the Panda's forearm kept 10 mm out of a box (patient and table).
 command: gaze
-
-geometry:
-  forearm: {frame: elbow, segment: [[0, 0, 0], [-82.5, 384, 0]], radius: 60 mm, description: "elbow to wrist"}
 
 scene:
   patient: {pose: [], description: "the patient and table, registered to the robot's base (here: the base)"}

@@ -21,7 +21,7 @@ def test_shipped_files_are_valid() -> None:
     assert "0 with errors" in result.output
 
 
-ARM_ONLY = {"envelope-elbow.yaml"}  # names a frame (the elbow) that only the Panda has
+ARM_ONLY = {"envelope-elbow.yaml"}  # names a part (the forearm) that only the Panda has
 
 
 def test_tasks_against_robot() -> None:
@@ -36,7 +36,7 @@ def test_an_arm_only_task_is_refused_on_the_plrcm_with_its_frame_named() -> None
     task = ROOT / "tasks" / "envelope-elbow.yaml"
     result = runner.invoke(app, ["validate", str(task), "--robot", str(ROOT / "robots" / "plrcm.yaml")])
     assert result.exit_code == EXIT_SPEC
-    assert "frame 'elbow' does not exist on robot 'plrcm'" in result.output
+    assert "no part 'forearm'" in result.output
     ok = runner.invoke(app, ["validate", str(task), "--robot", str(ROOT / "robots" / "panda-laparoscope.yaml")])
     assert ok.exit_code == 0, ok.output
 

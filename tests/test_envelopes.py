@@ -7,6 +7,7 @@ ccmc code); rows against finite differences of forward kinematics.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -300,3 +301,70 @@ def test_the_reference_backend_takes_the_same_steps() -> None:
             assert a.status == b.status
             np.testing.assert_allclose(a.dq, b.dq, atol=2e-6)
             q = q + a.dq
+
+
+# -- parts named in a robot file -------------------------------------------------------------------
+
+ELBOW_TASK = """\
+command: gaze
+objectives:
+  - {frame: gaze, target: command, weights: [L, L, L, H, H, H]}
+  - {frame: joints, weights: L}
+constraints:
+  - kind: rcm
+    frame: tool
+    port: [0, 0, 0]
+    bound: 0.5 mm
+  - kind: keep-out
+    geometry: forearm
+    region: {box: {center: [0, 0, -900], size: [50, 50, 50]}}
+    margin: 10 mm
+"""
+
+
+def _robot_file(tmp_path: Path, geometry: str) -> Path:
+    (tmp_path / "panda-laparoscope.yaml").write_text((ROOT / "robots" / "panda-laparoscope.yaml").read_text())
+    path = tmp_path / "arm.yaml"
+    path.write_text(f"extend: panda-laparoscope.yaml\nname: arm\ngeometry:\n{geometry}")
+    return path
+
+
+def test_a_part_named_in_the_robot_file_is_used_by_a_task(tmp_path: Path) -> None:
+    r = robot("panda-laparoscope")
+    assert set(r.parts) == {"forearm"} and r.parts["forearm"].radius == 60.0
+    task = tmp_path / "task.yaml"
+    task.write_text(ELBOW_TASK)
+    ctrl = ccmc.Controller(r, ccmc.load_task(task))
+    assert len(ctrl.envelope_names) == 1
+    # a robot that extends it adds its own parts to the ones it inherits
+    arm = ccmc.load_robot(_robot_file(tmp_path, "  wrist: {frame: flange, point: [0, 0, 0], radius: 40 mm}\n"))
+    assert set(arm.parts) == {"forearm", "wrist"} and arm.parts["wrist"].radius == 40.0
+    with pytest.raises(TypeError):  # read-only
+        arm.parts["x"] = arm.parts["wrist"]  # type: ignore[index]
+
+
+@pytest.mark.parametrize(
+    ("geometry", "message"),
+    [
+        ("  wrist: {frame: flang, point: [0, 0, 0]}\n", "'flang' is not a frame of this robot (did you mean 'flange'?)"),
+        ("  wrist: {frame: flange, point: [0, 0, 0], radius: -1 mm}\n", "must be >= 0 mm"),
+        ("  wrist: {frame: flange, point: [0, 0, 0], radius: 3 deg}\n", "radius"),
+        ("  wrist: {frame: flange, segment: [[0, 0, 0], [0, 0, 0]]}\n", "the two points of a segment must differ"),
+        ("  wrist: {frame: flange}\n", "give point: [x, y, z] or segment"),
+        ("  'a b': {frame: flange, point: [0, 0, 0]}\n", "is not a valid name"),
+    ],
+)
+def test_bad_parts_in_a_robot_file_are_located(tmp_path: Path, geometry: str, message: str) -> None:
+    path = _robot_file(tmp_path, geometry)
+    with pytest.raises(ccmc.SpecError) as info:
+        ccmc.load_robot(path)
+    text = str(info.value)
+    assert text.startswith(f"{path}:4:"), text
+    assert message in text, text
+
+
+def test_a_part_in_both_the_task_and_the_robot_is_an_error(tmp_path: Path) -> None:
+    task = tmp_path / "task.yaml"
+    task.write_text(ELBOW_TASK + "geometry:\n  forearm: {frame: tool, point: [0, 0, 0]}\n")
+    with pytest.raises(ccmc.SpecError, match="declared by the task and by robot 'panda-laparoscope'"):
+        ccmc.Controller(robot("panda-laparoscope"), ccmc.load_task(task))

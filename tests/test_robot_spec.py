@@ -128,7 +128,7 @@ def test_shipped_robots_load(robots_dir: Path, plrcm: Robot) -> None:
         pytest.param(
             GOOD.replace("frames:", "frame:"),
             "8:1: frame: unknown key 'frame' (did you mean 'frames'?); valid keys: name, description, extend,"
-            " constants, joints, chain, frames, lock, redundant",
+            " constants, joints, chain, frames, geometry, lock, redundant",
             id="unknown-top-level-key",
         ),
         pytest.param(

@@ -187,7 +187,7 @@ def test_shipped_tasks_validate_against_every_pl_robot(plrcm: ccmc.Robot) -> Non
     for name in ("plrcm", "plrcm-distal", "plrcm-0deg"):
         r = robot(name)
         for task_file in sorted(TASKS.glob("*.yaml")):
-            if task_file.name == "envelope-elbow.yaml":  # the Panda's elbow: tests/test_envelopes.py
+            if task_file.name == "envelope-elbow.yaml":  # the Panda's forearm: tests/test_envelopes.py
                 continue
             compile_task(r, ccmc.load_task(task_file))
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pydantic import Field
 
 from ccmc.spec.base import Spec
+from ccmc.spec.envelope import PartSpec
 
 Number = float | str
 """A plain number (mm or rad) or text with a unit, e.g. ``'-31 deg'``, ``'pi/2'``."""
@@ -41,6 +42,11 @@ class RobotSpec(Spec):
     joints: dict[str, JointSpec] = Field(default_factory=dict)
     chain: list[Element] = Field(default_factory=list, description="elementary transforms, base to tip")
     frames: dict[str, FrameSpec] = Field(default_factory=dict)
+    geometry: dict[str, PartSpec] = Field(
+        default_factory=dict,
+        description="named parts of the mechanism (points, segments, capsules in a frame) that a task's "
+        "keep-in / keep-out constraints name",
+    )
     lock: dict[str, Number] = Field(
         default_factory=dict, description="joints held to +-band of motion per step (mm or rad)"
     )

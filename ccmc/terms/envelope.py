@@ -22,6 +22,7 @@ refuses a step. A mesh region (:mod:`ccmc.envelope.mesh`) gives a row per nearby
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -329,7 +330,11 @@ def _part(res: Resolver, geometry: str | PartSpec, path: PathKey) -> Part | None
     """The part an entry names (the task's geometry: section, then the robot's) or gives inline."""
     if isinstance(geometry, str):
         task_parts = {} if res.task is None else res.task.geometry
-        robot_parts: dict[str, Part] = getattr(res.robot, "parts", {})
+        robot_parts: Mapping[str, Part] = res.robot.parts
+        if geometry in task_parts and geometry in robot_parts:
+            res.error(path, f"part '{geometry}' is declared by the task and by robot '{res.robot.name}' "
+                            "(its geometry: section); rename one of them")  # fmt: skip
+            return None
         if geometry in task_parts:
             return _make_part(res, geometry, task_parts[geometry], ("geometry", geometry))
         if geometry in robot_parts:

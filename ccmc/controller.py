@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import threading
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -38,7 +39,7 @@ _UNVERIFIABLE = (
 
 VERIFY_TOL = 1e-6
 """Hard constraints are checked on the executed dq to this absolute tolerance (mm / rad)."""
-MAX_CORRECTIONS = 3
+MAX_CORRECTIONS = 6
 """Re-solves of a step whose actual motion breaks an exact constraint (an envelope) by more than
 its rows allowed for: each tightens those rows by what the motion missed (see
 :meth:`ccmc.terms.base.Term.tighten`)."""
@@ -171,16 +172,55 @@ class Controller(Sealed):
             raise InputError(f"constraint '{name}' is not a keep-in or keep-out; envelopes: "
                              f"{', '.join(self.envelope_names) or 'none'}")  # fmt: skip
         with self._lock:
-            saved = (term.margin, term.enabled, term.rows.placement.pose)
+            self._set_envelope(term, margin, enabled, pose)
+
+    @staticmethod
+    def _set_envelope(term: Any, margin: Any, enabled: Any, pose: Any) -> None:
+        saved = (term.margin, term.enabled, term.rows.placement.pose)
+        try:
+            if margin is not None:
+                term.set_margin(margin)
+            if enabled is not None:
+                term.set_enabled(enabled)
+            if pose is not None:
+                term.set_pose(pose)
+        except Exception:
+            term.rows.margin, term.rows.enabled, term.rows.placement.pose = saved
+            raise
+
+    def change_envelopes(self, scene: Mapping[str, Any] | None = None,
+                         envelopes: Mapping[str, Mapping[str, Any]] | None = None) -> None:
+        """Several changes at once, all or none: ``scene`` maps scene frames to poses (as
+        :meth:`set_scene_pose`), ``envelopes`` maps keep-in / keep-out constraints to their
+        changes (``margin``, ``enabled``, ``pose``, as :meth:`set_envelope`). On an error
+        nothing has changed (the teleop stream's ``scene`` and ``envelopes`` messages)."""
+        scene, envelopes = dict(scene or {}), dict(envelopes or {})
+        for frame in scene:
+            if frame not in self.compiled.scene:
+                raise InputError(unknown_name("scene frame", frame, self.scene_names))
+        terms: dict[str, Any] = {}
+        for name, change in envelopes.items():
+            if name not in self.envelope_names:
+                raise InputError(unknown_name("envelope", name, self.envelope_names))
+            unknown = set(change) - {"margin", "enabled", "pose"}
+            if unknown:
+                raise InputError(f"envelope '{name}': unknown change '{sorted(unknown)[0]}'; changes: margin, "
+                                 "enabled, pose")  # fmt: skip
+            terms[name] = self.compiled.constraint(name)
+        with self._lock:
+            frames = {f: self.compiled.scene[f].pose for f in scene}
+            saved = {n: (t.margin, t.enabled, t.rows.placement.pose) for n, t in terms.items()}
             try:
-                if margin is not None:
-                    term.set_margin(margin)
-                if enabled is not None:
-                    term.set_enabled(enabled)
-                if pose is not None:
-                    term.set_pose(pose)
+                for frame, pose in scene.items():
+                    self.compiled.scene[frame].set_pose(pose)
+                for name, change in envelopes.items():
+                    self._set_envelope(terms[name], change.get("margin"), change.get("enabled"), change.get("pose"))
             except Exception:
-                term.rows.margin, term.rows.enabled, term.rows.placement.pose = saved
+                for frame, pose in frames.items():
+                    self.compiled.scene[frame].pose = pose
+                for name, (margin, enabled, pose) in saved.items():
+                    t = terms[name]
+                    t.rows.margin, t.rows.enabled, t.rows.placement.pose = margin, enabled, pose
                 raise
 
     # -- the control step ------------------------------------------------------------------

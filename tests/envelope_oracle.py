@@ -145,7 +145,9 @@ def clearance(shape: Shape, keep: str, points: list[np.ndarray], radius: float) 
     if keep == "out":
         b = points[1] if len(points) == 2 else None
         dist = distance_outside(shape, points[0], b)
-        if dist > 0.0:
+        # the solver's distance of a part that touches or enters the region is ~1e-12, not 0:
+        # below 1e-9 mm it is inside, and its depth says how deep
+        if dist > 1e-9:
             return dist - radius
         return min(-depth_inside(shape, p) for p in points) - radius  # inside: how deep, roughly
     return min(depth_inside(shape, p) for p in points) - radius

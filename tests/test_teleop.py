@@ -256,7 +256,7 @@ def test_a_command_of_unknown_age_never_moves(controller: ccmc.Controller) -> No
         ('{"v": [0, 0, 0, 0, 0, 0], "t": "now"}', "t must be a number, got a string of 3 characters"),
         (
             '{"weight": {"gaze": "H"}}',
-            "unknown key 'weight' (did you mean 'weights'?); keys: dx, v, t, weights, q, stop",
+            "unknown key 'weight' (did you mean 'weights'?); keys: dx, v, t, weights, q, scene, envelopes, stop",
         ),
         ('{"dx": [0, 0, 0, 0, 0, 0], "v": [0, 0, 0, 0, 0, 0]}', "either dx (a displacement) or v"),
         ('{"t": 1}', "the message has nothing to do"),

@@ -27,7 +27,7 @@ from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_TELEOP_RATE_HZ, MAX_TELEOP_SECONDS
 from ccmc.result import MOVING
 from ccmc.teleop.mailbox import UNKNOWN, Batch, Entry, Mailbox
-from ccmc.teleop.protocol import Protocol
+from ccmc.teleop.protocol import Message, Protocol
 from ccmc.teleop.sink import OutputClosedError, Record, Sink
 from ccmc.teleop.sources import Clock, CommandSource
 
@@ -405,6 +405,9 @@ class TeleopLoop:
             if message.weights and not self._set_weights(entry.line, message.weights):
                 refused.add(entry.line)
                 continue
+            if (message.scene or message.envelopes) and not self._set_envelopes(entry.line, message):
+                refused.add(entry.line)
+                continue
             if message.q is not None:
                 try:
                     self.q = self.robot.check_q(message.q).copy()
@@ -432,6 +435,18 @@ class TeleopLoop:
             self._error(line, f"weights: {what}; the message is not executed")
             return False
         self._emit({"type": "weights", "cycle": self.cycles, "line": line, "objectives": list(weights)})
+        return True
+
+    def _set_envelopes(self, line: int, message: Message) -> bool:
+        """Apply a message's scene poses and envelope changes, all or none."""
+        try:
+            self.controller.change_envelopes(message.scene, message.envelopes)
+        except Exception as exc:
+            what = str(exc) if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
+            self._error(line, f"{'scene' if message.scene else 'envelopes'}: {what}; the message is not executed")
+            return False
+        self._emit({"type": "envelopes", "cycle": self.cycles, "line": line,
+                    "scene": list(message.scene or ()), "envelopes": list(message.envelopes or ())})  # fmt: skip
         return True
 
     # -- records ---------------------------------------------------------------------------------

@@ -34,9 +34,10 @@ from ccmc.spec.task import IMPORTANCE
 if TYPE_CHECKING:
     from ccmc.controller import Controller
 
-MESSAGE_KEYS = ("dx", "v", "t", "weights", "q", "stop")
+MESSAGE_KEYS = ("dx", "v", "t", "weights", "q", "scene", "envelopes", "stop")
 _KEYS = frozenset(MESSAGE_KEYS)
-_ACTIONS = frozenset(("dx", "v", "weights", "q", "stop"))
+_ACTIONS = frozenset(("dx", "v", "weights", "q", "scene", "envelopes", "stop"))
+_ENVELOPE_CHANGES = ("margin", "enabled", "pose")
 EXAMPLE = '{"dx": [1, 0, 0, 0, 0, 0]}'
 
 WeightValue = str | float | list[str | float]
@@ -56,6 +57,10 @@ class Message(NamedTuple):
     q: Array | None = None
     """the measured joints (mm, rad)"""
     stop: bool = False
+    scene: Mapping[str, Array] | None = None
+    """scene frame -> its new pose (4x4, base coordinates, mm)"""
+    envelopes: Mapping[str, Mapping[str, Any]] | None = None
+    """keep-in / keep-out constraint -> its changes (``margin`` mm, ``enabled``, ``pose`` 4x4)"""
 
     @property
     def motion(self) -> bool:
@@ -64,8 +69,8 @@ class Message(NamedTuple):
 
     @property
     def state(self) -> bool:
-        """True when the message changes the loop's state (``q`` or ``weights``)."""
-        return self.q is not None or bool(self.weights)
+        """True when the message changes the loop's state (``q``, ``weights``, ``scene``, ``envelopes``)."""
+        return self.q is not None or bool(self.weights) or bool(self.scene) or bool(self.envelopes)
 
 
 @dataclass(frozen=True)
@@ -79,11 +84,20 @@ class Protocol:
     n_joints: int | None = None
     objectives: Mapping[str, int] | None = None
     """objective name -> number of weights (DOF)"""
+    scene: frozenset[str] | None = None
+    """the task's scene frames"""
+    envelopes: frozenset[str] | None = None
+    """the task's keep-in / keep-out constraints"""
 
     @classmethod
     def for_controller(cls, controller: Controller) -> Protocol:
         names = controller.objective_names
-        return cls(controller.robot.n, {n: len(controller.compiled.objective(n).weights) for n in names})
+        return cls(
+            controller.robot.n,
+            {n: len(controller.compiled.objective(n).weights) for n in names},
+            frozenset(controller.scene_names),
+            frozenset(controller.envelope_names),
+        )
 
 
 class Parsed(NamedTuple):
@@ -304,6 +318,79 @@ def _weights(value: Any, objectives: Mapping[str, int] | None) -> dict[str, Weig
     return out
 
 
+def _pose(value: Any, what: str) -> Array:
+    """A 4x4 matrix of numbers (its rigidity is the controller's check)."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, list | tuple) or len(value) != 4:
+        raise InputError(f"{what} must be a 4x4 pose (4 rows of 4 numbers, mm), got {_kind(value)}")
+    rows = []
+    for i, row in enumerate(value):
+        if not isinstance(row, list | tuple) or len(row) != 4:
+            raise InputError(f"{what}[{i}] must be a row of 4 numbers, got {_kind(row)}")
+        rows.append([_number(x, f"{what}[{i}][{j}]") for j, x in enumerate(row)])
+    return np.array(rows, dtype=float)
+
+
+def _named(value: Any, key: str, noun: str, known: frozenset[str] | None, example: str) -> list[tuple[str, Any]]:
+    if not isinstance(value, Mapping):
+        raise InputError(f"{key} must map {noun} names to changes, e.g. {example}, got {_kind(value)}")
+    duplicate = getattr(value, "duplicate", None)
+    if duplicate is not None:
+        raise InputError(f"{key}: duplicate {noun} '{_clip(duplicate)}'; name each once")
+    if not value:
+        raise InputError(f"{key} names no {noun}; e.g. {example}")
+    if len(value) > MAX_JOINTS:
+        raise InputError(f"{key} names {len(value)} {noun}s; a task has a few")
+    out = []
+    for name, change in value.items():
+        if not isinstance(name, str):
+            raise InputError(f"{key}: {noun} names are strings, got {_kind(name)}")
+        if known is not None and name not in known:
+            raise InputError(f"{key}: " + unknown_name(noun, _clip(name), sorted(known)))
+        out.append((name, change))
+    return out
+
+
+_SCENE_EXAMPLE = '{"scene": {"patient": [[1,0,0,10],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}}'
+_ENVELOPE_EXAMPLE = '{"envelopes": {"organ": {"margin": 3, "enabled": true}}}'
+
+
+def _scene(value: Any, known: frozenset[str] | None) -> dict[str, Array]:
+    pairs = _named(value, "scene", "scene frame", known, _SCENE_EXAMPLE)
+    return {name: _pose(pose, f"scene.{_clip(name)}") for name, pose in pairs}
+
+
+def _envelopes(value: Any, known: frozenset[str] | None) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for name, change in _named(value, "envelopes", "envelope", known, _ENVELOPE_EXAMPLE):
+        what = f"envelopes.{_clip(name)}"
+        if not isinstance(change, Mapping) or not change:
+            raise InputError(f"{what} must be an object of margin, enabled and/or pose, got {_kind(change)}")
+        duplicate = getattr(change, "duplicate", None)
+        if duplicate is not None:
+            raise InputError(f"{what}: duplicate key '{_clip(duplicate)}'; send each key once")
+        checked: dict[str, Any] = {}
+        for key, v in change.items():
+            if key not in _ENVELOPE_CHANGES:
+                shown = _clip(key) if isinstance(key, str) else _kind(key)
+                hint = did_you_mean(key, _ENVELOPE_CHANGES) if isinstance(key, str) and len(key) <= 40 else ""
+                raise InputError(f"{what}: unknown key '{shown}'{hint}; keys: {', '.join(_ENVELOPE_CHANGES)}")
+            if key == "margin":
+                m = _number(v, f"{what}.margin")
+                if m < 0:
+                    raise InputError(f"{what}.margin must be >= 0 mm")
+                checked[key] = m
+            elif key == "enabled":
+                if not isinstance(v, bool):
+                    raise InputError(f"{what}.enabled must be true or false, got {_kind(v)}")
+                checked[key] = v
+            else:
+                checked[key] = _pose(v, f"{what}.pose")
+        out[name] = checked
+    return out
+
+
 # -- messages ----------------------------------------------------------------------------------------
 
 
@@ -324,7 +411,7 @@ def check_message(data: Any, protocol: Protocol = Protocol()) -> Message:
     if "dx" in data and "v" in data:
         raise InputError("send either dx (a displacement) or v (a velocity) in one message, not both")
     if not keys & _ACTIONS:
-        raise InputError("the message has nothing to do; send dx, v, weights, q or stop")
+        raise InputError("the message has nothing to do; send dx, v, weights, q, scene, envelopes or stop")
     stop = data.get("stop", False)
     if not isinstance(stop, bool):
         raise InputError(f"stop must be true or false, got {_kind(stop)}")
@@ -336,6 +423,8 @@ def check_message(data: Any, protocol: Protocol = Protocol()) -> Message:
         weights=_weights(data["weights"], protocol.objectives) if "weights" in data else None,
         q=_vector(data["q"], protocol.n_joints, "q", "mm, rad, one a joint") if "q" in data else None,
         stop=stop,
+        scene=_scene(data["scene"], protocol.scene) if "scene" in data else None,
+        envelopes=_envelopes(data["envelopes"], protocol.envelopes) if "envelopes" in data else None,
     )
 
 
@@ -348,6 +437,10 @@ def recheck(message: Message, protocol: Protocol) -> Message:
         )
     if message.weights and protocol.objectives is not None:
         _weights(message.weights, protocol.objectives)
+    if message.scene and protocol.scene is not None:
+        _named(message.scene, "scene", "scene frame", protocol.scene, _SCENE_EXAMPLE)
+    if message.envelopes and protocol.envelopes is not None:
+        _named(message.envelopes, "envelopes", "envelope", protocol.envelopes, _ENVELOPE_EXAMPLE)
     return message
 
 

@@ -222,6 +222,7 @@ class EnvelopeConstraint(Constraint):
         rows.allowance = _length(allowance, f"the allowance of '{name}'")
         rows.step = _length(step, f"the step of '{name}'")
         rows.enabled = bool(enabled)
+        self._last: tuple[float, float] | None = None  # (extra, missed) of the last tightening
 
     @property
     def keep(self) -> str:
@@ -263,10 +264,22 @@ class EnvelopeConstraint(Constraint):
         return max(0.0, float(error[0]))
 
     def tighten(self, amount: float) -> None:
-        self.rows.extra += 1.5 * amount + 1e-6  # the linearization error shrinks with the step
+        """Tighten the rows for a re-solve: the first time by 1.5 times what the motion missed;
+        then by a secant step, from how much the last tightening reduced the miss (the miss
+        falls by less than the tightening where the wall curves or the motion turns)."""
+        rows = self.rows
+        step = 1.5 * amount
+        if self._last is not None:
+            extra, missed = self._last
+            gain = (missed - amount) / (rows.extra - extra) if rows.extra > extra else 0.0
+            if gain > 0.05:
+                step = max(step, 1.2 * amount / gain)
+        self._last = (rows.extra, amount)
+        rows.extra += step + 1e-6
 
     def relax(self) -> None:
         self.rows.extra = 0.0
+        self._last = None
 
     def describe(self, row: int, value: float, beta: float, q: Array, dq: Array) -> str:
         place = "in" if self.keep == "in" else "out of"

@@ -190,3 +190,26 @@ def test_a_binary_stl_claiming_more_triangles_than_it_has(tmp_path: Path) -> Non
         assert str(exc).startswith(f"{tmp_path / 'task.yaml'}:{FILE_LINE}:")
     else:  # a reader that trusts the file's length instead of its header reads the 4 faces
         assert len(ctrl.envelope_names) == 1
+
+
+def test_the_nearest_point_of_each_face_is_the_minimum_over_the_triangle() -> None:
+    """closest_on_faces (the rows' compiled loop) against the triangle's definition: min over
+    barycentric (u, v) >= 0, u + v <= 1 of |a + u (b - a) + v (c - a) - x|, solved by cvxpy."""
+    import cvxpy as cp
+
+    rng = np.random.default_rng(11)
+    V = rng.normal(size=(60, 3)) * 20
+    F = np.array([rng.choice(60, 3, replace=False) for _ in range(40)], dtype=np.int64)
+    u, v = cp.Variable(), cp.Variable()
+    a, ab, ac, x = (cp.Parameter(3) for _ in range(4))
+    problem = cp.Problem(cp.Minimize(cp.sum_squares(a + u * ab + v * ac - x)), [u >= 0, v >= 0, u + v <= 1])
+    out, dist = np.zeros((len(F), 3)), np.zeros(len(F))
+    for trial in range(6):
+        point = rng.normal(size=3) * (5 if trial % 2 else 40)
+        mesh_module.closest_on_faces(V, F, np.arange(len(F)), point, out, dist)
+        for k, (i, j, m) in enumerate(F):
+            a.value, ab.value, ac.value, x.value = V[i], V[j] - V[i], V[m] - V[i], point
+            problem.solve(solver=cp.CLARABEL)
+            best = V[i] + float(u.value) * (V[j] - V[i]) + float(v.value) * (V[m] - V[i])
+            assert np.linalg.norm(out[k] - point) == pytest.approx(np.linalg.norm(best - point), abs=1e-5)
+            assert dist[k] == pytest.approx(np.linalg.norm(out[k] - point), abs=1e-12)

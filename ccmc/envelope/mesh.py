@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ccmc.envelope.regions import INF, Plane, Region, Vec
+from ccmc.jit import njit
 from ccmc.spec.files import UnreadableFileError, read_bounded
 
 if TYPE_CHECKING:
@@ -72,6 +73,8 @@ class MeshRegion(Region):
         self._request = coal.DistanceRequest()
         self._result = coal.DistanceResult()
         self._coal = coal
+        self._eye = np.eye(3)
+        self._last: tuple[Vec, float, np.ndarray, int] | None = None  # the last point query
 
     def _pseudo_normals(self, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
         """Angle-weighted vertex normals and edge normals: the side of the nearest feature."""
@@ -98,16 +101,27 @@ class MeshRegion(Region):
             for v in tri:
                 by_vertex[v].append(f)
         self.ring = [sorted({g for v in tri for g in by_vertex[v]}) for tri in F.tolist()]
+        self._ring_arrays = [np.array(r, dtype=np.int64) for r in self.ring]
+        most = max((len(r) for r in self.ring), default=1)
+        self._near = np.zeros((most, 3))
+        self._dist = np.zeros(most)
 
     # -- queries ---------------------------------------------------------------------------
     def nearest(self, x: Vec) -> tuple[float, np.ndarray, int]:
         """(distance, nearest point of the surface, its face) for the point ``x``."""
+        key = (float(x[0]), float(x[1]), float(x[2]))
+        last = self._last
+        if last is not None and last[0] == key:  # a step asks twice at one point: rows, clearance
+            return last[1], last[2].copy(), last[3]
         coal = self._coal
         res = self._result
         res.clear()
-        T = coal.Transform3s(np.eye(3), np.asarray(x, dtype=float))
-        d = coal.distance(self._model, self._identity, self._point, T, self._request, res)
-        return float(d), np.array(res.getNearestPoint1()), int(res.b1)
+        T = coal.Transform3s(self._eye, np.array(key))
+        d = float(coal.distance(self._model, self._identity, self._point, T, self._request, res))
+        c = np.array(res.getNearestPoint1())
+        face = int(res.b1)
+        self._last = (key, d, c.copy(), face)
+        return d, c, face
 
     def nearest_to_segment(self, a: Vec, b: Vec) -> tuple[float, np.ndarray, np.ndarray, int]:
         """(distance, nearest point of the surface, nearest point of the segment, its face)."""
@@ -130,19 +144,21 @@ class MeshRegion(Region):
     def _side(self, x: np.ndarray, c: np.ndarray, face: int) -> float:
         """+1 when ``x`` is on the normal side of the surface at its nearest point ``c``, else -1."""
         tri = self.F[face]
-        P = self.V[tri]
         # which feature is nearest: a vertex, an edge or the face's inside
-        w = _barycentric(P, c)
+        w = _barycentric(self.V[tri], c)
         zero = [abs(t) <= 1e-9 for t in w]
-        if sum(zero) == 2:
+        count = zero[0] + zero[1] + zero[2]
+        if count == 2:
             normal = self.vertex_normal[tri[zero.index(False)]]
-        elif sum(zero) == 1:
+        elif count == 1:
             i = zero.index(True)
-            e = (int(tri[(i + 1) % 3]), int(tri[(i + 2) % 3]))
-            normal = self.edge_normal[(min(e), max(e))]
+            a, b = int(tri[(i + 1) % 3]), int(tri[(i + 2) % 3])
+            normal = self.edge_normal[(a, b) if a < b else (b, a)]
         else:
             normal = self.N[face]
-        return 1.0 if float(normal.dot(x - c)) >= 0.0 else -1.0
+        g = (float(x[0]) - float(c[0])) * float(normal[0]) + (float(x[1]) - float(c[1])) * float(normal[1])
+        g += (float(x[2]) - float(c[2])) * float(normal[2])
+        return 1.0 if g >= 0.0 else -1.0
 
     def signed_distance(self, x: Vec) -> float:
         """Distance to the surface, positive outside the region (on the normals' side)."""
@@ -184,22 +200,26 @@ class MeshRegion(Region):
         else:
             _, _, face = self.nearest(points[0])
             anchor = np.asarray(points[0], dtype=float)
-        ring = self.ring[face]
-        P = self.V[self.F[ring]]
-        nearest = _closest_on_triangles(P, anchor)
+        ring = self._ring_arrays[face]
+        nearest, dist = self._near[: len(ring)], self._dist[: len(ring)]
+        closest_on_faces(self.V, self.F, ring, anchor, nearest, dist)
         # nearest first; faces at the same distance (to 1e-6 mm: a shared edge or vertex) in the
         # order of their index, so that the rows do not depend on the last bits of the pose
-        dist = np.round(np.linalg.norm(nearest - anchor, axis=1), 6)
-        order = np.lexsort((ring, dist))[:faces]
+        order = np.lexsort((ring, np.round(dist, 6)))[:faces]
         planes: list[Plane] = []
+        ax, ay, az = float(anchor[0]), float(anchor[1]), float(anchor[2])
         for j in order.tolist():
-            c, f = nearest[j], ring[j]
-            gap = anchor - c
-            d = float(np.linalg.norm(gap))
-            facing = allowed * self.N[f]
+            c = nearest[j]
+            cx, cy, cz = float(c[0]), float(c[1]), float(c[2])
+            gx, gy, gz = ax - cx, ay - cy, az - cz
+            d = float(dist[j])
+            nf = self.N[ring[j]]
+            fx, fy, fz = allowed * float(nf[0]), allowed * float(nf[1]), allowed * float(nf[2])
             # on the wrong side of this face, or on it: its normal toward the allowed side
-            n = gap / d if d > 1e-12 and float(gap.dot(facing)) >= 0.0 else facing
-            planes.append((_v(n), _v(c), INF))
+            if d > 1e-12 and gx * fx + gy * fy + gz * fz >= 0.0:
+                planes.append(((gx / d, gy / d, gz / d), (cx, cy, cz), INF))
+            else:
+                planes.append(((fx, fy, fz), (cx, cy, cz), INF))
         while len(planes) < faces:  # fewer faces around: repeat the nearest (the same row twice)
             planes.append(planes[0])
         return [planes for _ in points]
@@ -210,10 +230,16 @@ def _v(a: Any) -> Vec:
 
 
 def _barycentric(P: np.ndarray, c: np.ndarray) -> list[float]:
-    a, b, cc = P
-    v0, v1, v2 = b - a, cc - a, c - a
-    d00, d01, d11 = v0.dot(v0), v0.dot(v1), v1.dot(v1)
-    d20, d21 = v2.dot(v0), v2.dot(v1)
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = P.tolist()
+    x0, x1, x2 = float(c[0]), float(c[1]), float(c[2])
+    v0 = (b0 - a0, b1 - a1, b2 - a2)
+    v1 = (c0 - a0, c1 - a1, c2 - a2)
+    v2 = (x0 - a0, x1 - a1, x2 - a2)
+    d00 = v0[0] * v0[0] + v0[1] * v0[1] + v0[2] * v0[2]
+    d01 = v0[0] * v1[0] + v0[1] * v1[1] + v0[2] * v1[2]
+    d11 = v1[0] * v1[0] + v1[1] * v1[1] + v1[2] * v1[2]
+    d20 = v2[0] * v0[0] + v2[1] * v0[1] + v2[2] * v0[2]
+    d21 = v2[0] * v1[0] + v2[1] * v1[1] + v2[2] * v1[2]
     den = d00 * d11 - d01 * d01
     if den == 0.0:
         return [1.0, 0.0, 0.0]
@@ -222,27 +248,53 @@ def _barycentric(P: np.ndarray, c: np.ndarray) -> list[float]:
     return [1.0 - v - w, v, w]
 
 
-def _closest_on_triangles(P: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """The nearest point of each triangle ``P`` (k, 3, 3) to the point ``x``: its projection
-    on the plane when inside, else the nearest point of the nearest edge."""
-    a, b, c = P[:, 0], P[:, 1], P[:, 2]
-    n = np.cross(b - a, c - a)
-    n /= np.linalg.norm(n, axis=1)[:, None]
-    proj = x - np.einsum("ij,ij->i", x - a, n)[:, None] * n
-    inside = np.ones(len(P), dtype=bool)
-    for p, q in ((a, b), (b, c), (c, a)):
-        inside &= np.einsum("ij,ij->i", np.cross(q - p, proj - p), n) >= 0.0
-    best = np.where(inside[:, None], proj, np.nan)
-    best_d = np.where(inside, np.linalg.norm(best - x, axis=1), np.inf)
-    for p, q in ((a, b), (b, c), (c, a)):
-        e = q - p
-        t = np.clip(np.einsum("ij,ij->i", x - p, e) / np.einsum("ij,ij->i", e, e), 0.0, 1.0)
-        on = p + t[:, None] * e
-        d = np.linalg.norm(on - x, axis=1)
-        closer = d < best_d
-        best = np.where(closer[:, None], on, best)
-        best_d = np.where(closer, d, best_d)
-    return best
+@njit(cache=False)
+def closest_on_faces(V: np.ndarray, F: np.ndarray, faces: np.ndarray, x: np.ndarray, out: np.ndarray,
+                     dist: np.ndarray) -> None:  # fmt: skip
+    """The nearest point of each triangle ``F[faces[k]]`` of ``V`` to the point ``x``, into
+    ``out[k]``, and its distance into ``dist[k]``: by the Voronoi region of ``x`` over the
+    triangle's vertices, edges and face (a compiled loop with ``ccmc[fast]``)."""
+    for k in range(faces.shape[0]):
+        f = faces[k]
+        a0, a1, a2 = V[F[f, 0], 0], V[F[f, 0], 1], V[F[f, 0], 2]
+        b0, b1, b2 = V[F[f, 1], 0], V[F[f, 1], 1], V[F[f, 1], 2]
+        c0, c1, c2 = V[F[f, 2], 0], V[F[f, 2], 1], V[F[f, 2], 2]
+        ab0, ab1, ab2 = b0 - a0, b1 - a1, b2 - a2
+        ac0, ac1, ac2 = c0 - a0, c1 - a1, c2 - a2
+        ap0, ap1, ap2 = x[0] - a0, x[1] - a1, x[2] - a2
+        d1 = ab0 * ap0 + ab1 * ap1 + ab2 * ap2
+        d2 = ac0 * ap0 + ac1 * ap1 + ac2 * ap2
+        bp0, bp1, bp2 = x[0] - b0, x[1] - b1, x[2] - b2
+        d3 = ab0 * bp0 + ab1 * bp1 + ab2 * bp2
+        d4 = ac0 * bp0 + ac1 * bp1 + ac2 * bp2
+        cp0, cp1, cp2 = x[0] - c0, x[1] - c1, x[2] - c2
+        d5 = ab0 * cp0 + ab1 * cp1 + ab2 * cp2
+        d6 = ac0 * cp0 + ac1 * cp1 + ac2 * cp2
+        vc = d1 * d4 - d3 * d2
+        vb = d5 * d2 - d1 * d6
+        va = d3 * d6 - d5 * d4
+        if d1 <= 0.0 and d2 <= 0.0:  # vertex a
+            p0, p1, p2 = a0, a1, a2
+        elif d3 >= 0.0 and d4 <= d3:  # vertex b
+            p0, p1, p2 = b0, b1, b2
+        elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:  # edge ab
+            t = d1 / (d1 - d3)
+            p0, p1, p2 = a0 + t * ab0, a1 + t * ab1, a2 + t * ab2
+        elif d6 >= 0.0 and d5 <= d6:  # vertex c
+            p0, p1, p2 = c0, c1, c2
+        elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:  # edge ac
+            t = d2 / (d2 - d6)
+            p0, p1, p2 = a0 + t * ac0, a1 + t * ac1, a2 + t * ac2
+        elif va <= 0.0 and d4 - d3 >= 0.0 and d5 - d6 >= 0.0:  # edge bc
+            t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+            p0, p1, p2 = b0 + t * (c0 - b0), b1 + t * (c1 - b1), b2 + t * (c2 - b2)
+        else:  # the face's inside
+            s = 1.0 / (va + vb + vc)
+            v, w = vb * s, vc * s
+            p0, p1, p2 = a0 + ab0 * v + ac0 * w, a1 + ab1 * v + ac1 * w, a2 + ab2 * v + ac2 * w
+        out[k, 0], out[k, 1], out[k, 2] = p0, p1, p2
+        g0, g1, g2 = x[0] - p0, x[1] - p1, x[2] - p2
+        dist[k] = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
 
 
 def load_mesh_region(res: Resolver, spec: MeshSpec, path: PathKey) -> MeshRegion | None:

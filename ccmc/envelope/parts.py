@@ -48,7 +48,7 @@ class Part:
 def point_row(normal_frame: Array, o: Vec, J: Array, out: Array) -> None:
     """``out = n' (J_v - [o]x J_w)``: the rate of ``n . x`` of the point ``o`` of a frame with
     body Jacobian ``J`` (6, n), for a direction ``normal_frame`` in the frame's axes."""
-    m = normal_frame
-    c = np.cross(o, m)  # n' [o]x w = (m x o) . w, so minus that is (o x m) . w
-    np.dot(m, J[:3], out=out)
-    out += c.dot(J[3:])
+    m0, m1, m2 = float(normal_frame[0]), float(normal_frame[1]), float(normal_frame[2])
+    # n' [o]x w = (m x o) . w, so minus that is (o x m) . w: one 6-vector times J
+    w = (m0, m1, m2, o[1] * m2 - o[2] * m1, o[2] * m0 - o[0] * m2, o[0] * m1 - o[1] * m0)
+    np.dot(w, J, out=out)

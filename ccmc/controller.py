@@ -423,6 +423,22 @@ class Controller(Sealed):
                 raise InputError(broken)
             return margins(self.problem, d)
 
+    def clearances(self, q: Any) -> dict[str, float]:
+        """Per keep-in / keep-out constraint, the exact clearance (mm) at joints ``q`` of its
+        part from its region's boundary on the allowed side, less the part's radius: the
+        distance its margin is measured against (negative: past the boundary). Disabled
+        envelopes give inf. For audits, plots and sweeps; a step does not compute it."""
+        with self._lock:
+            qv = self.robot.check_q(q)
+            broken = self._load(qv, np.zeros(6))
+            if broken:
+                raise InputError(broken)
+            out: dict[str, float] = {}
+            for name in self.envelope_names:
+                rows: Any = self.compiled.constraint(name).rows
+                out[name] = float(min(rows.clearance))
+            return out
+
     def load(self, q: Any, command: Any) -> StepProblem:
         """The stacked problem of a step at (q, command), loaded, with the cvxpy problem's
         Parameters set from it: to look at (or solve) what a step would solve. InputError for

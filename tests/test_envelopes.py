@@ -368,3 +368,18 @@ def test_a_part_in_both_the_task_and_the_robot_is_an_error(tmp_path: Path) -> No
     task.write_text(ELBOW_TASK + "geometry:\n  forearm: {frame: tool, point: [0, 0, 0]}\n")
     with pytest.raises(ccmc.SpecError, match="declared by the task and by robot 'panda-laparoscope'"):
         ccmc.Controller(robot("panda-laparoscope"), ccmc.load_task(task))
+
+
+def test_clearances_are_the_exact_distance_less_the_radius() -> None:
+    r = robot("panda-laparoscope")
+    ctrl = ccmc.Controller(r, ccmc.load_task(ROOT / "tasks" / "envelope-cavity.yaml"))
+    q = r.home.copy()
+    for _ in range(3):
+        tip = r.fk(q, "camera")[:3, 3]
+        expected = float(np.linalg.norm(tip - np.array([-28.0, 35.0, -168.0]))) - 22.0 - 2.0  # the organ sphere
+        assert ctrl.clearances(q)["organ"] == pytest.approx(expected, abs=1e-9)
+        q = q + ctrl.step(q, CMD).dq
+    ctrl.set_envelope("organ", enabled=False)
+    assert ctrl.clearances(q)["organ"] == math.inf
+    with pytest.raises(InputError):
+        ctrl.clearances([math.nan] * r.n)

@@ -182,6 +182,11 @@ class EnvelopeRows(StepRows):
     def started_outside(self) -> str:
         return self._now.inside
 
+    @property
+    def clearance(self) -> list[float]:
+        """Per point of the part, its exact clearance at the last loaded step (mm; inf when off)."""
+        return list(self._now.clearance)
+
 
 def _to_local(Rs: Array, ps: Array, x: Vec) -> Vec:
     d = (x[0] - ps[0], x[1] - ps[1], x[2] - ps[2])

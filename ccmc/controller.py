@@ -223,6 +223,22 @@ class Controller(Sealed):
                     t.rows.margin, t.rows.enabled, t.rows.placement.pose = margin, enabled, pose
                 raise
 
+    def envelope_state(self) -> dict[str, dict[str, Any]]:
+        """What :meth:`change_envelopes` takes, as it is now: ``{"scene": {frame: pose},
+        "envelopes": {name: {margin, enabled, pose}}}`` (poses as 4x4 lists); empty for a task
+        without envelopes or scene frames. Step logs record it (replay sets it back)."""
+        with self._lock:
+            out: dict[str, dict[str, Any]] = {}
+            if self.compiled.scene:
+                out["scene"] = {f: frame.pose.tolist() for f, frame in self.compiled.scene.items()}
+            names = self.envelope_names
+            if names:
+                terms: dict[str, Any] = {n: self.compiled.constraint(n) for n in names}
+                out["envelopes"] = {n: {"margin": float(t.margin), "enabled": bool(t.enabled),
+                                        "pose": np.asarray(t.rows.placement.pose).tolist()}
+                                    for n, t in terms.items()}  # fmt: skip
+            return out
+
     # -- the control step ------------------------------------------------------------------
     def step(self, q: Any, command: Any) -> StepResult:
         """One control cycle: Δq for joint vector ``q`` and command ``dx_d`` (6, command frame).

@@ -113,6 +113,8 @@ class LoggedStep:
     message: str = ""
     chain: str = ""
     """The line's chain hash (format 2)."""
+    envelopes: dict[str, dict[str, Any]] | None = None
+    """The envelopes in effect (``Controller.envelope_state``), for tasks that have them."""
 
 
 @dataclass(frozen=True)
@@ -325,7 +327,7 @@ def read_step(where: Where, data: Any, header: LogHeader, chain: str = "") -> Lo
     """A step record from its JSON, checked against its header; SpecError naming the field otherwise."""
     rec = _mapping(where, data, "")
     if header.format_version == 2:
-        _only(where, rec, (*STEP_FIELDS, "prev"))
+        _only(where, rec, (*STEP_FIELDS, "prev"), ("envelopes",))
         hex64(where, rec["prev"], "prev")
     else:
         _only(where, rec, STEP_FIELDS, ("backend", "ccmc"))
@@ -370,7 +372,42 @@ def read_step(where: Where, data: Any, header: LogHeader, chain: str = "") -> Lo
         version=version,
         message=text(where, rec["message"], "message", MAX_MESSAGE_CHARS),
         chain=chain,
+        envelopes=_envelope_state(where, rec["envelopes"]) if "envelopes" in rec else None,
     )
+
+
+def _pose(where: Where, value: Any, fld: str) -> list[list[float]]:
+    if not isinstance(value, list) or len(value) != 4:
+        raise where.error(fld, f"must be a 4x4 pose (4 rows of 4 numbers), got {_type(value)}")
+    return [vector(where, row, f"{fld}[{i}]", 4, finite=True).tolist() for i, row in enumerate(value)]
+
+
+def _envelope_state(where: Where, value: Any) -> dict[str, dict[str, Any]]:
+    """A step's ``envelopes`` record: scene poses and each envelope's margin, on/off and pose."""
+    data = _mapping(where, value, "envelopes")
+    _only(where, data, (), ("scene", "envelopes"), prefix="envelopes.")
+    out: dict[str, dict[str, Any]] = {}
+    if "scene" in data:
+        scene = _mapping(where, data["scene"], "envelopes.scene")
+        if len(scene) > MAX_LIST_ITEMS:
+            raise where.error("envelopes.scene", f"more than {MAX_LIST_ITEMS} scene frames")
+        out["scene"] = {name: _pose(where, pose, f"envelopes.scene.{name}") for name, pose in scene.items()}
+    if "envelopes" in data:
+        regions = _mapping(where, data["envelopes"], "envelopes.envelopes")
+        if len(regions) > MAX_LIST_ITEMS:
+            raise where.error("envelopes.envelopes", f"more than {MAX_LIST_ITEMS} envelopes")
+        changes: dict[str, Any] = {}
+        for name, change in regions.items():
+            at = f"envelopes.envelopes.{name}"
+            entry = _mapping(where, change, at)
+            _only(where, entry, ("margin", "enabled", "pose"), prefix=at + ".")
+            margin = _number(where, entry["margin"], at + ".margin")
+            if margin is None or margin < 0:
+                raise where.error(at + ".margin", "must be a number >= 0 (mm)")
+            changes[name] = {"margin": margin, "enabled": boolean(where, entry["enabled"], at + ".enabled"),
+                             "pose": _pose(where, entry["pose"], at + ".pose")}  # fmt: skip
+        out["envelopes"] = changes
+    return out
 
 
 def is_end(data: Any) -> bool:

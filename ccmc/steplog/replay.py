@@ -236,6 +236,11 @@ def replay(
                 if np.any(weights > MAX_WEIGHT * term.scale * (1 + 1e-9)):
                     raise where.error(f"weights.{obj_name}", f"an importance above MAX_WEIGHT ({MAX_WEIGHT:g})")
                 term.set_weights(weights)
+            if logged.envelopes is not None:
+                try:
+                    controller.change_envelopes(logged.envelopes.get("scene"), logged.envelopes.get("envelopes"))
+                except InputError as exc:
+                    raise where.error("envelopes", str(exc)) from None
             result = controller.step(logged.q, logged.command)
             report.steps += 1
             if logged.status == "deadline":

@@ -182,18 +182,20 @@ class StepLog:
         if self._last_step is not None and step != self._last_step + 1:
             raise InputError(f"step numbers in a log go up by one: step {self._last_step} is followed by {step}")
         compiled = self.controller.compiled
-        self._write(
-            {
-                "step": step,
-                "q": encode_input(q),
-                "command": encode_input(command),
-                "weights": {o.name: encode(o.weights) for o in compiled.objectives},
-                "status": result.status,
-                "message": log_message(result.message),
-                "dq": encode(result.dq),
-                "fingerprint": fingerprint(self.controller),
-            }
-        )
+        record: dict[str, Any] = {
+            "step": step,
+            "q": encode_input(q),
+            "command": encode_input(command),
+            "weights": {o.name: encode(o.weights) for o in compiled.objectives},
+            "status": result.status,
+            "message": log_message(result.message),
+            "dq": encode(result.dq),
+            "fingerprint": fingerprint(self.controller),
+        }
+        state = self.controller.envelope_state()
+        if state:  # the envelopes in effect (scene poses, margins, on/off): replay sets them
+            record["envelopes"] = state
+        self._write(record)
         self._last_step = step
         self.steps += 1
 

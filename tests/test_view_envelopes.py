@@ -19,7 +19,6 @@ from envelope_oracle import clearance, depth_inside, shape_from_spec
 from shipped import ROOT, task
 
 from ccmc import Controller, Robot
-from ccmc.compiler import compile_task
 from ccmc.simulate import Trajectory, simulate
 from ccmc.spec.task import TaskSpec
 from ccmc.task_file import Task
@@ -118,7 +117,7 @@ def kinds_run(plrcm: Robot) -> Trajectory:
 
 
 def test_every_region_kind_is_drawn_as_the_region_the_controller_keeps(plrcm: Robot) -> None:
-    found = task_envelopes(compile_task(plrcm, kinds_task()))
+    found = task_envelopes(Controller(plrcm, kinds_task()))
     assert [(r.name, r.kind, r.keep) for r in found.regions] == [
         ("floor", "half-space", "in"), ("bone", "box", "out"), ("liver", "sphere", "out"),
         ("trocar", "cylinder", "in"), ("approach", "cone", "in"), ("vessel", "polytope", "out"),
@@ -139,7 +138,7 @@ def test_every_region_kind_is_drawn_as_the_region_the_controller_keeps(plrcm: Ro
 
 
 def test_the_tip_is_one_part_of_every_envelope(plrcm: Robot) -> None:
-    found = task_envelopes(compile_task(plrcm, kinds_task()))
+    found = task_envelopes(Controller(plrcm, kinds_task()))
     assert len(found.parts) == 1
     tip = found.parts[0]
     assert (tip.name, tip.frame, tip.points.tolist(), tip.radius) == ("tip", "camera", [[0, 0, 0]], 1.0)
@@ -179,7 +178,7 @@ def test_a_region_in_a_scene_frame_moves_with_the_scene_pose(panda: Robot) -> No
     moved[:3, :3], moved[:3, 3] = rz(-20), [30, -40, 10]
     ctrl.set_scene_pose("patient", moved)  # a registration: the patient is not where the file says
     run = simulate(panda, elbow, steps=12, controller=ctrl)
-    scene = scene_from_trajectory(run, compiled=ctrl.compiled)
+    scene = scene_from_trajectory(run, controller=ctrl)
     (box,) = scene.regions
     assert (box.name, box.kind, box.keep, box.scene, box.size) == ("patient", "box", "out", "patient", (150, 100, 150))
     assert np.allclose(box.pose, moved @ [[1, 0, 0, 150], [0, 1, 0, 250], [0, 0, 1, 50], [0, 0, 0, 1]])
@@ -194,6 +193,19 @@ def test_a_region_in_a_scene_frame_moves_with_the_scene_pose(panda: Robot) -> No
     # the file's scene pose (the base) when the run's own controller is not given
     unmoved = scene_from_trajectory(run).regions[0]
     assert np.allclose(np.asarray(unmoved.pose)[:3, 3], [150, 250, 50])
+
+
+def test_envelope_changes_on_the_runs_controller_are_drawn(plrcm: Robot) -> None:
+    ctrl = Controller(plrcm, kinds_task())
+    ctrl.set_envelope("liver", enabled=False, margin=4.0)
+    run = simulate(plrcm, ctrl.task, steps=2, command=[0.2, 0, 0, 0, 0, 0], controller=ctrl)
+    scene = scene_from_trajectory(run, controller=ctrl)
+    liver = scene.regions[2]
+    assert (liver.name, liver.enabled, liver.margin) == ("liver", False, 4.0)
+    assert np.all(scene.envelopes[2].clearance == np.inf)  # off: no clearance
+    assert np.all(np.isfinite(scene.envelopes[1].clearance))
+    assert page_data(scene)["regions"][2]["enabled"] is False
+    assert scene_from_trajectory(run).regions[2].enabled  # the task file's, without the controller
 
 
 def test_clearances_of_a_shipped_run_hold_their_margins(panda: Robot) -> None:
@@ -221,11 +233,11 @@ def test_clearances_of_a_shipped_run_hold_their_margins(panda: Robot) -> None:
 
 
 def test_an_open_mesh_is_marked_and_a_large_one_drawn_as_its_box(plrcm: Robot, monkeypatch: pytest.MonkeyPatch) -> None:
-    compiled = compile_task(plrcm, task("envelope-organ"))
-    (organ,) = task_envelopes(compiled).regions
+    ctrl = Controller(plrcm, task("envelope-organ"))
+    (organ,) = task_envelopes(ctrl).regions
     assert (organ.kind, organ.keep, organ.closed) == ("mesh", "out", False)
     monkeypatch.setattr("ccmc.view.envelopes.MAX_REGION_FACES", 100)
-    found = task_envelopes(compiled)
+    found = task_envelopes(ctrl)
     (box,) = found.regions
     vertices = np.asarray(organ.vertices)
     assert box.kind == "box" and np.allclose(box.size, (vertices.max(axis=0) - vertices.min(axis=0)) / 2)
@@ -278,7 +290,7 @@ def test_a_scene_checks_its_parts_and_envelopes(kinds_run: Trajectory) -> None:
     wrong = [
         ({"envelopes": [DrawnEnvelope("x", "out", 3, 0, 1.0)]}, "envelope 'x': its part or region is not one of"),
         ({"envelopes": [DrawnEnvelope("x", "out", 0, 0, 1.0)]}, "envelope 'x' is keep-out, its region keep-in"),
-        ({"envelopes": [DrawnEnvelope("x", "out", 0, 1, 1.0, np.zeros(2))]}, "clearance must be 4 finite values"),
+        ({"envelopes": [DrawnEnvelope("x", "out", 0, 1, 1.0, np.zeros(2))]}, r"clearance must be 4 values \(mm; inf"),
         ({"parts": [DrawnPart("p", "nope", [[0, 0, 0]])]}, "frame 'nope' does not exist"),
         ({"parts": ["p"]}, "parts must be ccmc.view.envelopes.DrawnPart objects"),
     ]

@@ -157,14 +157,6 @@ class EnvelopeRows(StepRows):
         d = min(_gap(n, c, x) for x in local) - r
         return [d, d]
 
-    def clearance_at(self, pose: Array) -> list[float]:
-        """Per point of the part, its exact clearance (mm, as the check after a step measures
-        it) when its frame is at ``pose`` (4x4, base coordinates) and the region where it is
-        placed now. Read-only: the step's rows are not touched (``ccmc view`` draws it)."""
-        placed = self.placement.base()
-        Rs, ps = placed[:3, :3], placed[:3, 3]
-        return self._clearance([_to_local(Rs, ps, x) for x in self.part.in_base(pose)])
-
     def actual_error(self, displacement: Array) -> Array:
         """Entry 0: how far the part's actual pose (the frame moved by ``displacement``, 6, in
         its axes at q) is closer than the margin, or deeper than it started (mm; 0: it holds)."""

@@ -6,17 +6,17 @@ half-space, box, sphere, cylinder, cone, polytope or triangle mesh, in the base 
 frame). :func:`task_envelopes` turns each into a drawable :class:`~ccmc.view.regions.Region`
 (in base coordinates: the scene frame's pose times the region's own, as the controller places
 it), a :class:`DrawnPart` drawn at its frame's pose each state, and a :class:`DrawnEnvelope`
-that ties them together with the part's clearance per state, measured by the constraint itself
-(:meth:`~ccmc.terms.envelope.EnvelopeRows.clearance_at`, the check each step's actual motion
-passes). Regions are placed where the compiled task has them: a scene pose set on a
-controller during a run is not in a run's files (give that controller's ``compiled`` to
-:func:`ccmc.view.write_html` to draw its poses).
+that ties them together with the part's clearance per state, as the controller measures it
+(:meth:`ccmc.Controller.clearances`: the exact distance the check after each step holds to the
+margin). Regions are placed where the controller has them: a scene pose set on a controller
+during a run is not in a run's files (give that controller to :func:`ccmc.view.write_html` to
+draw its poses).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -29,7 +29,7 @@ from ccmc.view.regions import Keep, Region
 
 if TYPE_CHECKING:
     from ccmc.compiler import CompiledTask
-    from ccmc.robot import Robot
+    from ccmc.controller import Controller
     from ccmc.terms.envelope import EnvelopeConstraint
 
 AT_MARGIN = 0.05
@@ -77,7 +77,8 @@ class DrawnPart:
 class DrawnEnvelope:
     """Envelope ``name``: part ``part`` (an index into the scene's parts) kept in or out of
     region ``region`` (an index into its regions) with ``margin`` mm; ``clearance`` is the part's
-    clearance per drawn state (mm; below the margin: closer than it), or empty when not known."""
+    clearance per drawn state (mm; below the margin: closer than it; inf: the envelope is
+    disabled), or empty when not known."""
 
     name: str
     keep: Keep
@@ -154,9 +155,19 @@ def region_shape(region: Any, name: str, budget: int) -> tuple[dict[str, Any], A
     raise InputError(f"region '{name}': its shape {type(region).__name__} cannot be drawn")  # a new kind: add it here
 
 
-def task_envelopes(compiled: CompiledTask, q: Array | None = None) -> Envelopes:
-    """The compiled task's envelopes to draw (see the module doc); with ``q`` (one row of joint
-    values per drawn state) each envelope's clearance per state."""
+def task_envelopes(controller: Controller, q: Array | None = None) -> Envelopes:
+    """The envelopes of a controller's task to draw (see the module doc); with ``q`` (one row
+    of joint values per drawn state) each envelope's clearance per state."""
+    found = _drawn(controller.compiled)
+    if q is None:
+        return found
+    series = np.array([[c[e.name] for e in found.envelopes] for c in map(controller.clearances, q)])
+    envelopes = [replace(e, clearance=frozen(series[:, i])) for i, e in enumerate(found.envelopes)]
+    return found._replace(envelopes=envelopes)
+
+
+def _drawn(compiled: CompiledTask) -> Envelopes:
+    """The regions, parts and envelopes of a compiled task's keep-in / keep-out constraints."""
     constraints = envelope_constraints(compiled)
     if len(constraints) > MAX_VIEW_REGIONS:
         raise InputError(
@@ -189,25 +200,14 @@ def task_envelopes(compiled: CompiledTask, q: Array | None = None) -> Envelopes:
         if key not in part_index:
             part_index[key] = len(parts)
             parts.append(DrawnPart(p.name, p.frame, np.array(p.points, dtype=float), p.radius))
-        clearance = np.zeros(0) if q is None else clearances(c, compiled.robot, q)
-        envelopes.append(DrawnEnvelope(c.name, keep, part_index[key], len(regions), c.margin, frozen(clearance)))
+        envelopes.append(DrawnEnvelope(c.name, keep, part_index[key], len(regions), c.margin))
         regions.append(region)
     return Envelopes(regions, parts, envelopes, notes)
 
 
-def clearances(constraint: EnvelopeConstraint, robot: Robot, q: Array) -> Array:
-    """The part's smallest clearance (mm) at each row of joint values ``q``, as the constraint
-    measures it (:meth:`~ccmc.terms.envelope.EnvelopeRows.clearance_at`)."""
-    rows = constraint.rows
-    out = np.empty(len(q))
-    for k, qk in enumerate(q):
-        out[k] = min(rows.clearance_at(robot.fk(qk, rows.frame)))
-    return out
-
-
 def task_regions(compiled: CompiledTask) -> list[Region]:
     """The keep-in and keep-out regions of a compiled task's envelopes, to draw (base coordinates)."""
-    return task_envelopes(compiled).regions
+    return _drawn(compiled).regions
 
 
 def check_envelopes(
@@ -226,6 +226,6 @@ def check_envelopes(
         if regions[e.region].keep != e.keep:
             raise InputError(f"envelope '{e.name}' is keep-{e.keep}, its region keep-{regions[e.region].keep}")
         c = np.asarray(e.clearance, dtype=float)
-        if c.shape not in ((0,), (states,)) or not np.all(np.isfinite(c)):
-            raise InputError(f"envelope '{e.name}': clearance must be {states} finite values (mm) or none")
+        if c.shape not in ((0,), (states,)) or not np.all(np.isfinite(c) | (c == np.inf)):
+            raise InputError(f"envelope '{e.name}': clearance must be {states} values (mm; inf: disabled) or none")
     return list(parts), list(envelopes)

@@ -28,7 +28,7 @@ from ccmc.view.envelopes import AT_MARGIN
 from ccmc.view.scene import Geometry, Scene
 
 if TYPE_CHECKING:
-    from ccmc.compiler import CompiledTask
+    from ccmc.controller import Controller
     from ccmc.output import Outputs
     from ccmc.simulate import Trajectory
     from ccmc.view.regions import Region
@@ -245,22 +245,23 @@ def write_html(
     path: str | Path,
     *,
     outputs: Outputs | None = None,
-    compiled: CompiledTask | None = None,
+    controller: Controller | None = None,
     regions: list[Region] | None = None,
     camera_frame: str | None = "camera",
     gaze_frame: str | None = "gaze",
 ) -> Path:
     """Write the view of a simulated run (:func:`ccmc.simulate.simulate`) to ``path``.
 
-    One self-contained HTML file that opens offline in a browser and animates the run. The
-    task is compiled for the run's robot to find its ports (``compiled`` saves that);
-    ``regions`` adds keep-in / keep-out regions to those of the task. ``camera_frame`` and
-    ``gaze_frame`` name the frames drawn with a view cone and as the gaze point (by default
-    ``camera`` and ``gaze``, when the robot has them; None: not drawn).
+    One self-contained HTML file that opens offline in a browser and animates the run. Its
+    ports and safety envelopes are the task's as ``controller`` has them (a
+    :class:`ccmc.Controller` for the run's robot and task: give the run's own to draw the scene
+    poses set on it; else one is built); ``regions`` adds keep-in / keep-out regions.
+    ``camera_frame`` and ``gaze_frame`` name the frames drawn with a view cone and as the gaze
+    point (by default ``camera`` and ``gaze``, when the robot has them; None: not drawn).
     """
     from ccmc.view.scene import scene_from_trajectory
 
     scene = scene_from_trajectory(
-        run, compiled=compiled, regions=regions, camera_frame=camera_frame, gaze_frame=gaze_frame
+        run, controller=controller, regions=regions, camera_frame=camera_frame, gaze_frame=gaze_frame
     )
     return write_scene(scene, path, outputs=outputs)

@@ -235,7 +235,7 @@ def scene_from_run(
 def run_scene(run: RunFiles, *, camera_frame: str | None = CAMERA_FRAME, gaze_frame: str | None = GAZE_FRAME) -> Scene:
     """The scene of a run read by :func:`read_run_files`: its poses, and the blocking constraints
     of each stretch that is not ok found again (:func:`_diagnosed`)."""
-    from ccmc.compiler import compile_task
+    from ccmc.controller import Controller
     from ccmc.simulate import pose_matrix
 
     table, side, r = run.table, run.sidecar, run.robot
@@ -255,8 +255,9 @@ def run_scene(run: RunFiles, *, camera_frame: str | None = CAMERA_FRAME, gaze_fr
             f"pose (step {at}): the robot file may have changed since the run, or not be its robot"
         )
     messages, blocking = _diagnosed(run, q, notes)
-    compiled = compile_task(r, run.task)
-    envelopes = task_envelopes(compiled, q)
+    controller = Controller(r, run.task)  # the ports and envelopes, and their clearances
+    compiled = controller.compiled
+    envelopes = task_envelopes(controller, q)
     info = {
         "run": run.csv_path.name,
         "mode": side.mode if side is not None and side.mode else "",

@@ -27,6 +27,7 @@ from ccmc.view.regions import Region, check_regions
 
 if TYPE_CHECKING:
     from ccmc.compiler import CompiledTask
+    from ccmc.controller import Controller
     from ccmc.simulate import Trajectory
 
 __all__ = ["Geometry", "Port", "Region", "Scene", "scene_from_trajectory", "task_ports", "task_regions"]
@@ -298,26 +299,29 @@ def _blocking_steps(status: Sequence[str], blocking: Sequence[tuple[str, ...]]) 
 def scene_from_trajectory(
     run: Trajectory,
     *,
-    compiled: CompiledTask | None = None,
+    controller: Controller | None = None,
     regions: Sequence[Region] | None = None,
     camera_frame: str | None = CAMERA_FRAME,
     gaze_frame: str | None = GAZE_FRAME,
 ) -> Scene:
     """The scene of a simulated run (:func:`ccmc.simulate.simulate`).
 
-    The ports and the envelopes (regions, parts, clearances) come from the task compiled for
-    the run's robot (``compiled``, else compiled here; give a controller's ``compiled`` to draw
-    the scene poses set on it); ``regions`` adds more. A camera or gaze frame the robot does not
-    have is not drawn (None: never).
+    The ports and the envelopes (regions, parts, clearances) come from ``controller`` (one for
+    the run's robot and task: give the run's own to draw the scene poses and envelope changes
+    set on it; else one is built here); ``regions`` adds more. A camera or gaze frame the robot
+    does not have is not drawn (None: never).
     """
-    from ccmc.compiler import compile_task
+    from ccmc.controller import Controller
 
     robot = run.robot
-    if compiled is None:
-        compiled = compile_task(robot, run.task)
+    if controller is None:
+        controller = Controller(robot, run.task)
+    elif not isinstance(controller, Controller) or controller.robot.joint_names != robot.joint_names:
+        raise InputError("controller must be a ccmc.Controller for the run's robot (the same joints)")
+    compiled = controller.compiled
     start = robot.fk(run.q0, run.command_frame)[:3, 3]
     q = np.vstack([run.q0, run.q])
-    envelopes = task_envelopes(compiled, q)
+    envelopes = task_envelopes(controller, q)
     info: dict[str, Any] = {
         "mode": run.mode,
         "controller": run.controller,

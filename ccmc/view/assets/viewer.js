@@ -562,8 +562,8 @@
     });
     envelopes.forEach(function (ev) {
       var e = ev.e, part = D.parts[e.part].name, c = ev.clearance;
-      var text = "keep-" + e.keep + " " + e.name + ": " + part + (c === null ? "" : " clearance " + fmt(c[k], 3) + " mm") +
-        " (margin " + fmt(e.margin, 3) + " mm)";
+      var shown = c === null ? "" : isFinite(c[k]) ? " clearance " + fmt(c[k], 3) + " mm" : " (disabled)";
+      var text = "keep-" + e.keep + " " + e.name + ": " + part + shown + " (margin " + fmt(e.margin, 3) + " mm)";
       var line = el("div", text, c !== null && c[k] < e.margin - 1e-6 ? "ccmc-envelope ccmc-bad" : atMargin(ev, k) ? "ccmc-envelope ccmc-touch" : "ccmc-envelope");
       pp.appendChild(line);
     });

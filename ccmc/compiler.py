@@ -163,7 +163,10 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
                 continue
             made = builder(res, entry, path)
             if made is not None and _applies(entry.when, robot):
-                built[section].append(made.make(_unique(entry.name or made.name, names)))
+                try:  # a value the term itself refuses (beyond a builder's checks) is located too
+                    built[section].append(made.make(_unique(entry.name or made.name, names)))
+                except InputError as exc:
+                    res.error(path, str(exc))
     objectives: list[Objective] = [t for t in built["objectives"] if isinstance(t, Objective)]
     constraints: list[Constraint] = [t for t in built["constraints"] if isinstance(t, Constraint)]
     for check in TASK_CHECKS:

@@ -383,3 +383,25 @@ def test_clearances_are_the_exact_distance_less_the_radius() -> None:
     assert ctrl.clearances(q)["organ"] == math.inf
     with pytest.raises(InputError):
         ctrl.clearances([math.nan] * r.n)
+
+
+@pytest.mark.parametrize(
+    ("task_name", "old", "new", "message"),
+    [
+        ("envelope-elbow", "margin: 10 mm", "margin: 1e300", "must be a number in [0, 1e+09]"),
+        ("aim-laser-staged", "bound: 0.05 mm", "bound: -1e300", "a norm bound is a radius: it must be >= 0"),
+    ],
+)
+def test_values_a_term_refuses_are_located_errors_of_the_task(
+    tmp_path: Path, task_name: str, old: str, new: str, message: str
+) -> None:
+    """Found by the loader fuzz campaign: a value past a builder's checks that the term itself
+    refuses was an InputError from compile_task, not a located SpecError."""
+    text = (ROOT / "tasks" / f"{task_name}.yaml").read_text()
+    assert old in text
+    path = tmp_path / "task.yaml"
+    path.write_text(text.replace(old, new, 1))
+    r = robot("panda-laparoscope" if task_name == "envelope-elbow" else "plrcm")
+    with pytest.raises(ccmc.SpecError) as info:
+        ccmc.Controller(r, ccmc.load_task(path))
+    assert str(info.value).startswith(f"{path}:") and message in str(info.value), str(info.value)

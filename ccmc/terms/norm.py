@@ -71,5 +71,8 @@ def build_norm(res: Resolver, spec: NormSpec, path: PathKey) -> Build | None:
     bound = res.bound(spec.bound, units[:1], (*path, "bound"), relative=spec.frame != "joints")
     if bound is None:
         return None
+    if bound.constant[0] < 0 or bound.factor[0] < 0:
+        res.error((*path, "bound"), "a norm bound is a radius: it must be >= 0")
+        return None
     n = res.robot.n
     return Build(f"norm {spec.frame}", lambda name: NormConstraint(name, rows, n, bound, units[0]))

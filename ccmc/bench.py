@@ -13,7 +13,7 @@ from __future__ import annotations
 import platform
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -84,9 +84,9 @@ def machine() -> dict[str, Any]:
     }
 
 
-def time_controller(controller: Controller, command: Any, protocol_steps: int, steps: int, warmup: int) -> tuple[
-    np.ndarray, np.ndarray, Counter[str]
-]:
+def time_controller(
+    controller: Controller, command: Any, protocol_steps: int, steps: int, warmup: int
+) -> tuple[np.ndarray, np.ndarray, Counter[str]]:
     """Run the protocol (restarting from q = 0 every ``protocol_steps``); time ``steps`` steps."""
     n = controller.robot.n
     cmd = np.asarray(command, dtype=float)
@@ -178,6 +178,12 @@ def resolve_backends(backend: str | Sequence[str]) -> list[str]:
     return sorted(names, key=lambda b: b != REFERENCE)
 
 
+CellCallback = Callable[["BenchCell", int, int], None]
+"""``on_cell(cell, done, total)``: called after each cell is measured (``done`` from 1)."""
+StartCallback = Callable[[str, str, str, int, int], None]
+"""``on_start(task, robot, backend, index, total)``: called before each cell (``index`` from 0)."""
+
+
 def table_ii(
     backend: str | Sequence[str] = "all",
     steps: int | None = None,
@@ -185,16 +191,28 @@ def table_ii(
     robots: Sequence[str | Path] = TABLE_II_ROBOTS,
     warmup: int = 20,
     options: dict[str, Any] | None = None,
+    on_cell: CellCallback | None = None,
+    on_start: StartCallback | None = None,
 ) -> list[BenchCell]:
-    """Every task x robot x backend cell; names are files in the repository's tasks/ and robots/."""
+    """Every task x robot x backend cell; names are files in the repository's tasks/ and robots/.
+
+    Cells run task by task, robot by robot, the reference backend first; ``on_start`` and
+    ``on_cell`` report each as it starts and when it is measured (``ccmc bench`` prints its row
+    then, with its speedup over the reference measured just before).
+    """
     names = resolve_backends(backend)
     loaded_robots = [load_robot(_file(r, "robots")) for r in robots]
     loaded_tasks = [load_task(_file(t, "tasks")) for t in tasks]
-    cells = []
+    total = len(loaded_tasks) * len(loaded_robots) * len(names)
+    cells: list[BenchCell] = []
     for task in loaded_tasks:
         for robot in loaded_robots:
             for name in names:
+                if on_start is not None:
+                    on_start(task.name, robot.name, name, len(cells), total)
                 cells.append(bench_cell(robot, task, name, steps, warmup, options))
+                if on_cell is not None:
+                    on_cell(cells[-1], len(cells), total)
     return cells
 
 
@@ -228,22 +246,63 @@ def to_json(cells: Sequence[BenchCell], options: dict[str, Any] | None = None) -
     return {"machine": machine(), "reference": REFERENCE, "controller_options": options or {}, "cells": rows}
 
 
-def format_table(cells: Sequence[BenchCell]) -> str:
-    """A Table II-style text table: one row per task x robot x backend."""
-    ratio = speedups(cells)
+def table_header() -> list[str]:
+    """The column titles of :func:`format_table` and the rule under them."""
     head = f"{'task':<16}{'robot':<14}{'axes':>4}  {'backend':<9}{'rate Hz':>9}{'median us':>11}{'p99 us':>9}"
     head += f"{'solve us':>10}{'compile ms':>12}{'speedup':>9}  {'path':<9}{'exact':>6}"
-    lines = [head, "-" * len(head)]
-    for c in cells:
-        lead = f"{c.task:<16}{c.robot:<14}{c.axes:>4}  {c.backend:<9}"
-        if c.error:
-            lines.append(lead + f"  not run: {c.error}")
-            continue
-        s = ratio.get((c.task, c.robot, c.backend))
-        lines.append(
-            lead
-            + f"{c.rate:>9.0f}{c.median * 1e6:>11.1f}{c.p99 * 1e6:>9.1f}{c.solve_median * 1e6:>10.1f}"
-            + f"{c.compile_time * 1e3:>12.1f}{'' if s is None else f'{s:>8.1f}x':>9}"
-            + f"  {c.path:<9}{f'{100 * c.shortcut:.0f}%' if c.shortcut else '':>6}"
-        )
-    return "\n".join(lines)
+    return [head, "-" * len(head)]
+
+
+def format_row(c: BenchCell, speedup: float | None = None) -> str:
+    """One row of :func:`format_table` (``speedup``: the reference's median over this one's)."""
+    lead = f"{c.task:<16}{c.robot:<14}{c.axes:>4}  {c.backend:<9}"
+    if c.error:
+        return lead + f"  not run: {c.error}"
+    return (
+        lead
+        + f"{c.rate:>9.0f}{c.median * 1e6:>11.1f}{c.p99 * 1e6:>9.1f}{c.solve_median * 1e6:>10.1f}"
+        + f"{c.compile_time * 1e3:>12.1f}{'' if speedup is None else f'{speedup:>8.1f}x':>9}"
+        + f"  {c.path:<9}{f'{100 * c.shortcut:.0f}%' if c.shortcut else '':>6}"
+    )
+
+
+class TableWriter:
+    """Rows as the cells are measured: a "not run" reason shown once per backend, the repeats
+    counted and summed up at the end (``daqp`` without its package would say so on every cell)."""
+
+    def __init__(self) -> None:
+        self.cells: list[BenchCell] = []
+        self.shown_errors: set[tuple[str, str]] = set()
+        self.repeats: Counter[tuple[str, str]] = Counter()
+
+    def row(self, cell: BenchCell) -> str | None:
+        """The row for ``cell`` (None for a repeat of a reason shown already)."""
+        self.cells.append(cell)
+        if cell.error:
+            key = (cell.backend, cell.error)
+            if key in self.shown_errors:
+                self.repeats[key] += 1
+                return None
+            self.shown_errors.add(key)
+            return format_row(cell)
+        ratio = speedups([c for c in self.cells if (c.task, c.robot) == (cell.task, cell.robot)])
+        return format_row(cell, ratio.get((cell.task, cell.robot, cell.backend)))
+
+    def footer(self) -> list[str]:
+        """One line per reason that was repeated: on how many more cells."""
+        return [
+            f"{backend}: not run on {_cells(count)} more for the same reason ({error.split(';')[0]})"
+            for (backend, error), count in self.repeats.items()
+        ]
+
+
+def _cells(count: int) -> str:
+    return f"{count} cell{'s' if count != 1 else ''}"
+
+
+def format_table(cells: Sequence[BenchCell]) -> str:
+    """A Table II-style text table: one row per task x robot x backend (a repeated "not run"
+    reason once, then counted)."""
+    writer = TableWriter()
+    rows = [row for row in (writer.row(c) for c in cells) if row is not None]
+    return "\n".join([*table_header(), *rows, *writer.footer()])

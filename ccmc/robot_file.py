@@ -31,6 +31,8 @@ from ccmc.spec.robot import RobotSpec
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 _MERGED_KEYS = ("constants", "joints", "frames", "lock")
+_FIELD_MERGED_KEYS = ("joints", "frames")
+"""An extending file's joint or frame entry merges field by field into the base's entry of that name."""
 _SUGGEST_FROM = 128
 """Did-you-mean looks among at most this many names (joints first, then constants)."""
 
@@ -129,13 +131,23 @@ def _extended(source: Source, folder: Path, base: object, seen: list[Path], budg
 
 
 def _merge(child: Source, parent: Source) -> Source:
-    """The child's data over the parent's: mappings in ``_MERGED_KEYS`` merge per entry."""
+    """The child's data over the parent's: mappings in ``_MERGED_KEYS`` merge per entry, and an
+    entry of ``joints`` or ``frames`` that the base has too merges field by field (``d1: {home: 5}``
+    keeps the base's limits; a list such as a frame's ``offset`` is replaced whole)."""
     data = {k: v for k, v in parent.data.items() if k not in ("extend", "name", "description")}
     replaced: list[tuple[str | int, ...]] = []
     for key, value in child.data.items():
         if key in _MERGED_KEYS and isinstance(value, dict) and isinstance(data.get(key), dict):
-            data[key] = {**data[key], **value}
-            replaced.extend((key, sub) for sub in value)
+            merged = dict(data[key])
+            for sub, entry in value.items():
+                base = merged.get(sub)
+                if key in _FIELD_MERGED_KEYS and isinstance(entry, dict) and isinstance(base, dict):
+                    merged[sub] = {**base, **entry}  # a joint or frame: field by field
+                    replaced.extend((key, sub, name) for name in entry)
+                else:
+                    merged[sub] = entry
+                    replaced.append((key, sub))
+            data[key] = merged
         else:
             data[key] = value
             replaced.append((key,))
@@ -225,8 +237,10 @@ def _build(spec: RobotSpec, source: Source | None, default_name: str, issues: _I
         try:
             return parse_quantity(ref, kind)
         except ValueError as exc:
-            if isinstance(raw, str) and not looks_like_quantity(raw):
-                names = list(spec.joints) + list(constants)
+            if ref is not raw:  # a constant's value
+                issues.add(path, _constant_of_wrong_kind(raw.strip(), ref, kind, path, exc))  # type: ignore[union-attr]
+            elif isinstance(raw, str) and not looks_like_quantity(raw):
+                names = [n for n in [*spec.joints, *constants] if n != raw.strip()]
                 issues.add(path, f"'{cut(raw)}' is not a number, a constant or a joint{_suggest(raw, names)}")
             else:
                 issues.add(path, str(exc))
@@ -299,9 +313,8 @@ def _build(spec: RobotSpec, source: Source | None, default_name: str, issues: _I
             issues.add(jpath, f"'{cut(jname)}' is not a valid joint name (letters, digits, _ and -)")
         if not used[j]:
             if jname not in referenced:
-                issues.add(
-                    jpath, f"joint '{cut(jname)}' is not used in the chain; add e.g. {{rz: {cut(jname)}}} or remove it"
-                )
+                hint = _unused_joint_hint(cut(jname), jspec.lower, jspec.upper, constants)
+                issues.add(jpath, f"joint '{cut(jname)}' is not used in the chain; {hint} or remove it")
             continue  # its type (mm or rad) is unknown, so its limits cannot be read
         kind = "length" if prismatic[j] else "angle"
         lo = value_of(jspec.lower, kind, (*jpath, "lower"))
@@ -385,3 +398,59 @@ def _suggest_axis(kind: str) -> str:
 
 def _fmt(x: float) -> str:
     return f"{x:.6g}"
+
+
+_KIND_NAMES = {"length": "a length (mm)", "angle": "an angle (rad)"}
+
+
+def _use_of(path: Sequence[str | int], kind: str) -> str:
+    """Where a value of ``kind`` is used, for a message: 'tz translates', 'd1 is prismatic' ..."""
+    last = path[-1] if path else ""
+    if isinstance(last, str) and last in AXES:
+        return f"{last} {'translates' if last[0] == 't' else 'rotates'}"
+    if len(path) >= 2 and path[0] == "joints":
+        return f"joint '{cut(str(path[1]))}' is {'prismatic' if kind == 'length' else 'revolute'}"
+    if len(path) >= 2 and path[0] == "lock":
+        return f"joint '{cut(str(path[1]))}' is {'prismatic' if kind == 'length' else 'revolute'}"
+    return f"{format_path(path)} is {_KIND_NAMES[kind]}"
+
+
+def _constant_of_wrong_kind(
+    name: str, value: float | str, kind: str, path: Sequence[str | int], exc: ValueError
+) -> str:
+    """The message for a constant whose value cannot be read as ``kind`` where it is used."""
+    other = "angle" if kind == "length" else "length"
+    try:
+        parse_quantity(value, other)
+    except ValueError:
+        return f"constant '{cut(name)}': {exc}"
+    fix = "a length such as '30 mm'" if kind == "length" else "an angle such as '30 deg'"
+    axes = "tx, ty or tz" if other == "length" else "rx, ry or rz"
+    return (
+        f"constant '{cut(name)}' is {_KIND_NAMES[other].split(' (')[0]} ({shown(value)}), used here as "
+        f"{_KIND_NAMES[kind].split(' (')[0]} ({_use_of(path, kind)}); give it as {fix}, or use it in {axes}"
+    )
+
+
+def _unused_joint_hint(name: str, lower: float | str, upper: float | str, constants: dict[str, float | str]) -> str:
+    """'add e.g. {tz: d1}' for a joint whose limits are lengths, {rz: ...} for angles, both if unknown."""
+    kinds: set[str] = set()
+    magnitude = 0.0
+    for raw in (lower, upper):
+        value = constants.get(raw.strip(), raw) if isinstance(raw, str) else raw
+        readable = []
+        for kind in ("length", "angle"):
+            try:
+                magnitude = max(magnitude, abs(parse_quantity(value, kind)))
+                readable.append(kind)
+            except ValueError:
+                pass
+        if len(readable) == 1:  # written with a unit (mm, or deg / rad / pi)
+            kinds.add(readable[0])
+    if not kinds and magnitude > 2 * np.pi + 1e-9:
+        kinds.add("length")  # plain numbers beyond a turn: millimetres
+    if kinds == {"length"}:
+        return f"its limits are lengths: add e.g. {{tz: {name}}} (prismatic)"
+    if kinds == {"angle"}:
+        return f"its limits are angles: add e.g. {{rz: {name}}} (revolute)"
+    return f"add e.g. {{tz: {name}}} (prismatic, limits in mm) or {{rz: {name}}} (revolute, limits in rad)"

@@ -1,28 +1,109 @@
-"""Validate robot and task files: what ``ccmc validate`` runs, usable from Python."""
+"""Validate robot and task files: what ``ccmc validate`` runs, usable from Python.
+
+Three levels of checks, each reported with ``file:line:col``:
+
+1. **The file**: YAML, the pydantic model (keys, types, weight symbols), a robot's chain.
+2. **A task without a robot** (:func:`check_task`): everything that does not depend on one —
+   the command frame, DOF names, units and bound values, list lengths (weights, scales,
+   targets, ``H``), polygon and norm DOF, stage structure and lengths. Every entry on a Cartesian frame
+   goes through the same builder as when the task is compiled, against a stand-in robot that
+   has every frame (:class:`AnyRobot`); entries in joint space (``frame: joints``,
+   ``joint-limits``) and term kinds registered from outside ccmc need a robot.
+3. **A task on a robot** (:func:`check_on_robot`): frame and joint names, joint-space sizes and
+   units, ``when``, passive joints, stage weights and bounds by name: every check of
+   :func:`ccmc.compiler.compile_task` before it builds the cvxpy problem (which only a ccmc bug
+   can make fail), without importing cvxpy.
+
+:func:`validate_paths` runs them over files and folders. The robots a task is checked on are
+the ``robots`` given (each task must pass on each: the task is meant for them), else the
+robot files among the paths (each task must pass on at least one of them: a task meant for
+the 8-axis PLRCM need not compile on a robot with passive joints); with neither, the report
+says that level 3 was not done.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ccmc.errors import CcmcError, SpecError, SpecIssue
-from ccmc.spec.loader import load_source
+from ccmc.spec.loader import Source, load_source
+
+if TYPE_CHECKING:
+    from ccmc.resolve import Resolver
+    from ccmc.robot import Robot
+    from ccmc.task_file import Task
 
 ROBOT_KEYS = {"chain", "joints", "extend", "lock"}
 TASK_KEYS = {"command", "objectives", "constraints", "protocol"}
+PathKey = tuple[str | int, ...]
+
+
+@dataclass(frozen=True)
+class FileResult:
+    """One path given to :func:`validate_paths`: what it is and what was found in it."""
+
+    path: str
+    kind: str
+    """'robot', 'task', or '' when it could not be read or is neither."""
+    issues: tuple[SpecIssue, ...] = ()
+    readable: bool = True
+    robots_ok: tuple[str, ...] = ()
+    """A task: the robots it was checked on and passed."""
+    robots_failed: tuple[str, ...] = ()
+    """A task: the robots it was checked on and failed (errors only when it is meant for them)."""
+
+    @property
+    def ok(self) -> bool:
+        return self.readable and not self.issues
 
 
 @dataclass
 class ValidationReport:
-    """Files checked, and every issue found (empty when all are valid)."""
+    """Every path checked, every issue found (empty when all are valid), and what was not checked."""
 
-    checked: list[str] = field(default_factory=list)
-    issues: list[SpecIssue] = field(default_factory=list)
+    files: list[FileResult] = field(default_factory=list)
+    robots: list[str] = field(default_factory=list)
+    """Names of the robots the tasks were checked on."""
+    every_robot: bool = False
+    """True: each task must pass on every robot (``--robot``); False: on at least one."""
+    robot_issues: list[SpecIssue] = field(default_factory=list)
+    """Problems of the ``robots`` given (a missing or invalid ``--robot`` file)."""
+    notes: list[SpecIssue] = field(default_factory=list)
+    """Not errors: a task that fails on some of the robot files given but passes on another."""
+
+    @property
+    def checked(self) -> list[str]:
+        """Paths read and checked (a missing or unreadable path is not)."""
+        return [f.path for f in self.files if f.readable]
+
+    @property
+    def unreadable(self) -> list[str]:
+        return [f.path for f in self.files if not f.readable]
+
+    @property
+    def issues(self) -> list[SpecIssue]:
+        """Every error: the ``robots``' problems first, then each file's, in order."""
+        return [*self.robot_issues, *(i for f in self.files for i in f.issues)]
 
     @property
     def ok(self) -> bool:
         return not self.issues
+
+    @property
+    def tasks(self) -> list[FileResult]:
+        return [f for f in self.files if f.kind == "task"]
+
+    @property
+    def robot_files(self) -> list[FileResult]:
+        return [f for f in self.files if f.kind == "robot"]
+
+    @property
+    def tasks_on_robots(self) -> bool:
+        """Whether the tasks were checked on a robot (level 3 of the module doc)."""
+        return bool(self.robots)
 
 
 def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
@@ -36,49 +117,378 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
     return out
 
 
-def file_kind(path: Path) -> str:
+def kind_of_source(source: Source) -> str:
     """'robot' or 'task', from the file's top-level keys; SpecError if neither."""
-    source = load_source(path)
-    keys = set(source.data)
+    keys = set(source.data) if isinstance(source.data, dict) else set()
     if keys & ROBOT_KEYS:
         return "robot"
     if keys & TASK_KEYS:
         return "task"
     raise SpecError(
-        [
-            SpecIssue(
-                str(path), 1, 1, "", "neither a robot file (chain/joints or extend) nor a task file (command)"
-            )
-        ]
+        [SpecIssue(source.file, 1, 1, "", "neither a robot file (chain/joints or extend) nor a task file (command)")]
     )
 
 
-def validate_paths(paths: Iterable[str | Path], robot: str | Path | None = None) -> ValidationReport:
-    """Check every file; with ``robot``, also compile each task against that robot."""
-    from ccmc.compiler import compile_task
-    from ccmc.robot import Robot
+def file_kind(path: Path) -> str:
+    """'robot' or 'task', from the file's top-level keys; SpecError if neither."""
+    return kind_of_source(load_source(path))
+
+
+# -- level 2: a task without a robot ------------------------------------------------------------
+
+
+class _EveryName(tuple[str, ...]):
+    """The frames of :class:`AnyRobot`: every name is one (nothing is listed)."""
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and name != "joints"
+
+
+class AnyRobot:
+    """A stand-in robot for the checks that need none: it has every Cartesian frame and no joints.
+
+    A builder given an entry on a Cartesian frame reads nothing else of the robot but its
+    name and ``n`` (for the term it would make, which is never made here).
+    """
+
+    name = "any robot"
+    frames = _EveryName()
+    joint_names: tuple[str, ...] = ()
+    n = 0
+
+
+_ROBOT_FREE_KINDS: tuple[type, ...] = ()
+
+
+def _robot_free_kinds() -> tuple[type, ...]:
+    """The shipped spec kinds whose Cartesian entries a builder checks without a robot."""
+    global _ROBOT_FREE_KINDS
+    if not _ROBOT_FREE_KINDS:
+        from ccmc.spec import task as t
+
+        _ROBOT_FREE_KINDS = (
+            t.ObjectiveSpec,
+            t.IntervalSpec,
+            t.NormSpec,
+            t.PolygonSpec,
+            t.LinearSpec,
+            t.UprightObjectiveSpec,
+            t.UprightSpec,
+            t.RcmSpec,
+        )
+    return _ROBOT_FREE_KINDS
+
+
+def check_task(task: Task) -> list[SpecIssue]:
+    """Every problem of ``task`` that is one on any robot (level 2 of the module doc)."""
+    from ccmc import terms as _terms  # noqa: F401  (registers the shipped kinds' builders)
+    from ccmc.resolve import Resolver
+    from ccmc.spec.task import JointLimitsSpec, RcmSpec
+    from ccmc.terms.registry import BUILDERS
+
+    spec = task.spec
+    res = Resolver(AnyRobot(), task.source, spec.command)  # type: ignore[arg-type]
+    if spec.command == "joints":
+        res.error(("command",), "the command frame must be a Cartesian frame, not joints")
+    if not spec.objectives:
+        res.error(("objectives",), "a task needs at least one objective, e.g. {frame: joints, weights: L}")
+    free = _robot_free_kinds()
+    for section in ("objectives", "constraints"):
+        for i, entry in enumerate(getattr(spec, section)):
+            path: PathKey = (section, i)
+            builder = BUILDERS.get(type(entry))
+            if builder is None or type(entry) not in free or isinstance(entry, JointLimitsSpec):
+                continue  # a kind from outside ccmc, or joint-limits: checked on a robot
+            if getattr(entry, "frame", None) == "joints" and type(entry).__name__ not in _JOINT_SPACE_REFUSED:
+                _joint_space_target(res, entry, path)
+                continue
+            if isinstance(entry, RcmSpec) and isinstance(entry.port, str):
+                entry = entry.model_copy(update={"port": [0.0, 0.0, 0.0]})  # a port frame: checked on a robot
+            try:
+                builder(res, entry, path)
+            except AttributeError:  # the builder needs more of a robot than a name: checked on one
+                continue
+    _check_stages(res, spec)
+    return res.issues
+
+
+_JOINT_SPACE_REFUSED = ("UprightObjectiveSpec", "UprightSpec", "RcmSpec")
+"""Kinds whose builder refuses ``frame: joints`` by itself (a Cartesian kind)."""
+
+
+def _joint_space_target(res: Resolver, entry: Any, path: PathKey) -> None:
+    """A joint-space entry's target: 'command' and 'carried' are refused on any robot."""
+    if isinstance(getattr(entry, "target", None), str):
+        res.target(entry, path, 0)
+
+
+def _check_stages(res: Resolver, spec: Any) -> None:
+    """The stages' structure and the numbers that need no robot (a stage's names: on a robot)."""
+    names = [s.name for s in spec.stages]
+    for i, stage in enumerate(spec.stages):
+        path: PathKey = ("stages", i)
+        if names.index(stage.name) != i:
+            res.error((*path, "name"), f"stage name '{stage.name}' is used twice")
+        if i < len(spec.stages) - 1 and stage.steps is None and stage.until is None:
+            res.error(
+                path, f"stage '{stage.name}' never ends: give steps and/or until (only the last stage may run on)"
+            )
+        if stage.goal is not None:
+            speed = res.number(stage.goal.speed, "mm", (*path, "goal", "speed"))
+            if speed is not None and speed <= 0:
+                res.error((*path, "goal", "speed"), f"speed must be > 0 mm per step, got {speed:g}")
+        if stage.until is not None and stage.until.distance is not None:
+            res.number(stage.until.distance, "mm", (*path, "until", "distance"))
+
+
+# -- level 3: a task on a robot -----------------------------------------------------------------
+
+
+def check_on_robot(robot: Robot, task: Task) -> list[SpecIssue]:
+    """Every problem of ``task`` on ``robot``: the checks of ``compile_task`` before the cvxpy
+    problem is built (frames, DOF, units, weights, bounds, ``when``, task checks), and the names a
+    stage's weights and bounds refer to. Imports no solver."""
+    from ccmc import terms as _terms  # noqa: F401  (registers the shipped kinds' builders)
+    from ccmc.resolve import Resolver
+    from ccmc.terms.base import Constraint, Objective, Term
+    from ccmc.terms.registry import BUILDERS, TASK_CHECKS
+
+    spec = task.spec
+    res = Resolver(robot, task.source, spec.command)
+    if spec.command == "joints":
+        res.error(("command",), "the command frame must be a Cartesian frame, not joints")
+    else:
+        res.frame(spec.command, ("command",))
+    if not spec.objectives:
+        res.error(("objectives",), "a task needs at least one objective, e.g. {frame: joints, weights: L}")
+    names: set[str] = set()
+    built: dict[str, list[Term]] = {"objectives": [], "constraints": []}
+    every: dict[str, list[Term]] = {"objectives": [], "constraints": []}
+    for section in ("objectives", "constraints"):
+        for i, entry in enumerate(getattr(spec, section)):
+            path: PathKey = (section, i)
+            builder = BUILDERS.get(type(entry))
+            if builder is None:
+                res.error(path, f"no builder is registered for {type(entry).__name__} (ccmc.terms.registry.builds)")
+                continue
+            made = builder(res, entry, path)
+            if made is None:
+                continue
+            term = made.make(_unique(entry.name or made.name, names))
+            every[section].append(term)
+            if _applies(entry.when, robot):
+                built[section].append(term)
+    objectives = [t for t in built["objectives"] if isinstance(t, Objective)]
+    constraints = [t for t in built["constraints"] if isinstance(t, Constraint)]
+    for check in TASK_CHECKS:
+        check(res, [*objectives, *constraints])
+    if spec.objectives and not objectives and not res.issues:
+        kind = "redundant" if robot.redundant else "deficient"
+        res.error(
+            ("objectives",),
+            f"no objective applies to robot '{robot.name}' ({kind}: {robot.n_free} free axes); "
+            "give at least one objective `when: always` or `when: " + kind + "`",
+        )
+    if spec.stages and not res.issues:
+        _check_stage_names(res, spec, objectives, constraints)
+    return res.issues
+
+
+def _applies(when: str, robot: Robot) -> bool:
+    """Whether an entry with ``when`` is part of the problem on ``robot`` (as in the compiler)."""
+    return when == "always" or (when == "redundant") == robot.redundant
+
+
+def _unique(name: str, taken: set[str]) -> str:
+    out, i = name, 2
+    while out in taken:
+        out, i = f"{name} #{i}", i + 1
+    taken.add(out)
+    return out
+
+
+def _check_stage_names(res: Resolver, spec: Any, objectives: Sequence[Any], constraints: Sequence[Any]) -> None:
+    """A stage's weights, bounds and residual name objectives and constraints of the task
+    (a stage's own constraints included); its bounds have the units of their constraint."""
+    from ccmc.errors import unknown_name
+
+    obj_names = {o.name for o in objectives}
+    con = {c.name: c for c in constraints}
+    for i, stage in enumerate(spec.stages):
+        path: PathKey = ("stages", i)
+        for name in stage.weights:
+            if name not in obj_names:
+                res.error((*path, "weights", name), unknown_name("objective", name, sorted(obj_names)))
+        if stage.constraints:
+            continue  # its bounds may name its own constraints: checked when the stage is compiled
+        for name, value in stage.bounds.items():
+            where = (*path, "bounds", name)
+            if name not in con:
+                res.error(where, unknown_name("constraint", name, sorted(con)))
+                continue
+            slot = con[name].bound_slot()
+            if slot is None:
+                res.error(where, f"constraint '{name}' has no bound a stage can set")
+                continue
+            res.bound(value, list(slot.units), where, relative=slot.relative)
+        residual = stage.until.residual if stage.until is not None else None
+        if residual is not None and residual not in obj_names:
+            res.error((*path, "until", "residual"), unknown_name("objective", residual, sorted(obj_names)))
+
+
+# -- files ----------------------------------------------------------------------------------------
+
+
+def _issues_of(exc: SpecError | CcmcError, path: str) -> tuple[SpecIssue, ...]:
+    if isinstance(exc, SpecError):
+        return exc.issues or (SpecIssue(path, 0, 0, "", "invalid file"),)
+    return (SpecIssue(path, 0, 0, "", str(exc)),)
+
+
+def _on_robot(issue: SpecIssue, robot: str) -> SpecIssue:
+    """``issue`` saying which robot it is on (unless its message names it already)."""
+    if f"robot '{robot}'" in issue.message:
+        return issue
+    return SpecIssue(issue.file, issue.line, issue.column, issue.field, f"{issue.message} (on robot '{robot}')")
+
+
+def validate_paths(
+    paths: Iterable[str | Path], robot: str | Path | Sequence[str | Path] | None = None
+) -> ValidationReport:
+    """Check every file (folders: their ``*.yaml`` / ``*.yml``) and every task on robots.
+
+    ``robot``: one or more robot files every task must pass on. Without it, the robot files
+    among ``paths`` are used, and each task must pass on at least one of them. A missing,
+    special (FIFO, device) or invalid file is an error of its own, never opened for reading
+    when it cannot be read safely (the loader refuses it).
+    """
     from ccmc.robot_file import load_robot
     from ccmc.task_file import load_task
 
     report = ValidationReport()
-    robot_obj: Robot | None = None
-    if robot is not None:
+    given: list[str | Path] = [] if robot is None else [robot] if isinstance(robot, str | Path) else list(robot)
+    declared: list[tuple[str, Robot]] = []
+    for r in given:
         try:
-            robot_obj = load_robot(robot)
-        except SpecError as exc:
-            report.issues += exc.issues
-            return report
-    for path in expand_paths(paths):
-        report.checked.append(str(path))
-        try:
-            if file_kind(path) == "robot":
-                load_robot(path)
-            else:
-                task = load_task(path)
-                if robot_obj is not None:
-                    compile_task(robot_obj, task)
-        except SpecError as exc:
-            report.issues += exc.issues
+            loaded = load_robot(r)
         except CcmcError as exc:
-            report.issues.append(SpecIssue(str(path), 0, 0, "", str(exc)))
+            report.robot_issues += _issues_of(exc, str(r))
+        else:
+            declared.append((loaded.name, loaded))
+    robots_in_paths: list[tuple[str, Robot]] = []
+    tasks: list[tuple[int, Task]] = []
+    for p in expand_paths(paths):
+        path = str(p)
+        try:
+            source = load_source(p)
+        except SpecError as exc:
+            readable = not exc.issues or exc.issues[0].line != 0  # line 0: the file itself cannot be read
+            report.files.append(FileResult(path, "", _issues_of(exc, path), readable=readable))
+            continue
+        kind = ""
+        try:
+            kind = kind_of_source(source)
+            if kind == "robot":
+                loaded = load_robot(p)
+                robots_in_paths.append((loaded.name, loaded))
+                report.files.append(FileResult(path, "robot"))
+            else:
+                task = load_task(p)
+                problems = check_task(task)
+                report.files.append(FileResult(path, "task", tuple(problems)))
+                if not problems:
+                    tasks.append((len(report.files) - 1, task))
+        except CcmcError as exc:
+            report.files.append(FileResult(path, kind, _issues_of(exc, path)))
+    robots = declared if given else robots_in_paths
+    report.robots = [name for name, _ in robots]
+    report.every_robot = bool(given)
+    if robots:
+        for index, task in tasks:
+            report.files[index] = _on_robots(report, report.files[index], task, robots, every=bool(given))
     return report
+
+
+def _on_robots(
+    report: ValidationReport, result: FileResult, task: Task, robots: list[tuple[str, Robot]], *, every: bool
+) -> FileResult:
+    """``result`` with the task checked on each robot: errors per the rule of :func:`validate_paths`."""
+    found: list[tuple[str, list[SpecIssue]]] = []
+    for name, r in robots:
+        try:
+            issues = check_on_robot(r, task)
+        except CcmcError as exc:
+            issues = list(_issues_of(exc, result.path))
+        found.append((name, issues))
+    passed = tuple(name for name, issues in found if not issues)
+    failed = [(name, issues) for name, issues in found if issues]
+    names = tuple(name for name, _ in failed)
+
+    def named(issue: SpecIssue, name: str) -> SpecIssue:  # which robot: only when there are several
+        return _on_robot(issue, name) if len(robots) > 1 else issue
+
+    if every:
+        errors = tuple(named(i, name) for name, issues in failed for i in issues)
+        return FileResult(result.path, "task", errors, robots_ok=passed, robots_failed=names)
+    if passed:
+        for name, issues in failed:
+            first = issues[0]
+            more = f" (and {len(issues) - 1} more)" if len(issues) > 1 else ""
+            note = f"does not compile on robot '{name}': {first.field + ': ' if first.field else ''}{first.message}"
+            report.notes.append(SpecIssue(result.path, first.line, first.column, "", note + more))
+        return FileResult(result.path, "task", (), robots_ok=passed, robots_failed=names)
+    name, issues = min(failed, key=lambda f: len(f[1]))  # the closest robot: the fewest problems
+    closing = SpecIssue(
+        result.path,
+        0,
+        0,
+        "",
+        f"does not compile on any of the {len(failed)} robot files given ({', '.join(names)}); "
+        f"above: its problems on robot '{name}' (the fewest)"
+        if len(failed) > 1
+        else f"does not compile on robot '{name}', the only robot file given",
+    )
+    errors = (*(named(i, name) for i in issues), closing)
+    return FileResult(result.path, "task", errors, robots_ok=(), robots_failed=names)
+
+
+def issue_dict(issue: SpecIssue) -> dict[str, Any]:
+    """A :class:`SpecIssue` as JSON data (line and column 0: the file as a whole)."""
+    return {
+        "file": issue.file,
+        "line": issue.line,
+        "column": issue.column,
+        "field": issue.field,
+        "message": issue.message,
+    }
+
+
+def report_dict(report: ValidationReport) -> dict[str, Any]:
+    """The report as JSON data (``ccmc validate --format json``): files, robots, errors, notes."""
+    rule = None if not report.robots else "every" if report.every_robot else "any"
+    return {
+        "ok": report.ok,
+        "errors": len(report.issues),
+        "checked": len(report.checked),
+        "unreadable": len(report.unreadable),
+        "robots": report.robots,
+        "rule": rule,
+        "tasks_on_robots": report.tasks_on_robots,
+        "robot_issues": [issue_dict(i) for i in report.robot_issues],
+        "files": [
+            {
+                "path": f.path,
+                "kind": f.kind or None,
+                "readable": f.readable,
+                "ok": f.ok,
+                "issues": [issue_dict(i) for i in f.issues],
+                **(
+                    {"robots_passed": list(f.robots_ok), "robots_failed": list(f.robots_failed)}
+                    if f.kind == "task"
+                    else {}
+                ),
+            }
+            for f in report.files
+        ],
+        "notes": [issue_dict(i) for i in report.notes],
+    }

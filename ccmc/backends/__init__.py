@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ccmc.backends.base import Backend, SolveOutcome
-from ccmc.compiler import CompiledTask
 from ccmc.errors import InputError, unknown_name
+
+if TYPE_CHECKING:  # a type only: listing the backends does not import cvxpy
+    from ccmc.compiler import CompiledTask
 
 
 def _cvxpy(compiled: CompiledTask, **options: Any) -> Backend:

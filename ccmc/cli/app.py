@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperArgument, TyperGroup
 
 from ccmc.errors import CcmcError, CompileError, InputError, SpecError, SpecIssue, did_you_mean
 from ccmc.limits import MAX_SPEC_BYTES
@@ -70,6 +70,7 @@ DEBUG_ENV = "CCMC_DEBUG"
 
 MAX_ERROR_CHARS = 2000
 """An error line longer than this is cut (a 10 MB option value is not echoed back)."""
+
 
 def debugging() -> bool:
     return os.environ.get(DEBUG_ENV, "") not in ("", "0")
@@ -181,8 +182,66 @@ def usage_line(exc: Any) -> str:
     return one_line(f"error: {message}{where}")
 
 
+BACKEND_CHOICES = ("cvxpy", "clarabel", "daqp")
+"""The shipped backends (``ccmc.backends.BACKENDS``) for help texts, written out so that ``--help``
+does not import the backends; the options check their value against ``BACKENDS`` itself, and a
+test checks that the two agree."""
+
+
+DEFAULT_BACKEND_CHOICE = "clarabel"
+"""``ccmc.backends.DEFAULT_BACKEND``, for defaults in help texts (a test checks that they agree)."""
+MODE_CHOICES = ("incremental", "closed-loop")
+"""``ccmc.simulate.MODES``, for help texts (a test checks that they agree)."""
+CONTROLLER_CHOICES = ("ccmc", "pinv")
+"""``ccmc.simulate.CONTROLLERS``, for help texts (a test checks that they agree)."""
+
+
+def choices(values: Iterable[str]) -> str:
+    """A metavar that lists the choices: ``incremental|closed-loop``."""
+    return "|".join(values)
+
+
+_TYPE_METAVARS = {int: "N", float: "X", Path: "PATH", str: "TEXT"}
+
+
+class _Argument(TyperArgument):
+    """An argument shown as click shows one: ``TASK`` in the usage line, ``PATHS...`` for many,
+    ``[NAME]`` when optional, and no ``<str>`` type after it (its help says what it is)."""
+
+    def _shown(self) -> str:
+        return str(self.metavar or self.name.upper()) + ("..." if self.nargs != 1 else "")
+
+    def _usage_display_name(self) -> str:
+        return self._shown() if self.required else f"[{self._shown()}]"
+
+    def _rich_display_name(self) -> str:
+        return self._shown()
+
+    def display_type_rich(self, ctx: Any) -> str | None:
+        return None
+
+
+def tidy_help(command: Any) -> None:
+    """Metavars for the parameters that have none: an argument's name in capitals, an option's by
+    type (N, X, PATH, TEXT), never typer's ``<str>`` or ``{task}``; commands set their own where a
+    better one exists (FILE, incremental|closed-loop, X,Y,Z,RX,RY,RZ)."""
+    for param in getattr(command, "params", ()):
+        if param.param_type_name == "argument" and type(param) is TyperArgument:
+            param.__class__ = _Argument
+        if param.metavar is not None or getattr(param, "is_flag", False) or param.param_type_name == "argument":
+            continue
+        annotation = getattr(getattr(param, "type_descriptor", None), "annotation", str)
+        param.metavar = _TYPE_METAVARS.get(annotation, "TEXT")
+    for sub in getattr(command, "commands", {}).values():
+        tidy_help(sub)
+
+
 class CcmcGroup(TyperGroup):
     """The ``ccmc`` command group: every error of every command, and of parsing, is reported once."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        tidy_help(self)
 
     def invoke(self, ctx: Any) -> Any:
         with cli_errors():
@@ -237,9 +296,12 @@ def _tolerant_streams() -> None:
 app = typer.Typer(
     name="ccmc",
     help="Constrained Cartesian motion control: robots and tasks as YAML, one QP per control step.",
+    epilog="Exit codes (every command): 0 ok, 1 usage, 2 an input file, 3 the answer is no, 4 an output, "
+    "5 another error, 70 a bug, 130 interrupted. Details: docs/cli.md.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     cls=CcmcGroup,
 )
 

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 
 from ccmc.cli.app import app, check_input_file, cli_errors, shorten
 from ccmc.errors import InputError
 from ccmc.limits import MAX_LIST_ITEMS
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def parse_vector(text: str, what: str, names: Sequence[str] | None = None, units: str = "") -> np.ndarray:
@@ -42,28 +44,41 @@ def parse_vector(text: str, what: str, names: Sequence[str] | None = None, units
         values.append(number)
     if names is not None and len(values) != len(names):
         raise InputError(f"{what} needs {len(names)} numbers, got {len(values)}; {expected}")
+    import numpy as np
+
     return np.array(values, dtype=float)
 
 
 def format_row(row: np.ndarray, decimals: int = 6) -> str:
     """Fixed-width numbers; values that round to zero print as 0.000000, never -0.000000."""
+    import numpy as np
+
     clean = np.round(row, decimals) + 0.0  # -0.0 + 0.0 == +0.0
     return "  ".join(f"{v:12.{decimals}f}" for v in clean)
 
 
 @app.command()
 def fk(
-    robot: Annotated[str, typer.Argument(help="robot file (YAML)")],
-    q: Annotated[str, typer.Option("--q", help="joint values, comma-separated (mm, rad), in the file's joint order")],
-    frame: Annotated[str | None, typer.Option(help="one frame (default: all)")] = None,
+    robot: Annotated[str, typer.Argument(metavar="ROBOT", help="robot file (YAML)")],
+    q: Annotated[
+        str,
+        typer.Option(
+            "--q", metavar="Q1,...,QN", help="joint values, comma-separated (mm, rad), in the file's joint order"
+        ),
+    ],
+    frame: Annotated[str | None, typer.Option(metavar="FRAME", help="one frame (default: all)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="JSON output, with body Jacobians")] = False,
 ) -> None:
-    """Print the pose of one or all frames at joint vector q (and with --json their body Jacobians).
+    """Poses (and Jacobians) of a robot's frames at q.
+
+    Prints the pose of one or all frames at joint vector q (and with --json their body Jacobians).
 
     A q at which a pose or Jacobian is not finite (FK overflows) is refused (exit 1): the
     output, text or JSON, only ever holds finite numbers.
     """
     with cli_errors():
+        import numpy as np
+
         from ccmc.output import strict_json
         from ccmc.robot_file import load_robot
 

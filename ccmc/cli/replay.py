@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from ccmc.cli.app import EXIT_FAILED, app, cli_errors, one_line
+from ccmc.cli.app import BACKEND_CHOICES, EXIT_FAILED, app, choices, cli_errors, one_line
 
 MAX_KEY_BYTES = 4096
 
@@ -29,11 +29,20 @@ def _read_key(path: Path) -> bytes:
 
 @app.command()
 def replay(
-    log: Annotated[Path, typer.Argument(help="step log (JSON lines) written by ccmc simulate --log")],
-    backend: Annotated[str | None, typer.Option(help="solve with this backend instead of the logged one")] = None,
-    robot: Annotated[str | None, typer.Option("--robot", help="robot file instead of the logged one")] = None,
-    task: Annotated[str | None, typer.Option("--task", help="task file instead of the logged one")] = None,
-    tol: Annotated[float, typer.Option("--tol", help="accept dq differences up to this (mm, rad); 0: bit-exact")] = 0.0,
+    log: Annotated[Path, typer.Argument(metavar="LOG", help="step log (JSON lines) written by ccmc simulate --log")],
+    backend: Annotated[
+        str | None,
+        typer.Option(metavar=choices(BACKEND_CHOICES), help="solve with this backend instead of the logged one"),
+    ] = None,
+    robot: Annotated[
+        str | None, typer.Option("--robot", metavar="FILE", help="robot file instead of the logged one")
+    ] = None,
+    task: Annotated[
+        str | None, typer.Option("--task", metavar="FILE", help="task file instead of the logged one")
+    ] = None,
+    tol: Annotated[
+        float, typer.Option("--tol", metavar="X", help="accept dq differences up to this (mm, rad); 0: bit-exact")
+    ] = 0.0,
     allow_unproven: Annotated[
         bool,
         typer.Option(
@@ -43,10 +52,12 @@ def replay(
         ),
     ] = False,
     key_file: Annotated[
-        Path | None, typer.Option("--key-file", help="the key of a log chained with HMAC-SHA256")
+        Path | None, typer.Option("--key-file", metavar="FILE", help="the key of a log chained with HMAC-SHA256")
     ] = None,
 ) -> None:
-    """Check LOG whole, then re-run every step from its logged inputs.
+    """Check a step log, then re-run every step of it.
+
+    The log is checked whole first; each step is re-run from its logged inputs.
 
     With the logged backend and ccmc version every dq must be bit-identical.
 

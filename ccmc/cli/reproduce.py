@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from ccmc.cli.app import app, check_choice, check_count, cli_errors
+from ccmc.cli.app import BACKEND_CHOICES, app, check_choice, check_count, choices, cli_errors
 
 if TYPE_CHECKING:
     from ccmc.reproduce import Reproduction
@@ -16,17 +16,30 @@ if TYPE_CHECKING:
 
 @app.command()
 def reproduce(
-    out: Annotated[Path, typer.Option("--out", help="directory for fig3.png, report.md and the run CSVs")],
+    out: Annotated[
+        Path, typer.Option("--out", metavar="DIR", help="directory for fig3.png, report.md and the run CSVs")
+    ],
     root: Annotated[
         Path | None,
-        typer.Option(help="directory with tasks/ and robots/ (default: the current one, else the checkout)"),
+        typer.Option(
+            metavar="DIR", help="directory with tasks/ and robots/ (default: the current one, else the checkout)"
+        ),
     ] = None,
-    backend: Annotated[str | None, typer.Option(help="solver backend of the ccmc controller")] = None,
-    steps: Annotated[int | None, typer.Option(help="steps per run instead of the protocols' (a quick look)")] = None,
+    backend: Annotated[
+        str | None,
+        typer.Option(
+            metavar=choices(BACKEND_CHOICES), help="solver backend of the ccmc controller (default: clarabel)"
+        ),
+    ] = None,
+    steps: Annotated[
+        int | None, typer.Option(metavar="N", help="steps per run instead of the protocols' (a quick look)")
+    ] = None,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="draw fig3.png (needs matplotlib)")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
 ) -> None:
-    """Run the four view tasks on the 8- and 5-axis PLRCM, the pinv baseline and the tuning experiment.
+    """Section V of the paper: fig3.png, report.md and the run CSVs.
+
+    Runs the four view tasks on the 8- and 5-axis PLRCM, the pinv baseline and the tuning experiment.
 
     --out is checked (created, written to) before the runs; every file is renamed into place
     after the last one is complete, so a failure leaves the folder as it was.

@@ -33,9 +33,14 @@ def schema_text(schema: dict[str, Any]) -> str:
 
 @app.command()
 def schema(
-    out: Annotated[str | None, typer.Option(help="write robot.schema.json and task.schema.json here")] = None,
+    out: Annotated[
+        str | None, typer.Option(metavar="DIR", help="write robot.schema.json and task.schema.json here")
+    ] = None,
 ) -> None:
-    """Print (or write to --out DIR) the JSON Schemas of robot and task files."""
+    """JSON Schemas of robot and task files, for editors.
+
+    Printed, or written to --out DIR as robot.schema.json and task.schema.json.
+    """
     with cli_errors():
         from ccmc.output import Outputs, prepare_directory, strict_json
 

@@ -5,17 +5,26 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
 
-from ccmc.cli.app import app, check_choice, check_count, check_input_file, cli_errors
+from ccmc.cli.app import (
+    BACKEND_CHOICES,
+    CONTROLLER_CHOICES,
+    MODE_CHOICES,
+    app,
+    check_choice,
+    check_count,
+    check_input_file,
+    choices,
+    cli_errors,
+)
 from ccmc.cli.fk import parse_vector
 from ccmc.errors import InputError
-from ccmc.kinematics.transforms import Array
-from ccmc.result import StepResult
 
 if TYPE_CHECKING:
+    from ccmc.kinematics.transforms import Array
     from ccmc.output import Outputs
+    from ccmc.result import StepResult
     from ccmc.robot import Robot
     from ccmc.simulate import StepCallback, Trajectory
     from ccmc.steplog import StepLog
@@ -59,21 +68,43 @@ def chain_callbacks(*callbacks: Any) -> Any:
 @app.command()
 def simulate(
     task: Annotated[str, typer.Argument(help="task file (YAML)")],
-    robot: Annotated[str, typer.Option("--robot", help="robot file (YAML)")],
-    out: Annotated[Path, typer.Option("--out", help="CSV to write, one row per step; a .json sidecar goes beside it")],
-    steps: Annotated[int | None, typer.Option(help="number of steps (default: the task's protocol)")] = None,
-    command: Annotated[
-        str | None, typer.Option(help="per-step command x,y,z,rx,ry,rz in mm, rad (default: the task's protocol)")
+    robot: Annotated[str, typer.Option("--robot", metavar="FILE", help="robot file (YAML)")],
+    out: Annotated[
+        Path,
+        typer.Option("--out", metavar="FILE", help="CSV to write, one row per step; a .json sidecar goes beside it"),
+    ],
+    steps: Annotated[
+        int | None, typer.Option(metavar="N", help="number of steps (default: the task's protocol)")
     ] = None,
-    mode: Annotated[str, typer.Option(help="incremental (the paper's) or closed-loop")] = "incremental",
-    controller: Annotated[str, typer.Option(help="ccmc (constrained) or pinv (the eq. 1 baseline)")] = "ccmc",
-    backend: Annotated[str | None, typer.Option(help="solver backend of the ccmc controller")] = None,
-    plot: Annotated[Path | None, typer.Option("--plot", help="also draw desired vs achieved motion as PNG")] = None,
-    plot_frame: Annotated[str | None, typer.Option(help="frame to plot (default: the command frame)")] = None,
+    command: Annotated[
+        str | None,
+        typer.Option(metavar="X,Y,Z,RX,RY,RZ", help="per-step command in mm, rad (default: the task's protocol)"),
+    ] = None,
+    mode: Annotated[
+        str, typer.Option(metavar=choices(MODE_CHOICES), help="incremental (the paper's) or closed-loop")
+    ] = "incremental",
+    controller: Annotated[
+        str, typer.Option(metavar=choices(CONTROLLER_CHOICES), help="ccmc (constrained) or pinv (the eq. 1 baseline)")
+    ] = "ccmc",
+    backend: Annotated[
+        str | None,
+        typer.Option(
+            metavar=choices(BACKEND_CHOICES), help="solver backend of the ccmc controller (default: clarabel)"
+        ),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", metavar="FILE", help="also draw desired vs achieved motion (.png, .pdf, .svg, ...)"),
+    ] = None,
+    plot_frame: Annotated[
+        str | None, typer.Option(metavar="FRAME", help="frame to plot (default: the command frame)")
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
-    log: Annotated[Path | None, typer.Option("--log", help="also write a step log (JSON lines) to replay")] = None,
+    log: Annotated[
+        Path | None, typer.Option("--log", metavar="FILE", help="also write a step log (JSON lines) to replay")
+    ] = None,
 ) -> None:
-    """Run TASK on a robot from its home pose and record every step (Section V's loop).
+    """Run TASK on a robot from its home pose and record every step.
 
     Every output (--out and its sidecar, --log, --plot) is checked before the run and written
     whole or not at all: a failure leaves no partial file and keeps a previous one.
@@ -190,6 +221,8 @@ def _run(
 def _summary(run: Trajectory, mode: str, controller: str, written: list[str], quiet: bool) -> None:
     if quiet:
         return
+    import numpy as np
+
     err = run.tracking_error()
     stop = run.stop()
     tracked = run.steps if stop is None else stop.step - 1

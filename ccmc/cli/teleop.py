@@ -12,8 +12,16 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from ccmc.backends import DEFAULT_BACKEND
-from ccmc.cli.app import EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_IO, app, cli_errors
+from ccmc.cli.app import (
+    BACKEND_CHOICES,
+    DEFAULT_BACKEND_CHOICE,
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_IO,
+    app,
+    choices,
+    cli_errors,
+)
 from ccmc.cli.fk import parse_vector
 from ccmc.errors import InputError
 from ccmc.limits import MAX_MESSAGE_NUMBER, MAX_TELEOP_SECONDS
@@ -72,22 +80,37 @@ def _silence_stdout() -> None:
 
 @app.command()
 def teleop(
-    task: Annotated[str, typer.Argument(help="task file (YAML)")],
-    robot: Annotated[str, typer.Option(help="robot file (YAML)")],
-    rate: Annotated[float, typer.Option(help="control rate (Hz), in (0, 10000]; the loop never runs faster")] = 100.0,
-    input_: Annotated[str, typer.Option("--input", help="stdin, or udp://127.0.0.1:PORT (port 0: any)")] = "stdin",
+    task: Annotated[str, typer.Argument(metavar="TASK", help="task file (YAML)")],
+    robot: Annotated[str, typer.Option(metavar="FILE", help="robot file (YAML)")],
+    rate: Annotated[
+        float, typer.Option(metavar="HZ", help="control rate (Hz), in (0, 10000]; the loop never runs faster")
+    ] = 100.0,
+    input_: Annotated[
+        str,
+        typer.Option("--input", metavar="stdin|udp://HOST:PORT", help="stdin, or udp://127.0.0.1:PORT (port 0: any)"),
+    ] = "stdin",
     timeout: Annotated[
-        float, typer.Option(help="dead-man timeout (ms), one cycle to 10000: no motion without a fresh command")
+        float,
+        typer.Option(metavar="MS", help="dead-man timeout (ms), one cycle to 10000: no motion without a fresh command"),
     ] = 250.0,
-    q0: Annotated[str | None, typer.Option(help="start joints, comma-separated (mm, rad; default: home)")] = None,
-    backend: Annotated[str, typer.Option(help="solver backend")] = DEFAULT_BACKEND,
+    q0: Annotated[
+        str | None, typer.Option(metavar="Q1,...,QN", help="start joints, comma-separated (mm, rad; default: home)")
+    ] = None,
+    backend: Annotated[
+        str, typer.Option(metavar=choices(BACKEND_CHOICES), help="solver backend")
+    ] = DEFAULT_BACKEND_CHOICE,
     deadline: Annotated[
         float | None,
-        typer.Option(help="step time budget (ms), in (0, 10000]: a later step holds position (status deadline)"),
+        typer.Option(
+            metavar="MS", help="step time budget (ms), in (0, 10000]: a later step holds position (status deadline)"
+        ),
     ] = None,
-    max_cycles: Annotated[int | None, typer.Option(help="stop after this many cycles")] = None,
+    max_cycles: Annotated[int | None, typer.Option(metavar="N", help="stop after this many cycles")] = None,
 ) -> None:
-    """Read JSON-line commands, step the controller at a fixed rate, write one JSON line per cycle.
+    """The teleoperation loop: JSON-line commands in and out.
+
+    Reads commands on stdin or UDP, steps the controller at a fixed rate, writes one JSON
+    line per cycle.
 
     Messages and output records: docs/teleop.md. Ends on {"stop": true}, end of input, SIGTERM or Ctrl-C.
     """

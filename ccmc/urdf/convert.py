@@ -11,7 +11,7 @@ after the last moving joint above its link, times the fixed joints' origins belo
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +38,8 @@ class Conversion:
     """ccmc frame name -> URDF link"""
     base: str
     """the base link"""
+    notes: tuple[str, ...] = ()
+    """What the import chose that the user did not ask for (a renamed tip frame)."""
 
 
 @dataclass
@@ -144,11 +146,16 @@ def convert(
     *,
     name: str | None = None,
     continuous_limit: float = CONTINUOUS_LIMIT,
+    home: str | Sequence[float] | None = None,
 ) -> Conversion:
     """The robot file content of the chain ``base`` -> ``tip`` and its name maps.
 
     ``frames`` maps ccmc frame names to URDF links on the chain or hanging off it through
-    fixed joints; the tip link is always a frame (named after it unless ``frames`` names it).
+    fixed joints; the tip link is always a frame (named after it unless ``frames`` names it:
+    a frame of ``frames`` with the tip's name at another link is refused). ``home``: None or
+    ``"zero"`` (q = 0, or the limit nearest 0 where 0 is outside a joint's limits), ``"mid"``
+    (the middle of every joint's limits), or one value per moving joint (mm, rad), within
+    its limits.
     Raises :class:`SpecError`: located in the URDF, or naming the option (``--tip`` ...).
     """
     if not (0 < continuous_limit <= MAX_URDF_NUMBER):  # NaN fails too
@@ -207,8 +214,24 @@ def convert(
             )
         model.check_link(link, "--frame")
         wanted[checked] = link
+    notes: list[str] = []
     if tip not in wanted.values():
+        if tip in wanted:  # the tip's frame would be renamed: refuse rather than rename it silently
+            raise _arg_error(
+                model,
+                "--frame",
+                f"--frame {plain_or_shown(tip)}={plain_or_shown(wanted[tip])}: {shown(tip)} is the name of the tip's "
+                "frame (the tip link is always a frame, named after it unless a --frame names that link); "
+                f"name the frame at {plain_or_shown(wanted[tip])} otherwise, or also name the tip's frame: "
+                f"--frame NAME={plain_or_shown(tip)}",
+            )
         tip_name = ccmc_name(tip, set(joint_names.values()) | set(wanted), "link")
+        if tip_name != tip:
+            why = "is also a joint's name" if tip in joint_names.values() else "is not a ccmc name"
+            notes.append(
+                f"the tip link {shown(tip)} is frame {shown(tip_name)} ({shown(tip)} {why}; "
+                f"--frame NAME={plain_or_shown(tip)} names it)"
+            )
         wanted = {tip_name: tip, **wanted}
     if len(wanted) > MAX_URDF_FRAMES:
         raise _arg_error(
@@ -248,14 +271,15 @@ def convert(
             "import fewer frames, or frames nearer the chain",
         )
 
+    movable = [j for j in path if j.movable]
+    limits = [(j.lower, j.upper) if j.type != "continuous" else (-continuous_limit, continuous_limit) for j in movable]
+    homes = _homes(model, home, [joint_names[j.name] for j in movable], limits)
     draft_joints = []
-    for j in path:
-        if not j.movable:
-            continue
-        lo, hi = (j.lower, j.upper) if j.type != "continuous" else (-continuous_limit, continuous_limit)
-        home = min(max(0.0, lo), hi)
-        note = "continuous in the URDF: ccmc's limits" if j.type == "continuous" else ""
-        draft_joints.append(DraftJoint(joint_names[j.name], lo, hi, home, note))
+    for j, (lo, hi), h in zip(movable, limits, homes, strict=True):
+        notes_j = ["continuous in the URDF: ccmc's limits"] if j.type == "continuous" else []
+        if home is None and h != 0.0:
+            notes_j.append("home: the limit nearest 0 (0 is outside the limits)")
+        draft_joints.append(DraftJoint(joint_names[j.name], lo, hi, h, "; ".join(notes_j)))
 
     source_name = Path(model.file).name
     header = (
@@ -273,7 +297,7 @@ def convert(
         chain=tuple(chain.elements),
         frames=tuple(draft_frames),
     )
-    return Conversion(draft, {v: k for k, v in joint_names.items()}, dict(wanted), base)
+    return Conversion(draft, {v: k for k, v in joint_names.items()}, dict(wanted), base, tuple(notes))
 
 
 def _frame(
@@ -334,3 +358,35 @@ def _frame(
     if link == tip:
         return DraftFrame(fname, "end", (), f"URDF link {link}")
     return DraftFrame(fname, after, tuple(offset + branch_chain.pending), f"URDF link {link}")
+
+
+HOMES = ("zero", "mid")
+"""Named homes of an import: q = 0 (clamped into the limits), or the middle of the limits."""
+
+
+def _homes(
+    model: UrdfModel, home: str | Sequence[float] | None, names: list[str], limits: list[tuple[float, float]]
+) -> list[float]:
+    """The home of every moving joint (see :func:`convert`); SpecError naming ``--home`` otherwise."""
+    if home is None or home == "zero":
+        return [min(max(0.0, lo), hi) for lo, hi in limits]
+    if home == "mid":
+        return [0.5 * lo + 0.5 * hi for lo, hi in limits]
+    if isinstance(home, str):
+        raise _arg_error(model, "--home", f"must be zero, mid or one value per joint, got {shown(home)}")
+    values = list(home)
+    if len(values) != len(names):
+        raise _arg_error(
+            model,
+            "--home",
+            f"needs {len(names)} values, one per joint ({', '.join(names[:12])}{', ...' if len(names) > 12 else ''}), "
+            f"got {len(values)}",
+        )
+    out = []
+    for jname, value, (lo, hi) in zip(names, values, limits, strict=True):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise _arg_error(model, "--home", f"{jname} must be a finite number (mm, rad), got {value!r:.40}")
+        if not lo <= value <= hi:
+            raise _arg_error(model, "--home", f"{jname} = {value:g} is outside its limits [{lo:g}, {hi:g}]")
+        out.append(float(value))
+    return out

@@ -15,7 +15,7 @@ Three checks stand between the URDF and the file written:
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,6 +49,48 @@ class ImportedRobot:
     """ccmc joint name -> URDF joint name"""
     frames: dict[str, str]
     """ccmc frame name -> URDF link"""
+    notes: tuple[str, ...] = ()
+    """What the import chose without being asked (a renamed tip frame)."""
+    warnings: tuple[str, ...] = ()
+    """Why the home may be a poor start: a joint at a limit, a singular tip Jacobian (:func:`home_warnings`)."""
+
+    def home_text(self) -> str:
+        """``home: j1 = 0 rad, d2 = 5 mm, ...`` (the home written to the robot file)."""
+        r = self.robot
+        values = ", ".join(
+            f"{n} = {v:.6g} {'mm' if p else 'rad'}" for n, v, p in zip(r.joint_names, r.home, r.prismatic, strict=True)
+        )
+        return f"home: {values}"
+
+
+SINGULAR_RATIO = 1e-6
+"""The home is singular when the tip Jacobian's smallest singular value (of min(6, n)) is below this
+fraction of its largest, translation rows scaled by pi/180 per mm (1 mm weighs like 1 deg, as in eq. 21)."""
+
+
+def home_warnings(robot: Robot, tip_frame: str) -> list[str]:
+    """Why ``robot.home`` is a poor place to start: joints at a limit, a singular Jacobian of ``tip_frame``."""
+    out = []
+    for j, name in enumerate(robot.joint_names):
+        lo, hi, h = robot.lower[j], robot.upper[j], robot.home[j]
+        side = "lower" if h == lo else "upper" if h == hi else None
+        if side is not None and lo < hi:
+            unit = "mm" if robot.prismatic[j] else "rad"
+            out.append(
+                f"the home of joint '{name}' ({h:.6g} {unit}) is at its {side} limit [{lo:.6g}, {hi:.6g}]: it can move "
+                "one way only from there; give --home (e.g. --home mid, or one value per joint)"
+            )
+    J = np.array(robot.jacobian(robot.home, tip_frame), dtype=float)
+    J[:3] *= np.pi / 180.0
+    sv = np.linalg.svd(J, compute_uv=False)
+    rank = min(6, robot.n)
+    if sv.size and sv[0] > 0 and sv[rank - 1] < SINGULAR_RATIO * sv[0]:
+        out.append(
+            f"the home is a singular configuration: the Jacobian of frame '{tip_frame}' has smallest singular value "
+            f"{sv[rank - 1]:.2g} (largest {sv[0]:.3g}; 1 mm as 1 deg), so some tip motions need huge joint motions "
+            "there; give --home with a bent configuration"
+        )
+    return out
 
 
 def import_urdf(
@@ -60,6 +102,7 @@ def import_urdf(
     name: str | None = None,
     out: str | Path | None = None,
     continuous_limit: float = CONTINUOUS_LIMIT,
+    home: str | Sequence[float] | None = None,
 ) -> ImportedRobot:
     """Convert the chain ``base`` -> ``tip`` of a URDF file into a ccmc robot (file).
 
@@ -67,15 +110,17 @@ def import_urdf(
     the robot built, its FK compared with the URDF's, and the file is written to ``out``
     (atomically, read back and compared) only when every check passes. Raises
     :class:`SpecError` (located in the URDF, or naming the option), :class:`InputError` for
-    arguments of the wrong type, ``OutputError`` when ``out`` cannot be written.
+    arguments of the wrong type, ``OutputError`` when ``out`` cannot be written. ``home``: see
+    :func:`ccmc.urdf.convert.convert`; the result's ``warnings`` say when the home is at a joint
+    limit or singular for the tip frame.
     """
-    _check_types(path, base, tip, frames, name, out, continuous_limit)
+    _check_types(path, base, tip, frames, name, out, continuous_limit, home)
     model = read_urdf(path)
     model.check_link(tip, "--tip")
     if base is not None:
         model.check_link(base, "--base")
     base_link = base if base is not None else model.root_of(tip)
-    conversion = convert(model, base_link, tip, frames, name=name, continuous_limit=float(continuous_limit))
+    conversion = convert(model, base_link, tip, frames, name=name, continuous_limit=float(continuous_limit), home=home)
     text = robot_yaml(conversion.draft)
     label = str(out) if out is not None else "<generated>"
     robot = _read_back(model, text, conversion, label)
@@ -83,11 +128,13 @@ def import_urdf(
     if out is not None:
         data = text.encode("utf-8")
         write_atomically(out, data, lambda written: _check_written(written, data))
-    return ImportedRobot(text, robot, conversion.joint_names, conversion.frames)
+    tip_frame = next(f for f, link in conversion.frames.items() if link == tip)
+    warnings = tuple(home_warnings(robot, tip_frame))
+    return ImportedRobot(text, robot, conversion.joint_names, conversion.frames, conversion.notes, warnings)
 
 
 def _check_types(
-    path: object, base: object, tip: object, frames: object, name: object, out: object, limit: object
+    path: object, base: object, tip: object, frames: object, name: object, out: object, limit: object, home: object
 ) -> None:
     def fail(arg: str, what: str, value: object) -> InputError:
         return InputError(f"{arg} must be {what}, got {type(value).__name__}")
@@ -106,6 +153,8 @@ def _check_types(
         raise fail("out", "a file name (str or Path) or None", out)
     if isinstance(limit, bool) or not isinstance(limit, int | float):
         raise fail("continuous_limit", "a number of rad", limit)
+    if home is not None and not isinstance(home, str | Sequence):
+        raise fail("home", "'zero', 'mid' or a sequence of numbers (mm, rad)", home)
 
 
 def _internal(message: str) -> CcmcError:

@@ -29,6 +29,25 @@ IMAGE_FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif",
 """Image formats a plot can be written in, from the path's suffix (matplotlib's Agg and vector backends)."""
 DESIRED, DEFICIENT, REDUNDANT = ":", "--", "-"
 """Line styles of Fig. 3: desired dotted, task-deficient dashed, task-redundant solid."""
+DESIRED_STYLE: dict[str, Any] = {"lw": 2.6, "zorder": 3, "alpha": 0.9}
+"""The desired line is drawn last and wider than the achieved ones (1 pt): where they agree its
+dots sit on the achieved line as beads, instead of hiding under it."""
+ACHIEVED_WIDTH = 1.0
+
+
+def frame_axes_note(frame: str) -> str:
+    """What the panels measure: the motion of ``frame`` from its start pose, in that pose's axes."""
+    return (
+        f"motion of frame '{frame}' from its start pose, in the axes of that start pose: "
+        "translation x, y, z (mm), rotation vector rx, ry, rz (rad)"
+    )
+
+
+def _whole_steps(ax: Any) -> None:
+    """Step ticks at whole numbers only (a 20-step run has no step 2.5)."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
 
 
 class PlotError(CcmcError):
@@ -145,16 +164,22 @@ def plot_run(
     for ax, offset, unit in ((ax_t, 0, "mm"), (ax_r, 3, "rad")):
         for i, (c, colour) in enumerate(zip(COMPONENTS, COLOURS, strict=True)):
             comp = c if offset == 0 else f"r{c}"
-            ax.plot(steps, desired[:, offset + i], DESIRED, color=colour, label=f"desired {comp}")
-            ax.plot(steps, achieved[:, offset + i], REDUNDANT, color=colour, label=f"achieved {comp}")
+            ax.plot(
+                steps, achieved[:, offset + i], REDUNDANT, color=colour, lw=ACHIEVED_WIDTH, label=f"achieved {comp}"
+            )
+            ax.plot(steps, desired[:, offset + i], DESIRED, color=colour, label=f"desired {comp}", **DESIRED_STYLE)
         _shade_stops(ax, run)
         what = "translation" if offset == 0 else "rotation"
         ax.set_ylabel(f"{frame} {what} from start ({unit})")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize="small", ncols=3)
+        _whole_steps(ax)
     ax_r.set_xlabel("step")
     counts = ", ".join(f"{k} {v}" for k, v in run.status_counts.items())
-    fig.suptitle(f"{run.task.name} on {run.robot.name}: {run.mode}, {run.controller} ({counts})")
+    fig.suptitle(
+        f"{run.task.name} on {run.robot.name}: {run.mode}, {run.controller} ({counts})\n{frame_axes_note(frame)}",
+        fontsize="medium",
+    )
     lines = _collect(fig, names)
     _save(fig, path, outputs)
     return lines
@@ -187,17 +212,20 @@ def plot_fig3(
             names[ax] = f"{task} {what}"
             for i, (c, colour) in enumerate(zip(COMPONENTS, COLOURS, strict=True)):
                 comp = c if offset == 0 else f"r{c}"
-                ax.plot(steps_r, desired[:, offset + i], DESIRED, color=colour, lw=2.0, label=f"desired {comp}")
                 ax.plot(steps_d, ach_d[:, offset + i], DEFICIENT, color=colour, label=f"{deficient.robot.name} {comp}")
                 ax.plot(
                     steps_r,
                     ach_r[:, offset + i],
                     REDUNDANT,
                     color=colour,
-                    lw=1.0,
+                    lw=ACHIEVED_WIDTH,
                     label=f"{redundant.robot.name} {comp}",
                 )
+                ax.plot(
+                    steps_r, desired[:, offset + i], DESIRED, color=colour, label=f"desired {comp}", **DESIRED_STYLE
+                )
             ax.grid(True, alpha=0.3)
+            _whole_steps(ax)
             ax.set_ylabel(f"{frame} {what} ({unit})")
             if row == 0:
                 cmd = ", ".join(f"{v:g}" for v in redundant.profile[0])
@@ -205,6 +233,8 @@ def plot_fig3(
             else:
                 ax.set_xlabel("step")
     _legend(fig, pairs)
+    if pairs:
+        fig.suptitle(f"Fig. 3: {frame_axes_note(frame)}", fontsize="medium")
     lines = _collect(fig, names)
     _save(fig, path, outputs)
     return lines
@@ -218,8 +248,8 @@ def _legend(fig: Any, pairs: Sequence[tuple[str, Trajectory, Trajectory]]) -> No
     _, redundant, deficient = pairs[0]
     handles = [Line2D([], [], color=c, label=f"{n} / r{n}") for n, c in zip(COMPONENTS, COLOURS, strict=True)]
     handles += [
-        Line2D([], [], color="k", ls=DESIRED, lw=2.0, label="desired"),
+        Line2D([], [], color="k", ls=DESIRED, lw=DESIRED_STYLE["lw"], label="desired"),
         Line2D([], [], color="k", ls=DEFICIENT, label=f"task-deficient ({deficient.robot.name})"),
-        Line2D([], [], color="k", ls=REDUNDANT, lw=1.0, label=f"task-redundant ({redundant.robot.name})"),
+        Line2D([], [], color="k", ls=REDUNDANT, lw=ACHIEVED_WIDTH, label=f"task-redundant ({redundant.robot.name})"),
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize="small")

@@ -12,7 +12,7 @@ import numpy as np
 from ccmc.errors import SpecError, SpecIssue, did_you_mean, unknown_name
 from ccmc.kinematics.chain import Chain, FrameMount, JointElement
 from ccmc.kinematics.transforms import AXES, Array, elementary
-from ccmc.limits import MAX_EXTEND_DEPTH, MAX_FRAMES, MAX_JOINTS, MAX_LIST_ITEMS, MAX_SPEC_BYTES
+from ccmc.limits import MAX_EXTEND_DEPTH, MAX_FRAMES, MAX_JOINTS, MAX_LIST_ITEMS, MAX_SPEC_BYTES, MAX_VALUE
 from ccmc.robot import RESERVED_FRAMES, Robot
 from ccmc.spec.loader import (
     MAX_ISSUES,
@@ -280,6 +280,13 @@ def _build(spec: RobotSpec, source: Source | None, default_name: str, issues: _I
             issues.add((*path, kind), f"joint '{cut(raw)}' cannot be used here; offsets are fixed transforms")
             return np.eye(4)
         value = value_of(raw, "length" if kind[0] == "t" else "angle", (*path, kind))
+        if value is not None and kind[0] == "t" and abs(value) > MAX_VALUE:
+            issues.add(
+                (*path, kind),
+                f"a translation of {_fmt(value)} mm is beyond ±{MAX_VALUE:g} mm (ccmc.limits.MAX_VALUE): the "
+                "kinematics would overflow; give the link's length in mm",
+            )
+            return np.eye(4)
         return elementary(kind, value) if value is not None else np.eye(4)
 
     if not spec.chain:

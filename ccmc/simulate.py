@@ -29,7 +29,7 @@ import numpy as np
 from ccmc.controller import Controller
 from ccmc.errors import InputError, unknown_name
 from ccmc.kinematics.transforms import Array, inverse, pose_displacement, rotation_from_vector, rotation_vector
-from ccmc.limits import MAX_STEPS
+from ccmc.limits import MAX_STEPS, MAX_VALUE
 from ccmc.output import Outputs, strict_json
 from ccmc.result import MOVING, StepResult
 from ccmc.robot import Robot
@@ -159,6 +159,20 @@ class Trajectory:
     desired: Array
     achieved: Array
     results: list[StepResult] = field(default_factory=list)
+    stage_names: list[str] | None = None
+    """A staged task (:func:`simulate_stages`): the stage each step ran in; None otherwise."""
+    finished: bool | None = None
+    """A staged task: whether its last stage ended (rather than the step cap); None otherwise."""
+
+    def stage_spans(self) -> list[tuple[str, int, int]]:
+        """A staged run's stages in order: (name, first step, last step), steps from 1; [] otherwise."""
+        spans: list[tuple[str, int, int]] = []
+        for k, name in enumerate(self.stage_names or []):
+            if spans and spans[-1][0] == name:
+                spans[-1] = (name, spans[-1][1], k + 1)
+            else:
+                spans.append((name, k + 1, k + 1))
+        return spans
 
     @property
     def steps(self) -> int:
@@ -298,6 +312,14 @@ class Trajectory:
             "status_counts": self.status_counts,
             "stop": None if stop is None else {"step": stop.step, "status": stop.status, "message": stop.message},
             "columns": self.columns(),
+            **(
+                {
+                    "stages": [{"name": n, "first_step": a, "last_step": b} for n, a, b in self.stage_spans()],
+                    "finished": self.finished,
+                }
+                if self.stage_names is not None
+                else {}
+            ),
         }
 
     def csv_text(self) -> str:
@@ -397,9 +419,15 @@ def command_profile(task: Task, steps: int | None = None, command: Sequence[floa
     finite numbers (or one row of 6 per step); the message names the first bad value.
     """
     protocol = task.spec.protocol
+    staged = (
+        "; it has stages: run them with ccmc.simulate.simulate_stages (ccmc simulate does), or give steps and "
+        "a command to run its base task"
+        if task.spec.stages
+        else ""
+    )
     if steps is None:
         if protocol is None:
-            raise InputError(f"task '{task.name}' has no protocol section; give the number of steps (--steps)")
+            raise InputError(f"task '{task.name}' has no protocol section; give the number of steps (--steps){staged}")
         steps = protocol.steps
     if isinstance(steps, bool) or not isinstance(steps, int | np.integer):
         raise InputError(f"steps must be a whole number, got {type(steps).__name__} {steps!r:.40}")
@@ -410,7 +438,9 @@ def command_profile(task: Task, steps: int | None = None, command: Sequence[floa
         raise InputError(f"steps must be at most {MAX_STEPS} (ccmc.limits.MAX_STEPS), got {shown}")
     if command is None:
         if protocol is None:
-            raise InputError(f"task '{task.name}' has no protocol section; give the command (--command x,y,z,rx,ry,rz)")
+            raise InputError(
+                f"task '{task.name}' has no protocol section; give the command (--command x,y,z,rx,ry,rz){staged}"
+            )
         command = protocol.command
     expected = "6 finite numbers x, y, z, rx, ry, rz (mm, rad), e.g. [1, 0, 0, 0, 0, 0], or one such row per step"
     try:
@@ -427,6 +457,14 @@ def command_profile(task: Task, steps: int | None = None, command: Sequence[floa
         k, i = (int(v) for v in bad[0])
         where = f"step {k + 1}: " if per_step else ""
         raise InputError(f"the command must be {expected}; {where}{POSE_DOFS[i]} is {arr[k, i]}")
+    big = np.argwhere(np.abs(arr) > MAX_VALUE)
+    if len(big):  # a controller refuses it (invalid-input); the desired pose would overflow
+        k, i = (int(v) for v in big[0])
+        where = f"step {k + 1}: " if per_step else ""
+        raise InputError(
+            f"the command must be within ±{MAX_VALUE:g} (mm, rad; ccmc.limits.MAX_VALUE); "
+            f"{where}{POSE_DOFS[i]} is {arr[k, i]:g}"
+        )
     return arr
 
 
@@ -507,4 +545,95 @@ def simulate(
         desired=desired,
         achieved=achieved,
         results=results,
+    )
+
+
+def stage_step_cap(task: Task) -> int | None:
+    """The most steps a staged task can take (the sum of its stages' ``steps``), or None when a
+    stage has no step count (it ends on ``until`` alone)."""
+    counts = [stage.steps for stage in task.spec.stages]
+    return None if any(c is None for c in counts) else sum(c for c in counts if c is not None)
+
+
+def simulate_stages(
+    robot: Robot,
+    task: Task,
+    *,
+    steps: int | None = None,
+    command: Sequence[float] | Array | None = None,
+    backend: str | None = None,
+    q0: Array | None = None,
+    on_step: StepCallback | None = None,
+) -> Trajectory:
+    """Run a staged task's stages in order (:class:`ccmc.stages.StagedController`) and record it.
+
+    Each step sends the current stage's command (its ``command``, a step towards its ``goal``,
+    or ``command`` if given, for every stage) and adds ``dq`` (nothing moves on a step that is
+    not ok); stages switch when they end. The run stops when the last stage ends, or after
+    ``steps`` steps (default: the sum of the stages' ``steps``; InputError when a stage has
+    none). The recorded commanded pose integrates the commands sent (as in incremental mode);
+    ``stage_names`` says which stage each step ran in, ``finished`` whether the last one ended.
+    """
+    from ccmc.stages import StagedController
+
+    if not task.spec.stages:
+        raise InputError(f"task '{task.name}' has no stages; run it with simulate()")
+    cap = steps if steps is not None else stage_step_cap(task)
+    if cap is None:
+        open_ended = next(s.name for s in task.spec.stages if s.steps is None)
+        raise InputError(
+            f"stage '{open_ended}' of task '{task.name}' has no steps (it ends on until alone): give the most "
+            "steps to run (--steps N)"
+        )
+    command_profile(task, cap, [0.0] * 6 if command is None else command)  # checks the count and the command
+    fixed = None if command is None else np.asarray(command, dtype=float)
+    frame = robot.check_frame(task.spec.command)
+    options = {} if backend is None else {"backend": backend}
+    staged = StagedController(robot, task, **options)
+    q = robot.check_q(robot.home if q0 is None else q0).copy()
+    start = q.copy()
+    qs, sent, desired, achieved = (
+        np.empty((cap, robot.n)),
+        np.empty((cap, 6)),
+        np.empty((cap, 4, 4)),
+        np.empty((cap, 4, 4)),
+    )
+    results: list[StepResult] = []
+    names: list[str] = []
+    T_current = robot.fk(q, frame)
+    T_desired = T_current
+    finished = False
+    for k in range(cap):
+        s = staged.step(q, fixed)
+        if s.finished:
+            finished = True
+            break
+        T_desired = displaced(T_desired, s.command)
+        q_before = q
+        if s.result.status in MOVING:
+            q = q_before + s.result.dq
+            T_current = robot.fk(q, frame)
+        qs[k], sent[k], desired[k], achieved[k] = q, s.command, T_desired, T_current
+        results.append(s.result)
+        names.append(s.stage)
+        if on_step is not None:
+            on_step(k + 1, q_before, s.command, s.result)
+    else:
+        finished = staged.ended(q)
+    n = len(results)
+    return Trajectory(
+        robot=robot,
+        task=task,
+        mode="incremental",
+        controller="ccmc",
+        backend=describe_controller(staged.base)[1],
+        profile=sent[:n].copy(),
+        q0=start,
+        q=qs[:n].copy(),
+        commands=sent[:n].copy(),
+        desired=desired[:n].copy(),
+        achieved=achieved[:n].copy(),
+        results=results,
+        stage_names=names,
+        finished=finished,
     )

@@ -14,6 +14,7 @@ problem, compiled once when the :class:`StagedController` is built.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -241,13 +242,20 @@ class StagedController:
         """The controller (compiled problem) of the current stage."""
         return self._stages[self.index].controller
 
+    def ended(self, q: Any) -> bool:
+        """True when the last stage has ended at ``q``: the next :meth:`step` would be a finished one."""
+        if self.done:
+            return True
+        last = self.index == len(self._stages) - 1
+        return last and self._ended(self._stages[self.index], self.robot.check_q(q))
+
     def distance_to_goal(self, q: Array) -> float:
         """Distance (mm) of the command frame's origin from the current stage's goal at ``q``."""
         goal = self._stages[self.index].goal
         if goal is None:
             raise InputError(f"stage '{self.stage.name}' has no goal")
         T = self.robot.fk(q, self.task.spec.command)
-        return float(np.linalg.norm(goal - T[:3, 3]))
+        return math.hypot(*(goal - T[:3, 3]).tolist())  # no overflow for a far goal (np.linalg.norm squares)
 
     def stage_command(self, q: Array) -> Array:
         """The current stage's command at ``q``: its fixed command, or a step towards its goal."""
@@ -255,7 +263,7 @@ class StagedController:
         if stage.goal is not None:
             T = self.robot.fk(q, self.task.spec.command)
             d = stage.goal - T[:3, 3]
-            dist = float(np.linalg.norm(d))
+            dist = math.hypot(*d.tolist())
             if dist > stage.speed:
                 d *= stage.speed / dist
             return np.concatenate((T[:3, :3].T @ d, np.zeros(3)))

@@ -357,8 +357,9 @@ def validate_paths(
 ) -> ValidationReport:
     """Check every file (folders: their ``*.yaml`` / ``*.yml``) and every task on robots.
 
-    ``robot``: one or more robot files every task must pass on. Without it, the robot files
-    among ``paths`` are used, and each task must pass on at least one of them. A missing,
+    ``robot``: one or more robot files every task must pass on (an empty list: robots were
+    named but none can be used, so no task is checked on one). Without it (None), the robot
+    files among ``paths`` are used, and each task must pass on at least one of them. A missing,
     special (FIFO, device) or invalid file is an error of its own, never opened for reading
     when it cannot be read safely (the loader refuses it).
     """
@@ -400,12 +401,13 @@ def validate_paths(
                     tasks.append((len(report.files) - 1, task))
         except CcmcError as exc:
             report.files.append(FileResult(path, kind, _issues_of(exc, path)))
-    robots = declared if given else robots_in_paths
+    every = robot is not None  # robots were named (possibly none valid): a task must pass on each
+    robots = declared if every else robots_in_paths
     report.robots = [name for name, _ in robots]
-    report.every_robot = bool(given)
+    report.every_robot = every
     if robots:
         for index, task in tasks:
-            report.files[index] = _on_robots(report, report.files[index], task, robots, every=bool(given))
+            report.files[index] = _on_robots(report, report.files[index], task, robots, every=every)
     return report
 
 

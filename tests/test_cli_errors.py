@@ -167,9 +167,11 @@ def test_every_command_uses_the_table(
     monkeypatch.chdir(tmp_path)
     run = ccmc(*args)
     assert run.code == code, run.stderr
-    if args[0] == "validate" and code == EXIT_SPEC:  # its findings are its output
-        spec_lines(run.stdout, args[1])
-        assert run.stderr == "1 file(s) checked, 1 with errors\n"
+    if args[0] == "validate" and code == EXIT_SPEC:  # its findings and their count are its output
+        *findings, count = run.stdout.splitlines()
+        spec_lines("\n".join(findings), args[1])
+        assert count == "0 files checked, 0 with errors; 1 path could not be read"
+        assert run.stderr == ""
         return
     assert run.stdout == ""
     if code == EXIT_SPEC:
@@ -655,13 +657,13 @@ def test_a_full_disk_while_writing_schemas_or_a_reproduction(tmp_path: Path, war
 @pytest.mark.parametrize(
     "args",
     [
-        ["validate", "{fifo}", "/dev/zero", "/dev/stdin"],
+        ["validate", "-q", "{fifo}", "/dev/zero", "/dev/stdin"],
         ["simulate", "{fifo}", "--robot", ROBOT, "--out", "x.csv"],
         ["simulate", TASK, "--robot", "/dev/zero", "--out", "x.csv"],
         ["fk", "{fifo}", "--q", "0"],
         ["fk", "/dev/urandom", "--q", "0"],
         ["bench", "--task", "{fifo}"],
-        ["validate", TASK, "--robot", "{fifo}"],
+        ["validate", "-q", TASK, "--robot", "{fifo}"],
     ],
 )
 def test_fifos_and_devices_are_refused_unopened(

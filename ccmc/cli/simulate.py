@@ -135,6 +135,8 @@ def simulate(
         check_input_file(task)
         r = load_robot(robot)
         t = load_task(task)
+        if t.spec.stages:
+            _check_staged(t, steps, mode, controller, log)
         if plot_frame is not None:
             r.check_frame(plot_frame)
         # the outputs, before the run: a target that cannot be written fails now
@@ -160,6 +162,22 @@ def simulate(
                 written.append(str(plot))
             outs.commit()
         _summary(run, mode, controller, written, quiet)
+
+
+def _check_staged(t: Task, steps: int | None, mode: str, controller: str, log: Path | None) -> None:
+    """A staged task runs its stages (ccmc.simulate.simulate_stages): the options it cannot take."""
+    from ccmc.simulate import stage_step_cap
+
+    why = f"task '{t.name}' is staged (its stages run in order, ccmc.stages.StagedController)"
+    if mode != "incremental":
+        raise InputError(f"{why}: its goal stages steer by the measured pose already; drop --mode {mode}")
+    if controller != "ccmc":
+        raise InputError(f"{why}: its stages need the ccmc controller; drop --controller {controller}")
+    if log is not None:
+        raise InputError(f"{why}: a step log records one controller, not its stages; drop --log")
+    if steps is None and stage_step_cap(t) is None:
+        open_ended = next(s.name for s in t.spec.stages if s.steps is None)
+        raise InputError(f"{why}: stage '{open_ended}' has no steps (it ends on until alone); give --steps N")
 
 
 def _run(
@@ -189,10 +207,18 @@ def _run(
             steplog = StepLog(where, ctrl)
         logger = outs.guard(log, steplog.on_step)
     n_steps = steps if steps is not None else (t.spec.protocol.steps if t.spec.protocol else None)
+    if t.spec.stages:
+        from ccmc.simulate import stage_step_cap
+
+        n_steps = steps if steps is not None else stage_step_cap(t)
     echo = (lambda _text: None) if quiet else typer.echo
     show_bar = not quiet and n_steps is not None and n_steps >= PROGRESS_MIN_STEPS
 
     def go(on_step: StepCallback) -> Trajectory:
+        if t.spec.stages:
+            from ccmc.simulate import simulate_stages
+
+            return simulate_stages(r, t, steps=steps, command=cmd, backend=backend, on_step=on_step)
         return run_simulation(
             r, t, steps=steps, command=cmd, mode=mode, controller=ctrl, backend=backend, on_step=on_step
         )
@@ -235,5 +261,8 @@ def _summary(run: Trajectory, mode: str, controller: str, written: list[str], qu
         f"{run.command_frame} tracking error, {span}: max {pos:.4f} mm, {1000 * rot:.3f} mrad; "
         f"after step {run.steps}: {err.position[-1]:.4f} mm, {1000 * err.rotation[-1]:.3f} mrad"
     )
+    if run.stage_names is not None:
+        spans = ", ".join(f"{name} (steps {a}-{b})" for name, a, b in run.stage_spans())
+        typer.echo(f"stages: {spans or 'none run'}; {'finished' if run.finished else 'the last stage had not ended'}")
     typer.echo(f"median step time {median_ms:.2f} ms")
     typer.echo(f"wrote {', '.join(written)}")

@@ -44,7 +44,7 @@ def validate(
     one). With no robot at all, the summary says what was not checked.
     """
     with cli_errors():
-        from ccmc.errors import InputError
+        from ccmc.errors import InputError, SpecIssue
         from ccmc.validate import ValidationReport, validate_paths
 
         check_choice("--format", output_format, FORMATS)
@@ -58,8 +58,17 @@ def validate(
                 readable.append(path)
             else:
                 unreadable.append(_unreadable(path, problem))
-        report = validate_paths(readable, robot) if readable or robot else ValidationReport()
+        robots, robot_problems = [], []
+        for path in robot or []:
+            problem = input_file_problem(path)
+            if problem is None:
+                robots.append(path)
+            else:
+                robot_problems.append(SpecIssue(path, 0, 0, "", problem))
+        given = robots if robot else None
+        report = validate_paths(readable, given) if readable or robot else ValidationReport()
         report.files[:0] = unreadable
+        report.robot_issues[:0] = robot_problems
         if not report.files:
             raise InputError(f"no files to check: no *.yaml file in {', '.join(paths)}")
         if output_format == "json":
@@ -106,7 +115,7 @@ def summary(report: ValidationReport, given: list[str]) -> list[str]:
     if not tasks:
         return lines
     passed = sum(1 for f in report.tasks if f.ok)
-    if report.every_robot:
+    if report.every_robot and report.robots:
         names = ", ".join(f"'{n}'" for n in report.robots)
         lines.append(f"tasks checked on {names} (--robot: each task must compile on each): {passed} of {tasks} do")
     elif report.robots:
@@ -116,7 +125,8 @@ def summary(report: ValidationReport, given: list[str]) -> list[str]:
             f"one of them): {passed} of {tasks} do"
         )
         if pairs:
-            text += f"; {_plural(pairs, 'task-robot pair')} do not compile (--verbose lists them)"
+            verb = "does" if pairs == 1 else "do"
+            text += f"; {_plural(pairs, 'task-robot pair')} {verb} not compile (--verbose lists them)"
         lines.append(text)
     elif report.robot_issues:
         lines.append("tasks not checked on a robot: no --robot file given is a valid robot")

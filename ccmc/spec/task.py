@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, Union, get_args, get_
 from pydantic import AfterValidator, Discriminator, Field, Tag, field_validator, model_validator
 
 from ccmc.errors import InputError
-from ccmc.limits import MAX_WEIGHT
+from ccmc.limits import MAX_VALUE, MAX_WEIGHT
 from ccmc.spec.base import Spec
 from ccmc.spec.text import cut, shown
 
@@ -334,6 +334,17 @@ def _rebuild() -> None:
     TaskSpec.model_rebuild(force=True)
 
 
+def _within_max_value(values: list[float], what: str) -> list[float]:
+    """``values`` when each is within ``±MAX_VALUE`` (mm, rad: what a controller accepts at run time)."""
+    big = [i for i, x in enumerate(values) if not abs(x) <= MAX_VALUE]
+    if big:
+        raise ValueError(
+            f"{what} entries must be within ±{MAX_VALUE:g} (mm, rad; ccmc.limits.MAX_VALUE); "
+            f"entry {big[0]} is {values[big[0]]:g}"
+        )
+    return values
+
+
 class UntilSpec(Spec):
     """When a stage ends on an error: the goal distance, or an objective's residual, below a value."""
 
@@ -361,7 +372,7 @@ class GoalSpec(Spec):
     def _three(cls, v: list[float]) -> list[float]:
         if len(v) != 3:
             raise ValueError(f"position needs 3 numbers [x, y, z] (mm, base), got {len(v)}")
-        return v
+        return _within_max_value(v, "position")
 
 
 class StageSpec(Spec):
@@ -388,6 +399,8 @@ class StageSpec(Spec):
             raise ValueError("give command (fixed per step) or goal (towards a position), not both")
         if self.command is not None and len(self.command) != 6:
             raise ValueError(f"command needs 6 numbers [x, y, z, rx, ry, rz], got {len(self.command)}")
+        if self.command is not None:
+            _within_max_value(self.command, "command")
         if self.until is not None and self.until.distance is not None and self.goal is None:
             raise ValueError("until: distance needs a goal in this stage")
         return self
@@ -404,7 +417,7 @@ class ProtocolSpec(Spec):
     def _six(cls, v: list[float]) -> list[float]:
         if len(v) != 6:
             raise ValueError(f"command needs 6 numbers [x, y, z, rx, ry, rz], got {len(v)}")
-        return v
+        return _within_max_value(v, "command")
 
 
 class TaskSpec(Spec):

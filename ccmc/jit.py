@@ -206,6 +206,8 @@ class CompileReport:
         with self._cond:
             if self.burst_start is None or not self._terminal():
                 return
+            if self.stream is None and sys.stderr is not sys.__stderr__:
+                return  # a progress bar (rich) holds stderr: the lines go above it, the live time would not
             elapsed = self.clock() - self.burst_start
             self._write(
                 f"\rccmc: compiling... {elapsed:4.0f} s, {self.loops} loop{'s' if self.loops != 1 else ''} done"

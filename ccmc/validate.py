@@ -69,6 +69,8 @@ class ValidationReport:
     """Names of the robots the tasks were checked on."""
     every_robot: bool = False
     """True: each task must pass on every robot (``--robot``); False: on at least one."""
+    every_pair: bool = False
+    """True: each task was checked on every robot (else, in the at-least-one rule, until one passed)."""
     robot_issues: list[SpecIssue] = field(default_factory=list)
     """Problems of the ``robots`` given (a missing or invalid ``--robot`` file)."""
     notes: list[SpecIssue] = field(default_factory=list)
@@ -353,13 +355,18 @@ def _on_robot(issue: SpecIssue, robot: str) -> SpecIssue:
 
 
 def validate_paths(
-    paths: Iterable[str | Path], robot: str | Path | Sequence[str | Path] | None = None
+    paths: Iterable[str | Path],
+    robot: str | Path | Sequence[str | Path] | None = None,
+    *,
+    every_pair: bool = False,
 ) -> ValidationReport:
     """Check every file (folders: their ``*.yaml`` / ``*.yml``) and every task on robots.
 
     ``robot``: one or more robot files every task must pass on (an empty list: robots were
     named but none can be used, so no task is checked on one). Without it (None), the robot
-    files among ``paths`` are used, and each task must pass on at least one of them. A missing,
+    files among ``paths`` are used, and each task must pass on at least one of them: it is
+    checked on them in order until one passes, or on every one with ``every_pair`` (then the
+    report's ``notes`` say where it does not compile). A missing,
     special (FIFO, device) or invalid file is an error of its own, never opened for reading
     when it cannot be read safely (the loader refuses it).
     """
@@ -405,16 +412,26 @@ def validate_paths(
     robots = declared if every else robots_in_paths
     report.robots = [name for name, _ in robots]
     report.every_robot = every
+    report.every_pair = every or every_pair
     if robots:
         for index, task in tasks:
-            report.files[index] = _on_robots(report, report.files[index], task, robots, every=every)
+            report.files[index] = _on_robots(
+                report, report.files[index], task, robots, every=every, until_one=not (every or every_pair)
+            )
     return report
 
 
 def _on_robots(
-    report: ValidationReport, result: FileResult, task: Task, robots: list[tuple[str, Robot]], *, every: bool
+    report: ValidationReport,
+    result: FileResult,
+    task: Task,
+    robots: list[tuple[str, Robot]],
+    *,
+    every: bool,
+    until_one: bool,
 ) -> FileResult:
-    """``result`` with the task checked on each robot: errors per the rule of :func:`validate_paths`."""
+    """``result`` with the task checked on the robots (``until_one``: until one passes): errors
+    per the rule of :func:`validate_paths`."""
     found: list[tuple[str, list[SpecIssue]]] = []
     for name, r in robots:
         try:
@@ -422,6 +439,8 @@ def _on_robots(
         except CcmcError as exc:
             issues = list(_issues_of(exc, result.path))
         found.append((name, issues))
+        if until_one and not issues:
+            break
     passed = tuple(name for name, issues in found if not issues)
     failed = [(name, issues) for name, issues in found if issues]
     names = tuple(name for name, _ in failed)

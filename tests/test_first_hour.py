@@ -25,7 +25,7 @@ from typer.testing import CliRunner
 
 import ccmc
 from ccmc import jit
-from ccmc.cli.app import EXIT_OK, EXIT_SPEC, EXIT_USAGE
+from ccmc.cli.app import EXIT_IO, EXIT_OK, EXIT_SPEC, EXIT_USAGE
 from ccmc.cli.main import app
 from ccmc.errors import SpecError
 from ccmc.simulate import read_run
@@ -106,10 +106,12 @@ def test_validate_robots_tasks_never_passes_a_task_that_fails_on_every_robot(tmp
         "'panda-laparoscope' (the fewest)"
     )
     assert lines[2] == "9 files checked (6 robots, 3 tasks), 1 with errors"
+    assert lines[3].endswith("2 of 3 do (--verbose: on which robots each does not)")
     # translate-gaze does not compile on the robot with passive joints: not an error, but said
-    assert "2 of 3 do; 1 task-robot pair does not compile (--verbose lists them)" in lines[3]
     verbose = invoke("validate", "--verbose", ROBOTS, tasks)
-    assert "note: " in verbose.stdout and "does not compile on robot 'passive-wrist'" in verbose.stdout
+    assert verbose.stdout.splitlines()[-1].endswith("2 of 3 do; 1 task-robot pair does not compile (the notes above)")
+    (note,) = [x for x in verbose.stdout.splitlines() if x.startswith("note: ")]
+    assert note.startswith(f"note: {tasks / 'translate-gaze.yaml'}:") and "compile on robot 'passive-wrist'" in note
 
 
 def test_every_robot_given_with_robot_must_pass(tmp_path: Path) -> None:
@@ -138,8 +140,8 @@ def test_the_shipped_files_and_the_counts() -> None:
     assert result.stderr == ""  # findings and summary: one stream, stdout
     assert result.stdout.splitlines() == [
         "21 files checked (6 robots, 15 tasks), 0 with errors",
-        "tasks checked on the 6 valid robot files given (each task must compile on one of them): 15 of 15 do; "
-        "11 task-robot pairs do not compile (--verbose lists them)",
+        "tasks checked on the 6 valid robot files given (each task must compile on one of them): 15 of 15 do "
+        "(--verbose: on which robots each does not)",
     ]
 
 
@@ -372,7 +374,7 @@ def test_the_help_choices_are_the_library_s() -> None:
     from ccmc.cli.app import BACKEND_CHOICES, CONTROLLER_CHOICES, DEFAULT_BACKEND_CHOICE, MODE_CHOICES
     from ccmc.simulate import CONTROLLERS, MODES
 
-    assert BACKEND_CHOICES == tuple(BACKENDS) and DEFAULT_BACKEND_CHOICE == DEFAULT_BACKEND
+    assert tuple(BACKENDS) == BACKEND_CHOICES and DEFAULT_BACKEND_CHOICE == DEFAULT_BACKEND
     assert (MODE_CHOICES, CONTROLLER_CHOICES) == (MODES, CONTROLLERS)
 
 
@@ -389,6 +391,28 @@ def test_command_line_values_say_what_is_expected(tmp_path: Path) -> None:
         "error: --mode 'closedloop' does not exist (did you mean 'closed-loop'?); choices: incremental, closed-loop"
     )
     assert not (tmp_path / "r.csv").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "code"),
+    [
+        (["replay", "nope.jsonl"], EXIT_SPEC),
+        (["replay", "nope.jsonl", "--tol", "-1"], EXIT_USAGE),
+        (["teleop", "nope.yaml", "--robot", ROBOTS / "plrcm.yaml"], EXIT_SPEC),
+        (["teleop", TASKS / "translate-gaze.yaml", "--robot", ROBOTS / "plrcm.yaml", "--rate", "-1"], EXIT_USAGE),
+        (["import-urdf", "nope.urdf", "--tip", "x"], EXIT_SPEC),
+        (["import-urdf", ROBOTS / "urdf" / "plrcm.urdf"], EXIT_USAGE),
+        (["import-urdf", ROBOTS / "urdf" / "plrcm.urdf", "--tip", "gaze", "--out", "."], EXIT_IO),
+        (["validate", "--format", "yaml", TASKS], EXIT_USAGE),
+    ],
+)
+def test_the_other_commands_use_the_exit_code_table(args: list[object], code: int, tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    """docs/cli.md's table for the commands tests/test_cli_errors.py does not run (one line, the code)."""
+    monkeypatch.chdir(tmp_path)
+    result = invoke(*args)
+    assert result.exit_code == code, result.output
+    assert len(result.stderr.splitlines()) == 1 and "Traceback" not in result.stderr
 
 
 def test_a_staged_task_runs_from_simulate(tmp_path: Path) -> None:
@@ -523,10 +547,10 @@ def test_a_real_compile_is_announced_and_a_cache_load_is_not(tmp_path: Path) -> 
 def _heavy_imports(*args: str) -> set[str]:
     """Which of cvxpy, scipy and numba a ``ccmc`` command imports (a fresh interpreter)."""
     probe = (
-        "import sys, runpy; sys.argv = ['ccmc', *{args!r}]\n"
+        f"import sys, runpy; sys.argv = ['ccmc', *{list(args)!r}]\n"
         "try:\n    runpy.run_module('ccmc.cli.main', run_name='__main__')\nexcept SystemExit:\n    pass\n"
         "print(sorted(m for m in ('cvxpy', 'scipy', 'numba') if m in sys.modules))"
-    ).format(args=list(args))
+    )
     out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=False)
     return set(json.loads(out.stdout.strip().splitlines()[-1].replace("'", '"')))
 
@@ -547,3 +571,75 @@ def test_the_lazy_namespace_keeps_the_public_api() -> None:
     assert ccmc.Controller is Controller
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         ccmc.nope  # noqa: B018
+
+
+# -- hostile numbers: never a numpy RuntimeWarning --------------------------------------------------
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_hostile_numbers_reach_the_user_as_errors_never_as_warnings(tmp_path: Path) -> None:
+    """A sample of the hostile campaign with every RuntimeWarning an error: files, q, commands, setters."""
+    from ccmc.simulate import simulate, simulate_stages
+    from ccmc.validate import validate_paths
+
+    plrcm = ROBOTS / "plrcm.yaml"
+    far = write(tmp_path, "far.yaml", plrcm.read_text().replace("camera_offset: -165.464 mm", "camera_offset: 1e300"))
+    with pytest.raises(SpecError, match=r"a translation of 1e\+300 mm is beyond ±1e\+09 mm"):
+        ccmc.load_robot(far)
+    for old, new in [
+        ("command: [1, 0, 0, 0, 0, 0]", "command: [1e154, 0, 0, 0, 0, 1e300]"),
+        ("    target: command\n", "    target: [1e300, 0, 0, 0, 0, -1e300]\n"),
+        ("bound: 0.001\n    when", "bound: 1e300\n    when"),
+    ]:
+        validate_paths([variant(tmp_path, "t.yaml", old, new), plrcm])
+    staged = (TASKS / "aim-laser-staged.yaml").read_text().replace("[15, -100, -150]", "[1e300, -100, -150]")
+    with pytest.raises(SpecError, match="position entries must be within"):
+        ccmc.load_task(write(tmp_path, "s.yaml", staged))
+    robot, task = ccmc.load_robot(plrcm), ccmc.load_task(TASKS / "translate-gaze.yaml")
+    with pytest.raises(ccmc.InputError, match="within ±1e"):
+        simulate(robot, task, steps=2, command=[1e300, 0, 0, 0, 0, 1e300])
+    simulate_stages(robot, ccmc.load_task(TASKS / "aim-laser-staged.yaml"), steps=2)
+    for backend in ("clarabel", "cvxpy"):
+        controller = ccmc.Controller(robot, task, backend=backend)
+        for v in (1e308, -1e300, 1e154, 5e-324):
+            for j in (0, 3, 7):
+                q = robot.home.copy()
+                q[j] = v
+                controller.step(q, [1.0, 0, 0, 0, 0, 0])
+                controller.step(robot.home, np.where(np.arange(6) == j % 6, v, 0.0))
+            with pytest.raises(ccmc.InputError):
+                controller.set_weights("gaze", v if v > 1 else -v)
+    for v in (1e300, 1e154):
+        q = robot.home.copy()
+        q[0] = v
+        with pytest.raises(ccmc.InputError):
+            robot.fk(q, "gaze")
+    simulate(robot, task, steps=2, controller="pinv")
+
+
+# -- plots -----------------------------------------------------------------------------------------------
+
+
+def test_plots_have_whole_steps_the_desired_line_on_top_and_say_their_axes(monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("matplotlib", reason="plots need matplotlib (pip install 'ccmc[plot]')")
+    from ccmc import plots
+    from ccmc.simulate import simulate
+
+    figures: list[object] = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path, outputs=None: figures.append(fig))
+    robot = ccmc.load_robot(ROBOTS / "plrcm.yaml")
+    run = simulate(robot, ccmc.load_task(TASKS / "translate-gaze.yaml"), steps=20)
+    plots.plot_run(run, "run.png")
+    plots.plot_fig3([("translate-gaze", run, run)], "fig3.png")
+    for fig in figures:
+        assert "from its start pose, in the axes of that start pose" in fig.get_suptitle()  # type: ignore[attr-defined]
+        for ax in fig.axes:  # type: ignore[attr-defined]
+            fig.canvas.draw()  # type: ignore[attr-defined]
+            ticks = [t for t in ax.get_xticks() if 1 <= t <= 20]
+            assert ticks and all(float(t).is_integer() for t in ticks), ticks
+            lines = {str(line.get_label()): line for line in ax.get_lines()}
+            desired = [line for label, line in lines.items() if label.startswith("desired")]
+            others = [line for label, line in lines.items() if not label.startswith(("desired", "_"))]
+            assert desired and others
+            assert min(d.get_zorder() for d in desired) > max(o.get_zorder() for o in others)
+            assert min(d.get_linewidth() for d in desired) > max(o.get_linewidth() for o in others)

@@ -30,7 +30,10 @@ def validate(
         str, typer.Option("--format", metavar="|".join(FORMATS), help="how to print the findings")
     ] = "text",
     verbose: Annotated[
-        bool, typer.Option("--verbose", "-v", help="also list the robots a task does not compile on")
+        bool,
+        typer.Option(
+            "--verbose", "-v", help="check each task on every robot file among PATHS and list where it does not compile"
+        ),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print only the errors (no summary)")] = False,
 ) -> None:
@@ -66,7 +69,7 @@ def validate(
             else:
                 robot_problems.append(SpecIssue(path, 0, 0, "", problem))
         given = robots if robot else None
-        report = validate_paths(readable, given) if readable or robot else ValidationReport()
+        report = validate_paths(readable, given, every_pair=verbose) if readable or robot else ValidationReport()
         report.files[:0] = unreadable
         report.robot_issues[:0] = robot_problems
         if not report.files:
@@ -124,9 +127,11 @@ def summary(report: ValidationReport, given: list[str]) -> list[str]:
             f"tasks checked on the {_plural(len(report.robots), 'valid robot file')} given (each task must compile on "
             f"one of them): {passed} of {tasks} do"
         )
-        if pairs:
+        if not report.every_pair:
+            text += " (--verbose: on which robots each does not)"
+        elif pairs:
             verb = "does" if pairs == 1 else "do"
-            text += f"; {_plural(pairs, 'task-robot pair')} {verb} not compile (--verbose lists them)"
+            text += f"; {_plural(pairs, 'task-robot pair')} {verb} not compile (the notes above)"
         lines.append(text)
     elif report.robot_issues:
         lines.append("tasks not checked on a robot: no --robot file given is a valid robot")

@@ -20,7 +20,7 @@ from ccmc.backends import DEFAULT_BACKEND, make_backend
 from ccmc.backends.base import Backend, SolveOutcome
 from ccmc.checker import Checked, active_names, check, margins, violations
 from ccmc.compiler import CompiledTask, compile_task
-from ccmc.errors import InputError, SolverError
+from ccmc.errors import InputError, SolverError, unknown_name
 from ccmc.kinematics.transforms import Array
 from ccmc.problem import StepProblem
 from ccmc.result import Status, StepResult
@@ -38,6 +38,10 @@ _UNVERIFIABLE = (
 
 VERIFY_TOL = 1e-6
 """Hard constraints are checked on the executed dq to this absolute tolerance (mm / rad)."""
+MAX_CORRECTIONS = 3
+"""Re-solves of a step whose actual motion breaks an exact constraint (an envelope) by more than
+its rows allowed for: each tightens those rows by what the motion missed (see
+:meth:`ccmc.terms.base.Term.tighten`)."""
 
 
 class Controller(Sealed):
@@ -94,6 +98,7 @@ class Controller(Sealed):
         )  # fmt: skip
         """The step's stacked problem (its own kinematics buffers): what the backend solves."""
         self._zero = np.zeros(robot.n)
+        self._exact_terms = [t for t in compiled.constraints if t.exact]
         self.fallback: Backend | None = (
             None if fallback is None or fallback == backend else make_backend(fallback, self.compiled)
         )
@@ -138,6 +143,46 @@ class Controller(Sealed):
         with self._lock:
             term.set_weights(value * term.scale)
 
+    # -- safety envelopes (docs/envelopes.md) ----------------------------------------------
+    @property
+    def scene_names(self) -> list[str]:
+        """The task's scene frames (``scene:``), whose poses :meth:`set_scene_pose` sets."""
+        return list(self.compiled.scene)
+
+    @property
+    def envelope_names(self) -> list[str]:
+        """The task's keep-in and keep-out constraints, which :meth:`set_envelope` changes."""
+        return [t.name for t in self.compiled.constraints if hasattr(t, "set_margin")]
+
+    def set_scene_pose(self, frame: str, pose: Any) -> None:
+        """Move scene frame ``frame`` (4x4 rigid transform, base coordinates, mm): the regions
+        given in it move with it from the next step on (a registration, a tracker)."""
+        if frame not in self.compiled.scene:
+            raise InputError(unknown_name("scene frame", frame, self.scene_names))
+        with self._lock:
+            self.compiled.scene[frame].set_pose(pose)
+
+    def set_envelope(self, name: str, *, margin: Any = None, enabled: Any = None, pose: Any = None) -> None:
+        """Change keep-in / keep-out constraint ``name`` from the next step on: its ``margin``
+        (mm, >= 0), whether it is ``enabled``, its region's own ``pose`` (4x4, in its scene
+        frame or the base). Every value is checked before any is applied."""
+        term: Any = self.compiled.constraint(name)
+        if not hasattr(term, "set_margin"):
+            raise InputError(f"constraint '{name}' is not a keep-in or keep-out; envelopes: "
+                             f"{', '.join(self.envelope_names) or 'none'}")  # fmt: skip
+        with self._lock:
+            saved = (term.margin, term.enabled, term.rows.placement.pose)
+            try:
+                if margin is not None:
+                    term.set_margin(margin)
+                if enabled is not None:
+                    term.set_enabled(enabled)
+                if pose is not None:
+                    term.set_pose(pose)
+            except Exception:
+                term.rows.margin, term.rows.enabled, term.rows.placement.pose = saved
+                raise
+
     # -- the control step ------------------------------------------------------------------
     def step(self, q: Any, command: Any) -> StepResult:
         """One control cycle: Δq for joint vector ``q`` and command ``dx_d`` (6, command frame).
@@ -178,36 +223,57 @@ class Controller(Sealed):
 
     def _step(self, q: Array, cmd: Array, t0: float) -> StepResult:
         p = self.problem
-        broken = self._load(q, cmd)
-        if broken:
-            return self._hold("singular", broken, t0)
-        if not p.data_finite():
-            return self._hold("invalid-input", self._non_finite_data(), t0)
-        ts = time.perf_counter()
-        outcome = self.backend.solve(p)
-        if outcome.status == "error" and self.fallback is not None:
-            self.fallbacks += 1
-            outcome = self.fallback.solve(p)
-        solve_time = time.perf_counter() - ts
-        dq = outcome.dq
-        if outcome.status != "optimal" or self.deadline is not None or dq is None:
-            held = self._unsolved(outcome, q, t0, solve_time)
-            if held is not None:
-                return held
-        assert dq is not None
-        checked = check(p, q, dq, VERIFY_TOL, self.nonlinear_check, self.singular_tol)
-        if checked is None:
-            text = "the solver returned a non-finite or wrongly shaped dq"
-            return self._hold("solver-error", text, t0, solve_time=solve_time)
-        if checked.unverifiable:
-            return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)
-        if checked.violated:
-            found = "; ".join(str(v) for v in violations(p, q, checked.dq, VERIFY_TOL))
-            text = found or "a row misses its bound by more than 1e-6"
-            return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0, solve_time=solve_time)
-        if checked.singular is not None:
-            return self._hold("singular", checked.singular, t0, solve_time=solve_time)
-        return self._result(checked, q, solve_time, t0)
+        exact = p.exact_names
+        corrections = 0
+        solve_time = 0.0
+        if exact:
+            for term in self._exact_terms:
+                term.relax()
+        while True:
+            broken = self._load(q, cmd)
+            if broken:
+                return self._hold("singular", broken, t0)
+            if not p.data_finite():
+                return self._hold("invalid-input", self._non_finite_data(), t0)
+            ts = time.perf_counter()
+            outcome = self.backend.solve(p)
+            if outcome.status == "error" and self.fallback is not None:
+                self.fallbacks += 1
+                outcome = self.fallback.solve(p)
+            solve_time += time.perf_counter() - ts
+            dq = outcome.dq
+            if outcome.status != "optimal" or self.deadline is not None or dq is None:
+                held = self._unsolved(outcome, q, t0, solve_time)
+                if held is not None:
+                    return held
+            assert dq is not None
+            checked = check(p, q, dq, VERIFY_TOL, self.nonlinear_check or bool(exact), self.singular_tol)
+            if checked is None:
+                text = "the solver returned a non-finite or wrongly shaped dq"
+                return self._hold("solver-error", text, t0, solve_time=solve_time)
+            if checked.unverifiable:
+                return self._hold("unverified", _UNVERIFIABLE, t0, solve_time=solve_time)
+            if checked.violated:
+                found = "; ".join(str(v) for v in violations(p, q, checked.dq, VERIFY_TOL))
+                text = found or "a row misses its bound by more than 1e-6"
+                return self._hold("unverified", f"solver's dq violates hard constraints: {text}", t0,
+                                  solve_time=solve_time)  # fmt: skip
+            if exact:
+                failed = [(n, v) for n, v in checked.nonlinear.items() if v > VERIFY_TOL and n in exact]
+                if failed and corrections < MAX_CORRECTIONS:
+                    # the linearization lost more than the rows' allowance: tighten those rows by
+                    # what the actual motion missed, and solve the step again (the check decides)
+                    for name, amount in failed:
+                        self.compiled.constraint(name).tighten(amount)
+                    corrections += 1
+                    continue
+                if failed:
+                    text = "; ".join(f"'{n}' by {v:.3g} mm" for n, v in failed)
+                    return self._hold("unverified", f"the actual motion (FK at q + dq) breaks {text}", t0,
+                                      solve_time=solve_time)  # fmt: skip
+            if checked.singular is not None:
+                return self._hold("singular", checked.singular, t0, solve_time=solve_time)
+            return self._result(checked, q, solve_time, t0)
 
     def _result(self, checked: Checked, q: Array, solve_time: float, t0: float) -> StepResult:
         p = self.problem
@@ -219,6 +285,11 @@ class Controller(Sealed):
             status = "outside-limits"
             names = ", ".join(self.robot.joint_names[j] for j in out)
             message = f"started outside joint limits ({names}); no joint moves further out"
+        if p._outside_sources:
+            notes = p.started_outside()
+            if notes:
+                status = "outside-limits"
+                message = "; ".join([message, *notes] if message else notes)
         return StepResult.of_step(
             dq=checked.dq,
             status=status,

@@ -175,6 +175,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
             f"no objective applies to robot '{robot.name}' ({kind}: {robot.n_free} free axes); "
             "give at least one objective `when: always` or `when: " + kind + "`",
         )
+    scene = res.scene()  # every scene frame's pose checked, named by an entry or not
     res.raise_if_any()
     n = robot.n
     if robot.lock:
@@ -207,7 +208,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
         parts=parts,
         frames=tuple(f for f in sorted(frames) if f != "joints"),
         command_frame=spec.command,
-        scene=res.scene(),
+        scene=scene,
     )
 
 

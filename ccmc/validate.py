@@ -166,6 +166,7 @@ def _robot_free_kinds() -> tuple[type, ...]:
     """The shipped spec kinds whose Cartesian entries a builder checks without a robot."""
     global _ROBOT_FREE_KINDS
     if not _ROBOT_FREE_KINDS:
+        from ccmc.spec import envelope
         from ccmc.spec import task as t
 
         _ROBOT_FREE_KINDS = (
@@ -177,19 +178,25 @@ def _robot_free_kinds() -> tuple[type, ...]:
             t.UprightObjectiveSpec,
             t.UprightSpec,
             t.RcmSpec,
+            envelope.KeepInSpec,
+            envelope.KeepOutSpec,
         )
     return _ROBOT_FREE_KINDS
 
 
-def check_task(task: Task) -> list[SpecIssue]:
-    """Every problem of ``task`` that is one on any robot (level 2 of the module doc)."""
+def check_task(task: Task, loaded: dict[str, Any] | None = None) -> list[SpecIssue]:
+    """Every problem of ``task`` that is one on any robot (level 2 of the module doc).
+
+    ``loaded``: a dict that receives the files the task's entries read (its mesh regions), for
+    :func:`check_on_robot` to reuse rather than read them again."""
     from ccmc import terms as _terms  # noqa: F401  (registers the shipped kinds' builders)
     from ccmc.resolve import Resolver
     from ccmc.spec.task import JointLimitsSpec, RcmSpec
     from ccmc.terms.registry import BUILDERS
 
     spec = task.spec
-    res = Resolver(AnyRobot(), task.source, spec.command)  # type: ignore[arg-type]
+    res = Resolver(AnyRobot(), task.source, spec.command, spec)  # type: ignore[arg-type]
+    res.scene()  # the scene frames' poses (units), named by an entry or not
     if spec.command == "joints":
         res.error(("command",), "the command frame must be a Cartesian frame, not joints")
     if not spec.objectives:
@@ -211,7 +218,14 @@ def check_task(task: Task) -> list[SpecIssue]:
             except AttributeError:  # the builder needs more of a robot than a name: checked on one
                 continue
     _check_stages(res, spec)
+    if loaded is not None:
+        loaded.update(_files_read(res))
     return res.issues
+
+
+def _files_read(res: Resolver) -> dict[str, Any]:
+    """The files a resolver read without error (mesh regions), keyed as :attr:`Resolver.shared` keys them."""
+    return {key: made for key, made in res.shared.items() if key.startswith("mesh:") and made is not None}
 
 
 _JOINT_SPACE_REFUSED = ("UprightObjectiveSpec", "UprightSpec", "RcmSpec")
@@ -246,17 +260,20 @@ def _check_stages(res: Resolver, spec: Any) -> None:
 # -- level 3: a task on a robot -----------------------------------------------------------------
 
 
-def check_on_robot(robot: Robot, task: Task) -> list[SpecIssue]:
+def check_on_robot(robot: Robot, task: Task, loaded: dict[str, Any] | None = None) -> list[SpecIssue]:
     """Every problem of ``task`` on ``robot``: the checks of ``compile_task`` before the cvxpy
     problem is built (frames, DOF, units, weights, bounds, ``when``, task checks), and the names a
-    stage's weights and bounds refer to. Imports no solver."""
+    stage's weights and bounds refer to. Imports no solver. ``loaded``: files already read
+    without error by :func:`check_task` (its mesh regions)."""
     from ccmc import terms as _terms  # noqa: F401  (registers the shipped kinds' builders)
     from ccmc.resolve import Resolver
     from ccmc.terms.base import Constraint, Objective, Term
     from ccmc.terms.registry import BUILDERS, TASK_CHECKS
 
     spec = task.spec
-    res = Resolver(robot, task.source, spec.command)
+    res = Resolver(robot, task.source, spec.command, spec)
+    res.shared.update(loaded or {})
+    res.scene()
     if spec.command == "joints":
         res.error(("command",), "the command frame must be a Cartesian frame, not joints")
     else:
@@ -384,7 +401,7 @@ def validate_paths(
         else:
             declared.append((loaded.name, loaded))
     robots_in_paths: list[tuple[str, Robot]] = []
-    tasks: list[tuple[int, Task]] = []
+    tasks: list[tuple[int, Task, dict[str, Any]]] = []
     for p in expand_paths(paths):
         path = str(p)
         try:
@@ -402,10 +419,11 @@ def validate_paths(
                 report.files.append(FileResult(path, "robot"))
             else:
                 task = load_task(p)
-                problems = check_task(task)
+                loaded: dict[str, Any] = {}
+                problems = check_task(task, loaded)
                 report.files.append(FileResult(path, "task", tuple(problems)))
                 if not problems:
-                    tasks.append((len(report.files) - 1, task))
+                    tasks.append((len(report.files) - 1, task, loaded))
         except CcmcError as exc:
             report.files.append(FileResult(path, kind, _issues_of(exc, path)))
     every = robot is not None  # robots were named (possibly none valid): a task must pass on each
@@ -414,9 +432,9 @@ def validate_paths(
     report.every_robot = every
     report.every_pair = every or every_pair
     if robots:
-        for index, task in tasks:
+        for index, task, loaded in tasks:
             report.files[index] = _on_robots(
-                report, report.files[index], task, robots, every=every, until_one=not (every or every_pair)
+                report, report.files[index], task, robots, loaded, every=every, until_one=not (every or every_pair)
             )
     return report
 
@@ -426,6 +444,7 @@ def _on_robots(
     result: FileResult,
     task: Task,
     robots: list[tuple[str, Robot]],
+    loaded: dict[str, Any],
     *,
     every: bool,
     until_one: bool,
@@ -435,7 +454,7 @@ def _on_robots(
     found: list[tuple[str, list[SpecIssue]]] = []
     for name, r in robots:
         try:
-            issues = check_on_robot(r, task)
+            issues = check_on_robot(r, task, loaded)
         except CcmcError as exc:
             issues = list(_issues_of(exc, result.path))
         found.append((name, issues))

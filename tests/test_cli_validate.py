@@ -21,15 +21,16 @@ def test_shipped_files_are_valid() -> None:
     assert "0 with errors" in result.output
 
 
-ARM_ONLY = {"envelope-elbow.yaml"}  # names a frame (the elbow) that only the Panda has
-
-
 def test_tasks_against_robot() -> None:
-    tasks = [str(p) for p in sorted((ROOT / "tasks").glob("*.yaml")) if p.name not in ARM_ONLY]
+    """Each shipped task on each PLRCM with the Panda beside it: each task must compile on one of
+    the robots given (envelope-elbow names the Panda's elbow: it is meant for the Panda only)."""
+    tasks = [str(p) for p in sorted((ROOT / "tasks").glob("*.yaml"))]
+    panda = str(ROOT / "robots" / "panda-laparoscope.yaml")
     for robot in ("plrcm.yaml", "plrcm-distal.yaml"):
-        result = runner.invoke(app, ["validate", *tasks, "--robot", str(ROOT / "robots" / robot)])
+        result = runner.invoke(app, ["validate", *tasks, str(ROOT / "robots" / robot), panda])
         assert result.exit_code == 0, result.output
-        assert f"{len(tasks)} file(s) checked, 0 with errors" in result.output
+        assert f"{len(tasks) + 2} files checked (2 robots, {len(tasks)} tasks), 0 with errors" in result.output
+        assert f"{len(tasks)} of {len(tasks)} do" in result.output
 
 
 def test_an_arm_only_task_is_refused_on_the_plrcm_with_its_frame_named() -> None:

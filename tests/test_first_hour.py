@@ -98,7 +98,7 @@ def test_validate_robots_tasks_never_passes_a_task_that_fails_on_every_robot(tmp
     lines = result.stdout.splitlines()
     assert lines[0] == (
         f"{tasks / 'typo.yaml'}:8:5: objectives[0].frame: frame 'gaez' does not exist on robot 'panda-laparoscope' "
-        "(did you mean 'gaze'?); frames: flange, tool, camera, gaze, port, panda-base, joints"
+        "(did you mean 'gaze'?); frames: flange, tool, camera, gaze, elbow, port, panda-base, joints"
     )
     assert lines[1] == (
         f"{tasks / 'typo.yaml'}: does not compile on any of the 6 robot files given (panda-laparoscope, "
@@ -139,8 +139,8 @@ def test_the_shipped_files_and_the_counts() -> None:
     assert result.exit_code == EXIT_OK, result.output
     assert result.stderr == ""  # findings and summary: one stream, stdout
     assert result.stdout.splitlines() == [
-        "21 files checked (6 robots, 15 tasks), 0 with errors",
-        "tasks checked on the 6 valid robot files given (each task must compile on one of them): 15 of 15 do "
+        "24 files checked (6 robots, 18 tasks), 0 with errors",
+        "tasks checked on the 6 valid robot files given (each task must compile on one of them): 18 of 18 do "
         "(--verbose: on which robots each does not)",
     ]
 
@@ -544,21 +544,44 @@ def test_a_real_compile_is_announced_and_a_cache_load_is_not(tmp_path: Path) -> 
 # -- start-up: no heavy import for a quick command ------------------------------------------------------
 
 
-def _heavy_imports(*args: str) -> set[str]:
-    """Which of cvxpy, scipy and numba a ``ccmc`` command imports (a fresh interpreter)."""
-    probe = (
+HEAVY = ("cvxpy", "scipy", "numba", "trimesh", "coal")
+MESH_TASKS = ("envelope-organ.yaml", "envelope-cavity.yaml")
+"""The shipped tasks with a mesh region: checking them reads the mesh (trimesh, coal)."""
+
+
+def _heavy_imports(*args: str, command: bool = True) -> set[str]:
+    """Which of cvxpy, scipy, numba, trimesh and coal a ``ccmc`` command imports (a fresh
+    interpreter; ``command=False``: ``args`` is Python code to run instead)."""
+    run = (
         f"import sys, runpy; sys.argv = ['ccmc', *{list(args)!r}]\n"
         "try:\n    runpy.run_module('ccmc.cli.main', run_name='__main__')\nexcept SystemExit:\n    pass\n"
-        "print(sorted(m for m in ('cvxpy', 'scipy', 'numba') if m in sys.modules))"
+        if command
+        else "\n".join(args) + "\n"
     )
+    probe = run + f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
     return set(json.loads(out.stdout.strip().splitlines()[-1].replace("'", '"')))
 
 
 def test_help_and_validate_import_no_solver_and_no_numba() -> None:
+    assert _heavy_imports("import sys, ccmc", command=False) == set()
     assert _heavy_imports("--help") == set()
-    assert _heavy_imports("validate", "robots", "tasks") == set()
+    assert _heavy_imports("simulate", "--help") == set()
     assert _heavy_imports("schema") == set()
+    no_mesh = [str(p) for p in sorted(TASKS.glob("*.yaml")) if p.name not in MESH_TASKS]
+    assert _heavy_imports("validate", "robots", *no_mesh) == set()
+
+
+def test_trimesh_and_coal_are_imported_only_when_a_mesh_region_is_loaded() -> None:
+    code = "import sys, ccmc; ccmc.load_task('tasks/envelope-organ.yaml')"
+    assert _heavy_imports(code, command=False) == set()  # the spec names the file; nothing reads it
+    code = "import sys, ccmc; ccmc.compile_task(ccmc.load_robot('robots/panda-laparoscope.yaml'), " \
+           "ccmc.load_task('tasks/envelope-elbow.yaml'))"  # fmt: skip
+    assert _heavy_imports(code, command=False) == {"cvxpy", "scipy"}  # a box region: no mesh
+    # validate reads a mesh region (its file checks): trimesh and coal, still no solver and no numba
+    pytest.importorskip("trimesh", reason="mesh regions need ccmc[mesh] (trimesh, coal)")
+    assert _heavy_imports("validate", "robots", "tasks/envelope-organ.yaml") == {"trimesh", "coal", "scipy"}
 
 
 def test_the_lazy_namespace_keeps_the_public_api() -> None:

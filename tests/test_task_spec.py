@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from shipped import TASKS, robot
+from shipped import ROBOT_NAMES, TASKS, robot
 
 import ccmc
 from ccmc.compiler import compile_task
@@ -183,13 +183,22 @@ def test_no_objective_is_an_error(tmp_path: Path, plrcm: ccmc.Robot) -> None:
     assert found == ["task.yaml:1:1: objectives: a task needs at least one objective, e.g. {frame: joints, weights: L}"]
 
 
-def test_shipped_tasks_validate_against_every_pl_robot(plrcm: ccmc.Robot) -> None:
-    for name in ("plrcm", "plrcm-distal", "plrcm-0deg"):
-        r = robot(name)
-        for task_file in sorted(TASKS.glob("*.yaml")):
-            if task_file.name == "envelope-elbow.yaml":  # the Panda's elbow: tests/test_envelopes.py
-                continue
-            compile_task(r, ccmc.load_task(task_file))
+def test_shipped_tasks_validate_against_every_pl_robot() -> None:
+    """Every shipped task compiles on a shipped robot (``ccmc validate robots tasks``' rule), and
+    one that compiles on the PLRCM compiles on each PLRCM variant too."""
+    robots = [robot(name) for name in ROBOT_NAMES]
+    for task_file in sorted(TASKS.glob("*.yaml")):
+        task = ccmc.load_task(task_file)
+        compiles = []
+        for r in robots:
+            try:
+                compile_task(r, task)
+                compiles.append(r.name)
+            except ccmc.SpecError:
+                pass
+        assert compiles, f"{task_file.name} compiles on no shipped robot"
+        if "plrcm" in compiles:
+            assert {"plrcm-distal", "plrcm-0deg"} <= set(compiles), (task_file.name, compiles)
 
 
 def test_no_objective_for_this_robot_is_an_error(tmp_path: Path) -> None:

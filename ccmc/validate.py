@@ -419,11 +419,11 @@ def validate_paths(
                 report.files.append(FileResult(path, "robot"))
             else:
                 task = load_task(p)
-                loaded: dict[str, Any] = {}
-                problems = check_task(task, loaded)
+                files_read: dict[str, Any] = {}
+                problems = check_task(task, files_read)
                 report.files.append(FileResult(path, "task", tuple(problems)))
                 if not problems:
-                    tasks.append((len(report.files) - 1, task, loaded))
+                    tasks.append((len(report.files) - 1, task, files_read))
         except CcmcError as exc:
             report.files.append(FileResult(path, kind, _issues_of(exc, path)))
     every = robot is not None  # robots were named (possibly none valid): a task must pass on each
@@ -432,9 +432,9 @@ def validate_paths(
     report.every_robot = every
     report.every_pair = every or every_pair
     if robots:
-        for index, task, loaded in tasks:
+        for index, task, files_read in tasks:
             report.files[index] = _on_robots(
-                report, report.files[index], task, robots, loaded, every=every, until_one=not (every or every_pair)
+                report, report.files[index], task, robots, files_read, every=every, until_one=not (every or every_pair)
             )
     return report
 

@@ -6,7 +6,8 @@ Run from the repository root::
 
 For each form (cone; 8- and 16-sided polygons inside the circle; the 8-sided one around it)
 and backend, the four tasks/rcm-*.yaml run their Section V protocol (100 steps from home)
-on robots/panda-laparoscope.yaml (virtual RCM) and robots/passive-wrist.yaml (fulcrum).
+on robots/panda-laparoscope.yaml (virtual RCM) and robots/passive-wrist.yaml (fulcrum), with
+the rcm constraint alone (the tasks' objective that pulls the shaft to the port left out).
 After every step the shaft's distance from the port is measured with the nonlinear FK at
 q + dq. Reported per row, over the 8 runs (800 steps): steps that moved, the largest and mean
 distance (eps = 0.5 mm), the mean translation error of the command frame per step against the
@@ -79,6 +80,9 @@ def main() -> None:
             for robot in robots.values():
                 for name in TASKS:
                     task = ccmc.load_task(ROOT / "tasks" / f"rcm-{name}.yaml")
+                    # the constraint alone, without the objective that pulls the shaft to the port
+                    # (benchmarks/rcm_pull.py): the forms differ in how they hold the bound
+                    task.spec.objectives = [o for o in task.spec.objectives if getattr(o, "kind", None) != "rcm"]
                     rcm = task.spec.constraints[0]
                     rcm.form = form  # type: ignore[union-attr]
                     for key, value in fields.items():

@@ -178,6 +178,7 @@ def _robot_free_kinds() -> tuple[type, ...]:
             t.UprightObjectiveSpec,
             t.UprightSpec,
             t.RcmSpec,
+            t.RcmObjectiveSpec,
             envelope.KeepInSpec,
             envelope.KeepOutSpec,
         )
@@ -191,7 +192,7 @@ def check_task(task: Task, loaded: dict[str, Any] | None = None) -> list[SpecIss
     :func:`check_on_robot` to reuse rather than read them again."""
     from ccmc import terms as _terms  # noqa: F401  (registers the shipped kinds' builders)
     from ccmc.resolve import Resolver
-    from ccmc.spec.task import JointLimitsSpec, RcmSpec
+    from ccmc.spec.task import JointLimitsSpec, RcmObjectiveSpec, RcmSpec
     from ccmc.terms.registry import BUILDERS
 
     spec = task.spec
@@ -211,7 +212,7 @@ def check_task(task: Task, loaded: dict[str, Any] | None = None) -> list[SpecIss
             if getattr(entry, "frame", None) == "joints" and type(entry).__name__ not in _JOINT_SPACE_REFUSED:
                 _joint_space_target(res, entry, path)
                 continue
-            if isinstance(entry, RcmSpec) and isinstance(entry.port, str):
+            if isinstance(entry, RcmSpec | RcmObjectiveSpec) and isinstance(entry.port, str):
                 entry = entry.model_copy(update={"port": [0.0, 0.0, 0.0]})  # a port frame: checked on a robot
             try:
                 builder(res, entry, path)
@@ -228,7 +229,7 @@ def _files_read(res: Resolver) -> dict[str, Any]:
     return {key: made for key, made in res.shared.items() if key.startswith("mesh:") and made is not None}
 
 
-_JOINT_SPACE_REFUSED = ("UprightObjectiveSpec", "UprightSpec", "RcmSpec")
+_JOINT_SPACE_REFUSED = ("UprightObjectiveSpec", "UprightSpec", "RcmSpec", "RcmObjectiveSpec")
 """Kinds whose builder refuses ``frame: joints`` by itself (a Cartesian kind)."""
 
 

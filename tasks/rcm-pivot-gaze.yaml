@@ -17,6 +17,11 @@ objectives:
     weights: [L, L, L, H, H, H]
   - frame: joints                  # Table I {j} r,d o
     weights: L
+  - kind: rcm                      # the shaft pulled back to the port, so that the bound below is a
+    name: to-port                  # safety limit it stays well inside rather than where it rides
+    frame: tool                    # (docs/section6.md: the distance over the runs with and without)
+    port: [0, 0, 0]
+    weights: M
 
 constraints:
   - kind: rcm                      # |lateral displacement of the shaft at the port| <= eps

@@ -232,9 +232,38 @@ class RcmSpec(TermSpec):
     @field_validator("port")
     @classmethod
     def _port(cls, v: str | list[float]) -> str | list[float]:
-        if isinstance(v, list) and (len(v) != 3 or not all(math.isfinite(x) for x in v)):
-            raise ValueError(f"port must be a frame name or 3 numbers [x, y, z] (mm, base), got {shown(v)}")
-        return v
+        return _port_point(v)
+
+
+def _port_point(v: str | list[float]) -> str | list[float]:
+    if isinstance(v, list) and (len(v) != 3 or not all(math.isfinite(x) for x in v)):
+        raise ValueError(f"port must be a frame name or 3 numbers [x, y, z] (mm, base), got {shown(v)}")
+    return v
+
+
+class RcmObjectiveSpec(TermSpec):
+    """Pull the instrument shaft back to the port: minimize ``w ||o(dq)||``, the port's lateral
+    offset from the shaft after the step (mm), so that an ``rcm`` constraint's bound is a safety
+    limit the shaft stays well inside, not where it rides. Its rows are those of the task's
+    first ``rcm`` constraint on the same frame and port, when it has one (moving either's port
+    moves both)."""
+
+    kind: Literal["rcm"]
+    frame: str = Field(description="a frame on the instrument whose z-axis is the shaft axis, e.g. tool")
+    port: str | list[float] = Field(
+        description="a robot frame fixed to the base whose origin is the port, or [x, y, z] (mm, base)"
+    )
+    weights: Weight | list[Weight] = Field(
+        "M", description="importance of the offset (one weight: H, M, L or a number), times scale"
+    )
+    scale: Scale | None = Field(
+        None, description="dimensional scale of the offset (default pi/180 per mm: 1 mm weighs like 1 deg, eq. 21)"
+    )
+
+    @field_validator("port")
+    @classmethod
+    def _port(cls, v: str | list[float]) -> str | list[float]:
+        return _port_point(v)
 
 
 CONSTRAINT_KINDS: dict[str, type[Spec]] = {
@@ -250,7 +279,7 @@ CONSTRAINT_KINDS: dict[str, type[Spec]] = {
 }
 """Constraint entries by ``kind``; :func:`register_kind` adds one (docs/extending.md)."""
 
-OBJECTIVE_KINDS: dict[str, type[Spec]] = {"upright": UprightObjectiveSpec}
+OBJECTIVE_KINDS: dict[str, type[Spec]] = {"upright": UprightObjectiveSpec, "rcm": RcmObjectiveSpec}
 """Objective entries with a ``kind`` (an entry without one is a frame objective, :class:`ObjectiveSpec`)."""
 
 
@@ -278,7 +307,7 @@ if TYPE_CHECKING:  # what a type checker sees: the shipped kinds
         IntervalSpec | NormSpec | PolygonSpec | LinearSpec | JointLimitsSpec | UprightSpec | RcmSpec | KeepInSpec
         | KeepOutSpec
     )
-    ObjectiveEntry = ObjectiveSpec | UprightObjectiveSpec
+    ObjectiveEntry = ObjectiveSpec | UprightObjectiveSpec | RcmObjectiveSpec
 else:
     ConstraintSpec = _constraint_entry()
     """A constraint: one of :data:`CONSTRAINT_KINDS`, told apart by ``kind``."""

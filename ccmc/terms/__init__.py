@@ -10,6 +10,7 @@ from ccmc.terms.norm import NormConstraint
 from ccmc.terms.objective import FrameObjective
 from ccmc.terms.polygon import PolygonConstraint
 from ccmc.terms.rcm import PortRows, RcmConstraint
+from ccmc.terms.rcm_objective import RcmObjective
 from ccmc.terms.rows import Block, FrameRows, Source, StepRows, block
 from ccmc.terms.upright import UprightRows
 
@@ -31,6 +32,7 @@ __all__ = [
     "PolygonConstraint",
     "PortRows",
     "RcmConstraint",
+    "RcmObjective",
     "Source",
     "StepRows",
     "Term",

@@ -21,6 +21,7 @@ cone or to the polygon's sides, and checks the actual motion (FK) against eps it
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -224,7 +225,7 @@ class RcmConstraint(Constraint):
         return f"needs the shaft {d:.4g} mm from the port, bound {self.eps_linear:.4g} mm (eps - margin)"
 
 
-def _port_position(res: Resolver, port: str | list[float], path: PathKey) -> Array | None:
+def port_position(res: Resolver, port: str | list[float], path: PathKey) -> Array | None:
     """The port point (base coordinates, mm): a base-fixed robot frame's origin, or the numbers."""
     if isinstance(port, list):
         return np.asarray(port, dtype=float)
@@ -238,11 +239,31 @@ def _port_position(res: Resolver, port: str | list[float], path: PathKey) -> Arr
     return np.array(robot.fk(robot.home, port)[:3, 3])
 
 
+def shared_port_rows(res: Resolver, frame: str, port_base: Array, role: str) -> Callable[[], PortRows]:
+    """A maker of the :class:`PortRows` of ``frame`` and ``port_base`` for a term of ``role``
+    ('constraint' or 'objective'): in one compiled task the first rcm constraint and the first
+    rcm objective on the same frame and port share their rows (each step writes them once, and
+    :meth:`PortRows.set_port` moves the port of both); any other term gets rows of its own."""
+    key = f"rcm-port:{frame}:{np.asarray(port_base, dtype=float).tolist()}"
+
+    def make() -> PortRows:
+        rows, taken = res.shared.get(key, (None, set()))
+        if rows is not None and role not in taken:
+            taken.add(role)
+            return rows
+        made = PortRows(frame, port_base)
+        if rows is None:
+            res.shared[key] = (made, {role})
+        return made
+
+    return make
+
+
 @builds(RcmSpec)
 def build_rcm(res: Resolver, spec: RcmSpec, path: PathKey) -> Build | None:
     """``{kind: rcm, frame, port, bound, margin, form, sides, fit}``: the shaft through the port."""
     frame_ok = res.frame(spec.frame, (*path, "frame"), cartesian="rcm")
-    port = _port_position(res, spec.port, (*path, "port"))
+    port = port_position(res, spec.port, (*path, "port"))
     eps = res.number(spec.bound, "mm", (*path, "bound"))
     margin = None if spec.margin is None else res.number(spec.margin, "mm", (*path, "margin"))
     if eps is not None and eps <= 0:
@@ -253,13 +274,10 @@ def build_rcm(res: Resolver, spec: RcmSpec, path: PathKey) -> Build | None:
         return None
     if not frame_ok or port is None or eps is None or (spec.margin is not None and margin is None):
         return None
-    n, frame, where = res.robot.n, spec.frame, port
+    n, rows = res.robot.n, shared_port_rows(res, spec.frame, port, "constraint")
     bound = constant_bound([eps])
     form, sides, fit = spec.form, spec.sides, spec.fit
-    return Build(
-        f"rcm {spec.frame}",
-        lambda name: RcmConstraint(name, PortRows(frame, where), n, bound, margin, form, sides, fit),
-    )
+    return Build(f"rcm {spec.frame}", lambda name: RcmConstraint(name, rows(), n, bound, margin, form, sides, fit))
 
 
 @task_check

@@ -112,9 +112,13 @@ def test_actual_violation_is_the_port_distance_after_the_motion_by_fk(robot_name
     assert all(v > 1e-3 for v in largest.values()), largest
 
 
-def rcm_task(name: str, form: str = "cone"):  # type: ignore[no-untyped-def]
+def rcm_task(name: str, form: str = "cone", pull: bool = True):  # type: ignore[no-untyped-def]
+    """tasks/rcm-<name>.yaml with its rcm constraint in ``form``; ``pull=False``: without the
+    objective that pulls the shaft back to the port (the constraint alone)."""
     t = task(f"rcm-{name}")
     t.spec.constraints[0].form = form  # type: ignore[union-attr]
+    if not pull:
+        t.spec.objectives = [o for o in t.spec.objectives if getattr(o, "kind", None) != "rcm"]
     return t
 
 
@@ -145,12 +149,15 @@ def test_linearization_matches_finite_differences(panda: Robot) -> None:
         np.testing.assert_allclose(-A, numeric, rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize("pull", [False, True])
 @pytest.mark.parametrize("form", ["cone", "polygon"])
 @pytest.mark.parametrize("view", VIEW_TASKS)
-def test_view_tasks_keep_the_shaft_in_the_port(panda: Robot, view: str, form: str) -> None:
+def test_view_tasks_keep_the_shaft_in_the_port(panda: Robot, view: str, form: str, pull: bool) -> None:
     """Every step of the Section V protocol moves, and after it the shaft is within eps of the
-    port by the nonlinear FK (the linearization is bounded by eps - margin)."""
-    t = rcm_task(view, form)
+    port by the nonlinear FK (the linearization is bounded by eps - margin). With the constraint
+    alone the tasks lean on the port (the bound is what holds); with the shipped tasks' rcm
+    objective the shaft stays within a fifth of eps (tests/terms/test_rcm_objective.py)."""
+    t = rcm_task(view, form, pull)
     assert t.spec.protocol is not None
     controller = Controller(panda, t)
     term = controller.compiled.constraint("port")
@@ -164,7 +171,10 @@ def test_view_tasks_keep_the_shaft_in_the_port(panda: Robot, view: str, form: st
         distances.append(port_distance(panda.fk(q, "tool"), PORT))
         assert result.nonlinear["port"] == 0.0  # the controller's own FK check agrees
     assert max(distances) <= EPS
-    assert max(distances) > 0.8 * EPS  # the tasks lean on the port: the bound is what holds
+    if pull:
+        assert max(distances) <= 0.2 * EPS  # pulled back: the bound is a safety limit
+    else:
+        assert max(distances) > 0.8 * EPS  # the tasks lean on the port: the bound is what holds
 
 
 def test_moving_port_is_followed(panda: Robot) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 from ccmc.envelope.scene import SceneFrame
 from ccmc.errors import InputError, SpecError, SpecIssue, did_you_mean
 from ccmc.kinematics.transforms import Array, elementary
-from ccmc.limits import MAX_WEIGHT
+from ccmc.limits import MAX_VALUE, MAX_WEIGHT
 from ccmc.robot import Robot
 from ccmc.spec.loader import Source, format_path
 from ccmc.spec.quantity import parse_quantity
@@ -70,6 +70,8 @@ class Resolver:
         frames = self.scene()
         if name not in frames:
             known = list(self.task.scene) if self.task is not None else []
+            if name in known:
+                return None  # its pose is invalid: reported where it is given
             listed = f"; scene frames: {', '.join(known)}" if known else "; the task has no scene: section"
             self.error(path, f"no scene frame '{name}'{did_you_mean(name, known)}{listed}")
             return None
@@ -82,6 +84,9 @@ class Resolver:
         for i, item in enumerate(elements):
             ((kind, value),) = item.items()
             x = self.number(value, "mm" if kind.startswith("t") else "rad", (*path, i, kind))
+            if x is not None and kind.startswith("t") and abs(x) > MAX_VALUE:
+                self.error((*path, i, kind), f"a translation is at most {MAX_VALUE:g} mm in magnitude, got {x:g}")
+                x = None
             if x is None:
                 ok = False
                 continue

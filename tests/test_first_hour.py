@@ -640,6 +640,32 @@ def test_hostile_numbers_reach_the_user_as_errors_never_as_warnings(tmp_path: Pa
     simulate(robot, task, steps=2, controller="pinv")
 
 
+ENVELOPE_HOSTILE = [
+    ("center: [150, 250, 50]", "center: [1e300, 250, 50]", "center: coordinates are at most 1e+09 mm"),
+    ("size: [300, 200, 300]", "size: [1e300, 200, 300]", "size[0]: must be at most 1e+09 mm, got 1e+300"),
+    ("radius: 60 mm", "radius: 1e300", "radius: must be at most 1e+09 mm"),
+    ("[-82.5, 384, 0]", "[-82.5, 1e300, 0]", "each point of segment: coordinates are at most 1e+09 mm"),
+    ("pose: []", "pose: [{tx: 1e300}]", "pose[0].tx: a translation is at most 1e+09 mm in magnitude, got 1e+300"),
+]
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize(("old", "new", "message"), ENVELOPE_HOSTILE)
+def test_hostile_envelope_numbers_are_located_errors(tmp_path: Path, old: str, new: str, message: str) -> None:
+    """A region, part or scene pose beyond ccmc.limits.MAX_VALUE is a located error, in validate
+    (without a robot) and when the task is compiled; never an overflow."""
+    from ccmc.compiler import compile_task
+    from ccmc.validate import validate_paths
+
+    path = variant(tmp_path, "e.yaml", old, new, source="envelope-elbow.yaml")
+    (issue, *_) = validate_paths([path]).issues
+    assert issue.line > 0 and message in f"{issue.field}: {issue.message}", issue
+    with pytest.raises(SpecError) as caught:
+        compile_task(ccmc.load_robot(ROBOTS / "panda-laparoscope.yaml"), ccmc.load_task(path))
+    assert any(message in f"{i.field}: {i.message}" for i in caught.value.issues), caught.value.issues
+    assert not any("no scene frame" in i.message for i in caught.value.issues)
+
+
 # -- plots -----------------------------------------------------------------------------------------------
 
 

@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 
+from ccmc.limits import MAX_VALUE
 from ccmc.spec.base import Spec
 from ccmc.spec.term import TermSpec
 from ccmc.spec.text import shown
@@ -35,6 +36,8 @@ MAX_POSE_ELEMENTS = 32
 def _vector3(value: list[float], what: str) -> list[float]:
     if len(value) != 3 or not all(math.isfinite(x) for x in value):
         raise ValueError(f"{what} needs 3 finite numbers [x, y, z] (mm), got {shown(value)}")
+    if any(abs(x) > MAX_VALUE for x in value):  # beyond it the geometry's products overflow
+        raise ValueError(f"{what}: coordinates are at most {MAX_VALUE:g} mm in magnitude, got {shown(value)}")
     return value
 
 

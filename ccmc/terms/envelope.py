@@ -319,8 +319,8 @@ def _build(res: Resolver, spec: KeepInSpec | KeepOutSpec, path: PathKey, keep: s
 
 def _nonnegative(res: Resolver, value: float | str, path: PathKey) -> float | None:
     x = res.number(value, "mm", path)
-    if x is not None and x < 0:
-        res.error(path, f"must be >= 0 mm, got {x:g}")
+    if x is not None and not 0 <= x <= MAX_VALUE:
+        res.error(path, f"must be >= 0 mm, got {x:g}" if x < 0 else f"must be at most {MAX_VALUE:g} mm, got {x:g}")
         return None
     return x
 
@@ -360,8 +360,9 @@ def _vec(v: list[float]) -> Vec:
 
 def _positive(res: Resolver, value: float | str, unit: str, path: PathKey) -> float | None:
     x = res.number(value, unit, path)
-    if x is not None and not x > 0:
-        res.error(path, f"must be > 0 {unit}, got {x:g}")
+    if x is not None and not 0 < x <= MAX_VALUE:
+        limit = f"must be > 0 {unit}" if x <= 0 else f"must be at most {MAX_VALUE:g} {unit}"
+        res.error(path, f"{limit}, got {x:g}")
         return None
     return x
 

@@ -29,6 +29,7 @@ import numpy as np
 from ccmc.errors import InputError
 from ccmc.jit import njit
 from ccmc.kinematics.transforms import Array, rotation_from_vector
+from ccmc.limits import MAX_VALUE
 from ccmc.revision import Watched
 from ccmc.spec.task import RcmSpec
 from ccmc.terms.base import BoundSlot, Constraint, Term
@@ -228,6 +229,9 @@ class RcmConstraint(Constraint):
 def port_position(res: Resolver, port: str | list[float], path: PathKey) -> Array | None:
     """The port point (base coordinates, mm): a base-fixed robot frame's origin, or the numbers."""
     if isinstance(port, list):
+        if any(abs(x) > MAX_VALUE for x in port):
+            res.error(path, f"a port's coordinates are at most {MAX_VALUE:g} mm in magnitude (ccmc.limits.MAX_VALUE)")
+            return None
         return np.asarray(port, dtype=float)
     robot = res.robot
     if not res.frame(port, path):

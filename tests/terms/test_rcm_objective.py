@@ -165,6 +165,7 @@ def test_spec_errors_in_a_file_without_a_robot(tmp_path: Path) -> None:
         "weights: X": "objectives[1].weights",
         "frame: joints": "a rcm term needs a Cartesian frame, not joints",
         "port: [1, 2]": "port must be a frame name or 3 numbers",
+        "port: [1e300, 0, 0]": "a port's coordinates are at most 1e+09 mm in magnitude",
     }
     for i, (field, message) in enumerate(cases.items()):
         key = field.split(":")[0]

@@ -5,7 +5,9 @@ Three levels of checks, each reported with ``file:line:col``:
 1. **The file**: YAML, the pydantic model (keys, types, weight symbols), a robot's chain.
 2. **A task without a robot** (:func:`check_task`): everything that does not depend on one —
    the command frame, DOF names, units and bound values, list lengths (weights, scales,
-   targets, ``H``), polygon and norm DOF, stage structure and lengths. Every entry on a Cartesian frame
+   targets, ``H``), polygon and norm DOF, stage structure and lengths, scene poses, keep-in /
+   keep-out parts and regions (a mesh region's file is read as when the task runs: trimesh and
+   coal are imported for it, and the mesh is read once per task). Every entry on a Cartesian frame
    goes through the same builder as when the task is compiled, against a stand-in robot that
    has every frame (:class:`AnyRobot`); entries in joint space (``frame: joints``,
    ``joint-limits``) and term kinds registered from outside ccmc need a robot.

@@ -167,7 +167,8 @@ def test_shipped_robots_load(robots_dir: Path, plrcm: Robot) -> None:
         ),
         pytest.param(
             GOOD.replace("  d: {lower: 0, upper: 50}\n", "  d: {lower: 0, upper: 50}\n  e: {lower: 0, upper: 1}\n"),
-            "4:3: joints.e: joint 'e' is not used in the chain; add e.g. {rz: e} or remove it",
+            "4:3: joints.e: joint 'e' is not used in the chain; add e.g. {tz: e} (prismatic, limits in mm) or "
+            "{rz: e} (revolute, limits in rad) or remove it",
             id="unused-joint",
         ),
         pytest.param(

@@ -8,11 +8,14 @@ Each round runs, one after the other, the baseline ``python -c "import pydantic,
 and each command below as a fresh process (the ``ccmc`` script of this interpreter's
 environment); the figures are medians over ``--runs`` rounds and their ratios to the
 baseline's medians measured in the same rounds, so machine load affects both alike: wall
-time, and CPU time (user + system), which varies less on a busy machine. The target:
+time, and CPU time (user + system), which varies less on a busy machine. One run of each
+command comes first, untimed, and the commands run with bytecode caching on (``ENV``). The target:
 ``ccmc --help``, ``ccmc schema`` and ``ccmc validate robots tasks`` each at most 3x the
-baseline. Also reported (no target): ``validate`` with ``--robot``, and whether a command
-imported cvxpy, scipy or numba (``-X importtime`` on one extra run). A script, not a timed
-test; ``tests/test_first_hour.py`` checks that ``--help`` imports none of them.
+baseline. Also reported (no target): ``validate`` of the shipped tasks without the two that
+have a mesh region (reading a mesh imports trimesh and coal, and trimesh imports scipy), and
+with ``--robot``; and whether a command imported cvxpy, scipy, numba, trimesh or coal
+(``-X importtime`` on one extra run). A script, not a timed test; ``tests/test_first_hour.py``
+checks that ``--help`` imports none of them.
 """
 
 from __future__ import annotations
@@ -29,22 +32,34 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = Path(sys.executable).with_name("ccmc")
 BASELINE = [sys.executable, "-c", "import pydantic, yaml, typer"]
+MESH_TASKS = ("envelope-organ.yaml", "envelope-cavity.yaml")
+"""The shipped tasks with a mesh region: validating them reads the mesh (trimesh and coal)."""
+NO_MESH = sorted(f"tasks/{p.name}" for p in (ROOT / "tasks").glob("*.yaml") if p.name not in MESH_TASKS)
 COMMANDS: dict[str, list[str]] = {
     "ccmc --help": ["--help"],
     "ccmc schema": ["schema"],
     "ccmc validate robots tasks": ["validate", "robots", "tasks"],
-    "ccmc validate --robot robots/plrcm.yaml tasks": ["validate", "--robot", "robots/plrcm.yaml", "tasks"],
+    "ccmc validate robots <the tasks without a mesh region>": ["validate", "robots", *NO_MESH],
+    "ccmc validate --robot robots/panda-laparoscope.yaml tasks": [
+        "validate", "--robot", "robots/panda-laparoscope.yaml", "tasks"
+    ],
 }
 TARGETS = ("ccmc --help", "ccmc schema", "ccmc validate robots tasks")
 TARGET_RATIO = 3.0
-HEAVY = ("cvxpy", "scipy", "numba")
+HEAVY = ("cvxpy", "scipy", "numba", "trimesh", "coal")
+
+
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+"""The commands' environment: bytecode caching on, as on a user's machine (with
+PYTHONDONTWRITEBYTECODE=1 every process would compile ccmc's modules from source again,
+while the baseline's packages come precompiled from site-packages)."""
 
 
 def run(argv: list[str]) -> tuple[float, float]:
     """Wall time and CPU time (user + system) of one fresh process running ``argv``, in seconds."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    subprocess.run(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+    subprocess.run(argv, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -67,7 +82,12 @@ def main() -> None:
     if not SCRIPT.exists():
         sys.exit(f"no ccmc script beside {sys.executable}: pip install -e . first")
     times: dict[str, list[tuple[float, float]]] = {"baseline": [], **{name: [] for name in COMMANDS}}
+    where = subprocess.run([sys.executable, "-c", "import ccmc; print(ccmc.__file__)"], cwd="/", env=ENV,
+                           capture_output=True, text=True, check=False).stdout.strip()  # fmt: skip
+    print(f"ccmc from {where or '(not importable)'}; python {sys.version.split()[0]}; {os.cpu_count()} cores")
     run(BASELINE)  # the first process of a run pays for cold file caches
+    for argv in COMMANDS.values():  # ... and writes the bytecode cache of what it imports
+        run([str(SCRIPT), *argv])
     for _ in range(args.runs):
         times["baseline"].append(run(BASELINE))
         for name, argv in COMMANDS.items():
@@ -91,7 +111,7 @@ def main() -> None:
         target = f" (target <= {TARGET_RATIO:g}x)" if name in TARGETS else ""
         print(
             f"{name}: {1000 * wall:.0f} ms wall, {ratio:.2f}x{target}; {1000 * cpu:.0f} ms CPU, {cpu_ratio:.2f}x; "
-            f"imports {', '.join(heavy) if heavy else 'none of cvxpy, scipy, numba'}"
+            f"imports {', '.join(heavy) if heavy else 'none of ' + ', '.join(HEAVY)}"
         )
     verdict = "met" if worst <= TARGET_RATIO else "NOT met"
     print(f"worst target ratio: {worst:.2f}x wall ({verdict}), {worst_cpu:.2f}x CPU")

@@ -391,7 +391,9 @@ def validate_paths(
     when it cannot be read safely (the loader refuses it).
     """
     from ccmc.robot_file import load_robot
-    from ccmc.task_file import load_task
+    from ccmc.spec.loader import validate
+    from ccmc.spec.task import TaskSpec
+    from ccmc.task_file import Task
 
     report = ValidationReport()
     given: list[str | Path] = [] if robot is None else [robot] if isinstance(robot, str | Path) else list(robot)
@@ -421,7 +423,7 @@ def validate_paths(
                 robots_in_paths.append((loaded.name, loaded))
                 report.files.append(FileResult(path, "robot"))
             else:
-                task = load_task(p)
+                task = Task(spec=validate(TaskSpec, source), source=source)  # load_task(p), read once
                 files_read: dict[str, Any] = {}
                 problems = check_task(task, files_read)
                 report.files.append(FileResult(path, "task", tuple(problems)))

@@ -525,6 +525,7 @@ def test_the_compile_report_says_once_that_it_compiles_and_how_long() -> None:
     assert sum("compiling the numba loops" in line for line in lines) == 1
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not jit.AVAILABLE, reason="the compile notice is about numba's loops (ccmc[fast])")
 def test_a_real_compile_is_announced_and_a_cache_load_is_not(tmp_path: Path) -> None:
     """Slow (~20 s): the numba loops compile from an empty cache in a real `ccmc simulate`."""

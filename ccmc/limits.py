@@ -104,3 +104,29 @@ MAX_SPEC_NUMBER_CHARS = 400
 
 MAX_QUANTITY_CHARS = 100
 """Longest text read as a number with a unit ('-165.464 mm' is 11); longer text is not a number."""
+
+MAX_VIEW_STEPS = 10_000
+"""Most steps ``ccmc view`` draws from one run: 10 000 (the page holds every pose of every
+step, about 1.3 kB a step for the PLRCM: a 10 000-step view would be about 14 MB)."""
+
+MAX_RUN_CSV_BYTES = 64 * 1024 * 1024
+"""Largest run CSV ``ccmc view`` reads: 64 MiB (a 10 000-step run of a 256-joint robot is
+about 45 MB; the PLRCM's 100 steps are 40 KB)."""
+
+MAX_RUN_SIDECAR_BYTES = 16 * 1024 * 1024
+"""Largest run JSON sidecar ``ccmc view`` reads: 16 MiB (with a per-step command profile of
+10 000 steps it is about 1.5 MB; with a constant command, 2 KB)."""
+
+MAX_VIEW_REGIONS = 256
+"""Most keep-in and keep-out regions one view draws: 256."""
+
+MAX_VIEW_POSES = 1_000_000
+"""Most poses one view holds: drawn states (the start and each step) times drawn frames (two per
+joint, the named frames, the regions): 1 000 000, 48 MB in the page (the PLRCM's 100 steps hold
+1 919; a 256-joint robot with 64 frames can be drawn for about 1 700 steps)."""
+
+MAX_REGION_FACES = 100_000
+"""Most mesh triangles of all the regions of one view together (and 3 times as many vertices)."""
+
+MAX_POLYTOPE_HALFSPACES = 1000
+"""Most half-spaces of one drawn polytope region (an envelope has a few dozen)."""

@@ -25,12 +25,12 @@ says that level 3 was not done.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ccmc.errors import CcmcError, SpecError, SpecIssue
+from ccmc.errors import CcmcError, InputError, SpecError, SpecIssue
 from ccmc.spec.loader import Source, load_source
 
 if TYPE_CHECKING:
@@ -148,17 +148,45 @@ class _EveryName(tuple[str, ...]):
         return isinstance(name, str) and name != "joints"
 
 
+class _EveryPart(Mapping[str, Any]):
+    """The parts of :class:`AnyRobot`: every name but the task's own parts is one (a part of
+    the robot's ``geometry:``, checked on a robot; nothing is listed)."""
+
+    def __init__(self, task_parts: Iterable[str] = ()) -> None:
+        self._task_parts = frozenset(task_parts)
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and name not in self._task_parts
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self:
+            raise KeyError(name)
+        from ccmc.envelope.parts import Part
+
+        return Part(name, "any", ((0.0, 0.0, 0.0),), 0.0)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(())
+
+    def __len__(self) -> int:
+        return 0
+
+
 class AnyRobot:
-    """A stand-in robot for the checks that need none: it has every Cartesian frame and no joints.
+    """A stand-in robot for the checks that need none: it has every Cartesian frame, every part
+    the task does not declare itself, and no joints.
 
     A builder given an entry on a Cartesian frame reads nothing else of the robot but its
-    name and ``n`` (for the term it would make, which is never made here).
+    name, ``n`` (for the term it would make, which is never made here) and its parts.
     """
 
     name = "any robot"
     frames = _EveryName()
     joint_names: tuple[str, ...] = ()
     n = 0
+
+    def __init__(self, task_parts: Iterable[str] = ()) -> None:
+        self.parts = _EveryPart(task_parts)
 
 
 _ROBOT_FREE_KINDS: tuple[type, ...] = ()
@@ -198,7 +226,7 @@ def check_task(task: Task, loaded: dict[str, Any] | None = None) -> list[SpecIss
     from ccmc.terms.registry import BUILDERS
 
     spec = task.spec
-    res = Resolver(AnyRobot(), task.source, spec.command, spec)  # type: ignore[arg-type]
+    res = Resolver(AnyRobot(spec.geometry), task.source, spec.command, spec)  # type: ignore[arg-type]
     res.scene()  # the scene frames' poses (units), named by an entry or not
     if spec.command == "joints":
         res.error(("command",), "the command frame must be a Cartesian frame, not joints")
@@ -296,7 +324,11 @@ def check_on_robot(robot: Robot, task: Task, loaded: dict[str, Any] | None = Non
             made = builder(res, entry, path)
             if made is None:
                 continue
-            term = made.make(_unique(entry.name or made.name, names))
+            try:  # a value the term itself refuses is located, as compile_task does
+                term = made.make(_unique(entry.name or made.name, names))
+            except InputError as exc:
+                res.error(path, str(exc))
+                continue
             every[section].append(term)
             if _applies(entry.when, robot):
                 built[section].append(term)

@@ -23,7 +23,7 @@ def test_shipped_files_are_valid() -> None:
 
 def test_tasks_against_robot() -> None:
     """Each shipped task on each PLRCM with the Panda beside it: each task must compile on one of
-    the robots given (envelope-elbow names the Panda's elbow: it is meant for the Panda only)."""
+    the robots given (envelope-elbow names the Panda's forearm: it is meant for the Panda only)."""
     tasks = [str(p) for p in sorted((ROOT / "tasks").glob("*.yaml"))]
     panda = str(ROOT / "robots" / "panda-laparoscope.yaml")
     for robot in ("plrcm.yaml", "plrcm-distal.yaml"):
@@ -37,7 +37,7 @@ def test_an_arm_only_task_is_refused_on_the_plrcm_with_its_frame_named() -> None
     task = ROOT / "tasks" / "envelope-elbow.yaml"
     result = runner.invoke(app, ["validate", str(task), "--robot", str(ROOT / "robots" / "plrcm.yaml")])
     assert result.exit_code == EXIT_SPEC
-    assert "frame 'elbow' does not exist on robot 'plrcm'" in result.output
+    assert "no part 'forearm'" in result.output
     ok = runner.invoke(app, ["validate", str(task), "--robot", str(ROOT / "robots" / "panda-laparoscope.yaml")])
     assert ok.exit_code == 0, ok.output
 

@@ -87,6 +87,19 @@ def test_what_needs_a_robot_is_reported_as_not_checked(tmp_path: Path) -> None:
     assert "give robot files too (ccmc validate robots tasks) or --robot FILE" in result.stdout
 
 
+def test_a_part_of_the_robot_file_is_checked_on_a_robot(tmp_path: Path) -> None:
+    """envelope-elbow names the Panda's forearm (the robot file's geometry:): no error without a
+    robot, one on a robot without it; a part the task declares is checked without a robot."""
+    elbow = TASKS / "envelope-elbow.yaml"
+    assert invoke("validate", elbow).exit_code == EXIT_OK
+    plrcm = invoke("validate", elbow, "--robot", ROBOTS / "plrcm.yaml")
+    assert plrcm.exit_code == EXIT_SPEC and "no part 'forearm'" in plrcm.stdout
+    own = variant(tmp_path, "own.yaml", "scene:\n", "geometry:\n  forearm: {frame: elbow, point: [0, 0, 0], "
+                  "radius: -1}\nscene:\n", source="envelope-elbow.yaml")  # fmt: skip
+    bad = invoke("validate", own)
+    assert bad.exit_code == EXIT_SPEC and "geometry.forearm.radius: must be >= 0 mm, got -1" in bad.stdout
+
+
 def test_validate_robots_tasks_never_passes_a_task_that_fails_on_every_robot(tmp_path: Path) -> None:
     tasks = tmp_path / "tasks"
     tasks.mkdir()
@@ -642,25 +655,27 @@ def test_hostile_numbers_reach_the_user_as_errors_never_as_warnings(tmp_path: Pa
 
 
 ENVELOPE_HOSTILE = [
-    ("center: [150, 250, 50]", "center: [1e300, 250, 50]", "center: coordinates are at most 1e+09 mm"),
-    ("size: [300, 200, 300]", "size: [1e300, 200, 300]", "size[0]: must be at most 1e+09 mm, got 1e+300"),
-    ("radius: 60 mm", "radius: 1e300", "radius: must be at most 1e+09 mm"),
-    ("[-82.5, 384, 0]", "[-82.5, 1e300, 0]", "each point of segment: coordinates are at most 1e+09 mm"),
-    ("pose: []", "pose: [{tx: 1e300}]", "pose[0].tx: a translation is at most 1e+09 mm in magnitude, got 1e+300"),
+    ("elbow", "center: [150, 250, 50]", "center: [1e300, 250, 50]", "center: coordinates are at most 1e+09 mm"),
+    ("elbow", "size: [300, 200, 300]", "size: [1e300, 200, 300]", "size[0]: must be a number in (0, 1e+09] (mm), got 1e+300"),
+    ("cavity", "radius: 5 mm", "radius: 1e300", "radius: must be a number in [0, 1e+09] (mm)"),
+    ("cavity", "[0, 0, -350]", "[0, 0, -1e300]", "each point of segment: coordinates are at most 1e+09 mm"),
+    ("elbow", "pose: []", "pose: [{tx: 1e300}]", "pose[0].tx: a translation is at most 1e+09 mm in magnitude, got 1e+300"),
 ]
 
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")
-@pytest.mark.parametrize(("old", "new", "message"), ENVELOPE_HOSTILE)
-def test_hostile_envelope_numbers_are_located_errors(tmp_path: Path, old: str, new: str, message: str) -> None:
+@pytest.mark.parametrize(("task", "old", "new", "message"), ENVELOPE_HOSTILE)
+def test_hostile_envelope_numbers_are_located_errors(tmp_path: Path, task: str, old: str, new: str,
+                                                     message: str) -> None:  # fmt: skip
     """A region, part or scene pose beyond ccmc.limits.MAX_VALUE is a located error, in validate
     (without a robot) and when the task is compiled; never an overflow."""
     from ccmc.compiler import compile_task
     from ccmc.validate import validate_paths
 
-    path = variant(tmp_path, "e.yaml", old, new, source="envelope-elbow.yaml")
-    (issue, *_) = validate_paths([path]).issues
-    assert issue.line > 0 and message in f"{issue.field}: {issue.message}", issue
+    shutil.copytree(TASKS / "meshes", tmp_path / "meshes")
+    path = variant(tmp_path, "e.yaml", old, new, source=f"envelope-{task}.yaml")
+    found = [i for i in validate_paths([path]).issues if message in f"{i.field}: {i.message}"]
+    assert found and found[0].line > 0, [str(i) for i in validate_paths([path]).issues]
     with pytest.raises(SpecError) as caught:
         compile_task(ccmc.load_robot(ROBOTS / "panda-laparoscope.yaml"), ccmc.load_task(path))
     assert any(message in f"{i.field}: {i.message}" for i in caught.value.issues), caught.value.issues

@@ -35,6 +35,7 @@ def reproduce(
         int | None, typer.Option(metavar="N", help="steps per run instead of the protocols' (a quick look)")
     ] = None,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="draw fig3.png (needs matplotlib)")] = True,
+    view: Annotated[bool, typer.Option("--view/--no-view", help="write a 3-D view per run and index.html")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
 ) -> None:
     """Section V of the paper: fig3.png, report.md and the run CSVs.
@@ -61,7 +62,7 @@ def reproduce(
         find_root(root)
         prepare_directory(out, "--out")  # before the runs, after everything that could refuse them
         echo = (lambda _text: None) if quiet else typer.echo
-        rep = run_reproduction(out, root=root, backend=backend, steps=steps, plot=plot, progress=echo)
+        rep = run_reproduction(out, root=root, backend=backend, steps=steps, plot=plot, progress=echo, view=view)
         _summary(rep, echo)
 
 

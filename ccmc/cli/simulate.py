@@ -103,10 +103,14 @@ def simulate(
     log: Annotated[
         Path | None, typer.Option("--log", metavar="FILE", help="also write a step log (JSON lines) to replay")
     ] = None,
+    view: Annotated[
+        Path | None,
+        typer.Option("--view", metavar="FILE", help="also write the run's 3-D view (one HTML file, docs/view.md)"),
+    ] = None,
 ) -> None:
     """Run TASK on a robot from its home pose and record every step.
 
-    Every output (--out and its sidecar, --log, --plot) is checked before the run and written
+    Every output (--out and its sidecar, --log, --plot, --view) is checked before the run and written
     whole or not at all: a failure leaves no partial file and keeps a previous one.
     """
     with cli_errors():
@@ -149,6 +153,8 @@ def simulate(
                 outs.add(log, "--log")
             if plot is not None:
                 outs.add(plot, "--plot")
+            if view is not None:
+                outs.add(view, "--view")
             run, steplog = _run(r, t, steps, cmd, mode, controller, backend, log, outs, quiet)
             written = [str(p) for p in run.write(out, outputs=outs)]
             if steplog is not None:
@@ -160,6 +166,11 @@ def simulate(
 
                 plot_run(run, plot, frame=plot_frame, outputs=outs)
                 written.append(str(plot))
+            if view is not None:
+                from ccmc.view import write_html
+
+                write_html(run, view, outputs=outs)
+                written.append(str(view))
             outs.commit()
         _summary(run, mode, controller, written, quiet)
 

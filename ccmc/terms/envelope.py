@@ -22,6 +22,7 @@ refuses a step. A mesh region (:mod:`ccmc.envelope.mesh`) gives a row per nearby
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -181,6 +182,11 @@ class EnvelopeRows(StepRows):
     def started_outside(self) -> str:
         return self._now.inside
 
+    @property
+    def clearance(self) -> list[float]:
+        """Per point of the part, its exact clearance at the last loaded step (mm; inf when off)."""
+        return list(self._now.clearance)
+
 
 def _to_local(Rs: Array, ps: Array, x: Vec) -> Vec:
     d = (x[0] - ps[0], x[1] - ps[1], x[2] - ps[2])
@@ -221,6 +227,7 @@ class EnvelopeConstraint(Constraint):
         rows.allowance = _length(allowance, f"the allowance of '{name}'")
         rows.step = _length(step, f"the step of '{name}'")
         rows.enabled = bool(enabled)
+        self._last: tuple[float, float] | None = None  # (extra, missed) of the last tightening
 
     @property
     def keep(self) -> str:
@@ -262,10 +269,22 @@ class EnvelopeConstraint(Constraint):
         return max(0.0, float(error[0]))
 
     def tighten(self, amount: float) -> None:
-        self.rows.extra += 1.5 * amount + 1e-6  # the linearization error shrinks with the step
+        """Tighten the rows for a re-solve: the first time by 1.5 times what the motion missed;
+        then by a secant step, from how much the last tightening reduced the miss (the miss
+        falls by less than the tightening where the wall curves or the motion turns)."""
+        rows = self.rows
+        step = 1.5 * amount
+        if self._last is not None:
+            extra, missed = self._last
+            gain = (missed - amount) / (rows.extra - extra) if rows.extra > extra else 0.0
+            if gain > 0.05:
+                step = max(step, 1.2 * amount / gain)
+        self._last = (rows.extra, amount)
+        rows.extra += step + 1e-6
 
     def relax(self) -> None:
         self.rows.extra = 0.0
+        self._last = None
 
     def describe(self, row: int, value: float, beta: float, q: Array, dq: Array) -> str:
         place = "in" if self.keep == "in" else "out of"
@@ -320,7 +339,8 @@ def _build(res: Resolver, spec: KeepInSpec | KeepOutSpec, path: PathKey, keep: s
 def _nonnegative(res: Resolver, value: float | str, path: PathKey) -> float | None:
     x = res.number(value, "mm", path)
     if x is not None and not 0 <= x <= MAX_VALUE:
-        res.error(path, f"must be >= 0 mm, got {x:g}" if x < 0 else f"must be at most {MAX_VALUE:g} mm, got {x:g}")
+        res.error(path, f"must be >= 0 mm, got {x:g}" if x < 0 else f"must be a number in [0, {MAX_VALUE:g}] (mm), "
+                                                                    f"got {x:g}")  # fmt: skip
         return None
     return x
 
@@ -329,7 +349,11 @@ def _part(res: Resolver, geometry: str | PartSpec, path: PathKey) -> Part | None
     """The part an entry names (the task's geometry: section, then the robot's) or gives inline."""
     if isinstance(geometry, str):
         task_parts = {} if res.task is None else res.task.geometry
-        robot_parts: dict[str, Part] = getattr(res.robot, "parts", {})
+        robot_parts: Mapping[str, Part] = res.robot.parts
+        if geometry in task_parts and geometry in robot_parts:
+            res.error(path, f"part '{geometry}' is declared by the task and by robot '{res.robot.name}' "
+                            "(its geometry: section); rename one of them")  # fmt: skip
+            return None
         if geometry in task_parts:
             return _make_part(res, geometry, task_parts[geometry], ("geometry", geometry))
         if geometry in robot_parts:
@@ -361,7 +385,7 @@ def _vec(v: list[float]) -> Vec:
 def _positive(res: Resolver, value: float | str, unit: str, path: PathKey) -> float | None:
     x = res.number(value, unit, path)
     if x is not None and not 0 < x <= MAX_VALUE:
-        limit = f"must be > 0 {unit}" if x <= 0 else f"must be at most {MAX_VALUE:g} {unit}"
+        limit = f"must be > 0 {unit}" if x <= 0 else f"must be a number in (0, {MAX_VALUE:g}] ({unit})"
         res.error(path, f"{limit}, got {x:g}")
         return None
     return x

@@ -5,17 +5,26 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
 
-from ccmc.cli.app import app, check_choice, check_count, check_input_file, cli_errors
+from ccmc.cli.app import (
+    BACKEND_CHOICES,
+    CONTROLLER_CHOICES,
+    MODE_CHOICES,
+    app,
+    check_choice,
+    check_count,
+    check_input_file,
+    choices,
+    cli_errors,
+)
 from ccmc.cli.fk import parse_vector
 from ccmc.errors import InputError
-from ccmc.kinematics.transforms import Array
-from ccmc.result import StepResult
 
 if TYPE_CHECKING:
+    from ccmc.kinematics.transforms import Array
     from ccmc.output import Outputs
+    from ccmc.result import StepResult
     from ccmc.robot import Robot
     from ccmc.simulate import StepCallback, Trajectory
     from ccmc.steplog import StepLog
@@ -59,24 +68,47 @@ def chain_callbacks(*callbacks: Any) -> Any:
 @app.command()
 def simulate(
     task: Annotated[str, typer.Argument(help="task file (YAML)")],
-    robot: Annotated[str, typer.Option("--robot", help="robot file (YAML)")],
-    out: Annotated[Path, typer.Option("--out", help="CSV to write, one row per step; a .json sidecar goes beside it")],
-    steps: Annotated[int | None, typer.Option(help="number of steps (default: the task's protocol)")] = None,
-    command: Annotated[
-        str | None, typer.Option(help="per-step command x,y,z,rx,ry,rz in mm, rad (default: the task's protocol)")
+    robot: Annotated[str, typer.Option("--robot", metavar="FILE", help="robot file (YAML)")],
+    out: Annotated[
+        Path,
+        typer.Option("--out", metavar="FILE", help="CSV to write, one row per step; a .json sidecar goes beside it"),
+    ],
+    steps: Annotated[
+        int | None, typer.Option(metavar="N", help="number of steps (default: the task's protocol)")
     ] = None,
-    mode: Annotated[str, typer.Option(help="incremental (the paper's) or closed-loop")] = "incremental",
-    controller: Annotated[str, typer.Option(help="ccmc (constrained) or pinv (the eq. 1 baseline)")] = "ccmc",
-    backend: Annotated[str | None, typer.Option(help="solver backend of the ccmc controller")] = None,
-    plot: Annotated[Path | None, typer.Option("--plot", help="also draw desired vs achieved motion as PNG")] = None,
-    plot_frame: Annotated[str | None, typer.Option(help="frame to plot (default: the command frame)")] = None,
+    command: Annotated[
+        str | None,
+        typer.Option(metavar="X,Y,Z,RX,RY,RZ", help="per-step command in mm, rad (default: the task's protocol)"),
+    ] = None,
+    mode: Annotated[
+        str, typer.Option(metavar=choices(MODE_CHOICES), help="incremental (the paper's) or closed-loop")
+    ] = "incremental",
+    controller: Annotated[
+        str, typer.Option(metavar=choices(CONTROLLER_CHOICES), help="ccmc (constrained) or pinv (the eq. 1 baseline)")
+    ] = "ccmc",
+    backend: Annotated[
+        str | None,
+        typer.Option(
+            metavar=choices(BACKEND_CHOICES), help="solver backend of the ccmc controller (default: clarabel)"
+        ),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", metavar="FILE", help="also draw desired vs achieved motion (.png, .pdf, .svg, ...)"),
+    ] = None,
+    plot_frame: Annotated[
+        str | None, typer.Option(metavar="FRAME", help="frame to plot (default: the command frame)")
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print nothing but errors")] = False,
-    log: Annotated[Path | None, typer.Option("--log", help="also write a step log (JSON lines) to replay")] = None,
+    log: Annotated[
+        Path | None, typer.Option("--log", metavar="FILE", help="also write a step log (JSON lines) to replay")
+    ] = None,
     view: Annotated[
-        Path | None, typer.Option("--view", help="also write the run's 3-D view (one HTML file, docs/view.md)")
+        Path | None,
+        typer.Option("--view", metavar="FILE", help="also write the run's 3-D view (one HTML file, docs/view.md)"),
     ] = None,
 ) -> None:
-    """Run TASK on a robot from its home pose and record every step (Section V's loop).
+    """Run TASK on a robot from its home pose and record every step.
 
     Every output (--out and its sidecar, --log, --plot, --view) is checked before the run and written
     whole or not at all: a failure leaves no partial file and keeps a previous one.
@@ -107,6 +139,8 @@ def simulate(
         check_input_file(task)
         r = load_robot(robot)
         t = load_task(task)
+        if t.spec.stages:
+            _check_staged(t, steps, mode, controller, log)
         if plot_frame is not None:
             r.check_frame(plot_frame)
         # the outputs, before the run: a target that cannot be written fails now
@@ -141,6 +175,22 @@ def simulate(
         _summary(run, mode, controller, written, quiet)
 
 
+def _check_staged(t: Task, steps: int | None, mode: str, controller: str, log: Path | None) -> None:
+    """A staged task runs its stages (ccmc.simulate.simulate_stages): the options it cannot take."""
+    from ccmc.simulate import stage_step_cap
+
+    why = f"task '{t.name}' is staged (its stages run in order, ccmc.stages.StagedController)"
+    if mode != "incremental":
+        raise InputError(f"{why}: its goal stages steer by the measured pose already; drop --mode {mode}")
+    if controller != "ccmc":
+        raise InputError(f"{why}: its stages need the ccmc controller; drop --controller {controller}")
+    if log is not None:
+        raise InputError(f"{why}: a step log records one controller, not its stages; drop --log")
+    if steps is None and stage_step_cap(t) is None:
+        open_ended = next(s.name for s in t.spec.stages if s.steps is None)
+        raise InputError(f"{why}: stage '{open_ended}' has no steps (it ends on until alone); give --steps N")
+
+
 def _run(
     r: Robot,
     t: Task,
@@ -168,10 +218,18 @@ def _run(
             steplog = StepLog(where, ctrl)
         logger = outs.guard(log, steplog.on_step)
     n_steps = steps if steps is not None else (t.spec.protocol.steps if t.spec.protocol else None)
+    if t.spec.stages:
+        from ccmc.simulate import stage_step_cap
+
+        n_steps = steps if steps is not None else stage_step_cap(t)
     echo = (lambda _text: None) if quiet else typer.echo
     show_bar = not quiet and n_steps is not None and n_steps >= PROGRESS_MIN_STEPS
 
     def go(on_step: StepCallback) -> Trajectory:
+        if t.spec.stages:
+            from ccmc.simulate import simulate_stages
+
+            return simulate_stages(r, t, steps=steps, command=cmd, backend=backend, on_step=on_step)
         return run_simulation(
             r, t, steps=steps, command=cmd, mode=mode, controller=ctrl, backend=backend, on_step=on_step
         )
@@ -200,6 +258,8 @@ def _run(
 def _summary(run: Trajectory, mode: str, controller: str, written: list[str], quiet: bool) -> None:
     if quiet:
         return
+    import numpy as np
+
     err = run.tracking_error()
     stop = run.stop()
     tracked = run.steps if stop is None else stop.step - 1
@@ -212,5 +272,8 @@ def _summary(run: Trajectory, mode: str, controller: str, written: list[str], qu
         f"{run.command_frame} tracking error, {span}: max {pos:.4f} mm, {1000 * rot:.3f} mrad; "
         f"after step {run.steps}: {err.position[-1]:.4f} mm, {1000 * err.rotation[-1]:.3f} mrad"
     )
+    if run.stage_names is not None:
+        spans = ", ".join(f"{name} (steps {a}-{b})" for name, a, b in run.stage_spans())
+        typer.echo(f"stages: {spans or 'none run'}; {'finished' if run.finished else 'the last stage had not ended'}")
     typer.echo(f"median step time {median_ms:.2f} ms")
     typer.echo(f"wrote {', '.join(written)}")

@@ -163,7 +163,10 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
                 continue
             made = builder(res, entry, path)
             if made is not None and _applies(entry.when, robot):
-                built[section].append(made.make(_unique(entry.name or made.name, names)))
+                try:  # a value the term itself refuses (beyond a builder's checks) is located too
+                    built[section].append(made.make(_unique(entry.name or made.name, names)))
+                except InputError as exc:
+                    res.error(path, str(exc))
     objectives: list[Objective] = [t for t in built["objectives"] if isinstance(t, Objective)]
     constraints: list[Constraint] = [t for t in built["constraints"] if isinstance(t, Constraint)]
     for check in TASK_CHECKS:
@@ -175,6 +178,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
             f"no objective applies to robot '{robot.name}' ({kind}: {robot.n_free} free axes); "
             "give at least one objective `when: always` or `when: " + kind + "`",
         )
+    scene = res.scene()  # every scene frame's pose checked, named by an entry or not
     res.raise_if_any()
     n = robot.n
     if robot.lock:
@@ -207,7 +211,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
         parts=parts,
         frames=tuple(f for f in sorted(frames) if f != "joints"),
         command_frame=spec.command,
-        scene=res.scene(),
+        scene=scene,
     )
 
 

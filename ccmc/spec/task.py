@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, Union, get_args, get_
 from pydantic import AfterValidator, Discriminator, Field, Tag, field_validator, model_validator
 
 from ccmc.errors import InputError
-from ccmc.limits import MAX_WEIGHT
+from ccmc.limits import MAX_VALUE, MAX_WEIGHT
 from ccmc.spec.base import Spec
 from ccmc.spec.envelope import KeepInSpec, KeepOutSpec, PartSpec, SceneFrameSpec
 from ccmc.spec.term import TermSpec, When
@@ -232,9 +232,38 @@ class RcmSpec(TermSpec):
     @field_validator("port")
     @classmethod
     def _port(cls, v: str | list[float]) -> str | list[float]:
-        if isinstance(v, list) and (len(v) != 3 or not all(math.isfinite(x) for x in v)):
-            raise ValueError(f"port must be a frame name or 3 numbers [x, y, z] (mm, base), got {shown(v)}")
-        return v
+        return _port_point(v)
+
+
+def _port_point(v: str | list[float]) -> str | list[float]:
+    if isinstance(v, list) and (len(v) != 3 or not all(math.isfinite(x) for x in v)):
+        raise ValueError(f"port must be a frame name or 3 numbers [x, y, z] (mm, base), got {shown(v)}")
+    return v
+
+
+class RcmObjectiveSpec(TermSpec):
+    """Pull the instrument shaft back to the port: minimize ``w ||o(dq)||``, the port's lateral
+    offset from the shaft after the step (mm), so that an ``rcm`` constraint's bound is a safety
+    limit the shaft stays well inside, not where it rides. Its rows are those of the task's
+    first ``rcm`` constraint on the same frame and port, when it has one (moving either's port
+    moves both)."""
+
+    kind: Literal["rcm"]
+    frame: str = Field(description="a frame on the instrument whose z-axis is the shaft axis, e.g. tool")
+    port: str | list[float] = Field(
+        description="a robot frame fixed to the base whose origin is the port, or [x, y, z] (mm, base)"
+    )
+    weights: Weight | list[Weight] = Field(
+        "M", description="importance of the offset (one weight: H, M, L or a number), times scale"
+    )
+    scale: Scale | None = Field(
+        None, description="dimensional scale of the offset (default pi/180 per mm: 1 mm weighs like 1 deg, eq. 21)"
+    )
+
+    @field_validator("port")
+    @classmethod
+    def _port(cls, v: str | list[float]) -> str | list[float]:
+        return _port_point(v)
 
 
 CONSTRAINT_KINDS: dict[str, type[Spec]] = {
@@ -250,7 +279,7 @@ CONSTRAINT_KINDS: dict[str, type[Spec]] = {
 }
 """Constraint entries by ``kind``; :func:`register_kind` adds one (docs/extending.md)."""
 
-OBJECTIVE_KINDS: dict[str, type[Spec]] = {"upright": UprightObjectiveSpec}
+OBJECTIVE_KINDS: dict[str, type[Spec]] = {"upright": UprightObjectiveSpec, "rcm": RcmObjectiveSpec}
 """Objective entries with a ``kind`` (an entry without one is a frame objective, :class:`ObjectiveSpec`)."""
 
 
@@ -278,7 +307,7 @@ if TYPE_CHECKING:  # what a type checker sees: the shipped kinds
         IntervalSpec | NormSpec | PolygonSpec | LinearSpec | JointLimitsSpec | UprightSpec | RcmSpec | KeepInSpec
         | KeepOutSpec
     )
-    ObjectiveEntry = ObjectiveSpec | UprightObjectiveSpec
+    ObjectiveEntry = ObjectiveSpec | UprightObjectiveSpec | RcmObjectiveSpec
 else:
     ConstraintSpec = _constraint_entry()
     """A constraint: one of :data:`CONSTRAINT_KINDS`, told apart by ``kind``."""
@@ -332,6 +361,17 @@ def _rebuild() -> None:
     TaskSpec.model_rebuild(force=True)
 
 
+def _within_max_value(values: list[float], what: str) -> list[float]:
+    """``values`` when each is within ``±MAX_VALUE`` (mm, rad: what a controller accepts at run time)."""
+    big = [i for i, x in enumerate(values) if not abs(x) <= MAX_VALUE]
+    if big:
+        raise ValueError(
+            f"{what} entries must be within ±{MAX_VALUE:g} (mm, rad; ccmc.limits.MAX_VALUE); "
+            f"entry {big[0]} is {values[big[0]]:g}"
+        )
+    return values
+
+
 class UntilSpec(Spec):
     """When a stage ends on an error: the goal distance, or an objective's residual, below a value."""
 
@@ -359,7 +399,7 @@ class GoalSpec(Spec):
     def _three(cls, v: list[float]) -> list[float]:
         if len(v) != 3:
             raise ValueError(f"position needs 3 numbers [x, y, z] (mm, base), got {len(v)}")
-        return v
+        return _within_max_value(v, "position")
 
 
 class StageSpec(Spec):
@@ -386,6 +426,8 @@ class StageSpec(Spec):
             raise ValueError("give command (fixed per step) or goal (towards a position), not both")
         if self.command is not None and len(self.command) != 6:
             raise ValueError(f"command needs 6 numbers [x, y, z, rx, ry, rz], got {len(self.command)}")
+        if self.command is not None:
+            _within_max_value(self.command, "command")
         if self.until is not None and self.until.distance is not None and self.goal is None:
             raise ValueError("until: distance needs a goal in this stage")
         return self
@@ -402,7 +444,7 @@ class ProtocolSpec(Spec):
     def _six(cls, v: list[float]) -> list[float]:
         if len(v) != 6:
             raise ValueError(f"command needs 6 numbers [x, y, z, rx, ry, rz], got {len(v)}")
-        return v
+        return _within_max_value(v, "command")
 
 
 class TaskSpec(Spec):

@@ -130,3 +130,16 @@ MAX_REGION_FACES = 100_000
 
 MAX_POLYTOPE_HALFSPACES = 1000
 """Most half-spaces of one drawn polytope region (an envelope has a few dozen)."""
+
+MAX_SWEEP_RUNS = 100_000_000
+"""Most runs of one sweep: 10^8 (every combination of its grid axes times its samples). Runs are
+made from their index where they run, so the driver holds none of them; but ``--resume`` has the
+driver compute every run's key (a SHA-256 of its inputs, about 120 us a run on a 2-core machine,
+benchmarks/sweep_scaling.py: over 3 hours for 10^8) and keep the finished runs' indices. Beyond
+10^8, split the campaign."""
+
+MAX_SWEEP_AXIS_VALUES = 100_000
+"""Most values of one sweep axis (``values``, ``choice`` or a ``grid``'s count): 10^5."""
+
+MAX_SWEEP_SAMPLES = 100_000_000
+"""Most random draws per grid point of a sweep (``samples``): 10^8 (and MAX_SWEEP_RUNS in all)."""

@@ -21,6 +21,10 @@ the ``robots`` given (each task must pass on each: the task is meant for them), 
 robot files among the paths (each task must pass on at least one of them: a task meant for
 the 8-axis PLRCM need not compile on a robot with passive joints); with neither, the report
 says that level 3 was not done.
+
+A sweep file (top-level ``tasks``, ``robots`` or ``axes``) is checked as ``ccmc sweep`` checks
+it before a run (:func:`ccmc.sweep.plan.plan_sweep`): the file, then its names against its own
+robots and tasks, every task variant compiled (this imports cvxpy).
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ if TYPE_CHECKING:
 
 ROBOT_KEYS = {"chain", "joints", "extend", "lock"}
 TASK_KEYS = {"command", "objectives", "constraints", "protocol"}
+SWEEP_KEYS = {"tasks", "robots", "axes"}
 PathKey = tuple[str | int, ...]
 
 
@@ -49,7 +54,7 @@ class FileResult:
 
     path: str
     kind: str
-    """'robot', 'task', or '' when it could not be read or is neither."""
+    """'robot', 'task', 'sweep', or '' when it could not be read or is none of them."""
     issues: tuple[SpecIssue, ...] = ()
     readable: bool = True
     robots_ok: tuple[str, ...] = ()
@@ -122,8 +127,10 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def kind_of_source(source: Source) -> str:
-    """'robot' or 'task', from the file's top-level keys; SpecError if neither."""
+    """'robot', 'task' or 'sweep', from the file's top-level keys; SpecError if none."""
     keys = set(source.data) if isinstance(source.data, dict) else set()
+    if keys & SWEEP_KEYS:  # (a sweep may have a command too)
+        return "sweep"
     if keys & ROBOT_KEYS:
         return "robot"
     if keys & TASK_KEYS:
@@ -134,7 +141,7 @@ def kind_of_source(source: Source) -> str:
 
 
 def file_kind(path: Path) -> str:
-    """'robot' or 'task', from the file's top-level keys; SpecError if neither."""
+    """'robot', 'task' or 'sweep', from the file's top-level keys; SpecError if none."""
     return kind_of_source(load_source(path))
 
 
@@ -454,6 +461,11 @@ def validate_paths(
                 loaded = load_robot(p)
                 robots_in_paths.append((loaded.name, loaded))
                 report.files.append(FileResult(path, "robot"))
+            elif kind == "sweep":
+                from ccmc.sweep.plan import plan_sweep
+
+                plan_sweep(p)  # its names against its own robots and tasks, every variant compiled
+                report.files.append(FileResult(path, "sweep"))
             else:
                 task = Task(spec=validate(TaskSpec, source), source=source)  # load_task(p), read once
                 files_read: dict[str, Any] = {}

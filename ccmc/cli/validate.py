@@ -107,8 +107,10 @@ def _plural(count: int, word: str) -> str:
 def summary(report: ValidationReport, given: list[str]) -> list[str]:
     """The summary lines: what was checked and found, and what was not checked."""
     robots, tasks = len(report.robot_files), len(report.tasks)
+    sweeps = sum(1 for f in report.files if f.kind == "sweep")
     bad = sum(1 for f in report.files if f.readable and not f.ok)
-    kinds = ", ".join(part for part in (_plural(robots, "robot"), _plural(tasks, "task")) if not part.startswith("0"))
+    counts = (_plural(robots, "robot"), _plural(tasks, "task"), _plural(sweeps, "sweep"))
+    kinds = ", ".join(part for part in counts if not part.startswith("0"))
     line = f"{_plural(len(report.checked), 'file')} checked{f' ({kinds})' if kinds else ''}, {bad} with errors"
     if report.unreadable:
         line += f"; {_plural(len(report.unreadable), 'path')} could not be read"

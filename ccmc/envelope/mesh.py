@@ -248,7 +248,7 @@ def _barycentric(P: np.ndarray, c: np.ndarray) -> list[float]:
     return [1.0 - v - w, v, w]
 
 
-@njit(cache=False)
+@njit(cache=True)
 def closest_on_faces(V: np.ndarray, F: np.ndarray, faces: np.ndarray, x: np.ndarray, out: np.ndarray,
                      dist: np.ndarray) -> None:  # fmt: skip
     """The nearest point of each triangle ``F[faces[k]]`` of ``V`` to the point ``x``, into

@@ -26,9 +26,9 @@ from ccmc.revision import Revision
 from ccmc.robot import Robot
 from ccmc.spec.task import TaskSpec
 from ccmc.task_file import Task
+from ccmc.task_terms import build_terms
 from ccmc.terms.base import Constraint, Objective, Term
 from ccmc.terms.joint_limits import JointLock
-from ccmc.terms.registry import BUILDERS, TASK_CHECKS
 from ccmc.terms.rows import Block, FrameRows
 
 PathKey = tuple[str | int, ...]
@@ -125,18 +125,6 @@ class CompiledTask:
         return self._elastic
 
 
-def _applies(when: str, robot: Robot) -> bool:
-    return when == "always" or (when == "redundant") == robot.redundant
-
-
-def _unique(name: str, taken: set[str]) -> str:
-    out, i = name, 2
-    while out in taken:
-        out, i = f"{name} #{i}", i + 1
-    taken.add(out)
-    return out
-
-
 def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
     """Build the terms and the cvxpy problem of ``task`` for ``robot`` (once).
 
@@ -146,38 +134,7 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
         task = Task.from_spec(task)
     spec = task.spec
     res = Resolver(robot, task.source, spec.command, spec)
-    if spec.command == "joints":
-        res.error(("command",), "the command frame must be a Cartesian frame, not joints")
-    else:
-        res.frame(spec.command, ("command",))
-    if not spec.objectives:
-        res.error(("objectives",), "a task needs at least one objective, e.g. {frame: joints, weights: L}")
-    names: set[str] = set()
-    built: dict[str, list[Term]] = {"objectives": [], "constraints": []}
-    for section in ("objectives", "constraints"):
-        for i, entry in enumerate(getattr(spec, section)):
-            path: PathKey = (section, i)
-            builder = BUILDERS.get(type(entry))
-            if builder is None:
-                res.error(path, f"no builder is registered for {type(entry).__name__} (ccmc.terms.registry.builds)")
-                continue
-            made = builder(res, entry, path)
-            if made is not None and _applies(entry.when, robot):
-                try:  # a value the term itself refuses (beyond a builder's checks) is located too
-                    built[section].append(made.make(_unique(entry.name or made.name, names)))
-                except InputError as exc:
-                    res.error(path, str(exc))
-    objectives: list[Objective] = [t for t in built["objectives"] if isinstance(t, Objective)]
-    constraints: list[Constraint] = [t for t in built["constraints"] if isinstance(t, Constraint)]
-    for check in TASK_CHECKS:
-        check(res, [*objectives, *constraints])
-    if spec.objectives and not objectives and not res.issues:
-        kind = "redundant" if robot.redundant else "deficient"
-        res.error(
-            ("objectives",),
-            f"no objective applies to robot '{robot.name}' ({kind}: {robot.n_free} free axes); "
-            "give at least one objective `when: always` or `when: " + kind + "`",
-        )
+    objectives, constraints = build_terms(res, spec, robot)
     scene = res.scene()  # every scene frame's pose checked, named by an entry or not
     res.raise_if_any()
     n = robot.n

@@ -414,12 +414,8 @@ class Controller(Sealed):
         """The hard-constraint rows ``dq`` would violate at (q, command), in words, beyond 1e-6
         (``joints=False``: joint limits and locks left out): to audit another controller's steps."""
         with self._lock:
-            qv = self.robot.check_q(q)
-            cmd = real_vector(command, 6, "command")
+            qv = self._load_checked(q, command)
             d = real_vector(dq, self.robot.n, "dq")
-            broken = self._load(qv, cmd)
-            if broken:
-                raise InputError(broken)
             found = violations(self.problem, qv, d, VERIFY_TOL)
             if joints:
                 return found
@@ -431,12 +427,8 @@ class Controller(Sealed):
         at (q, command): mm or rad, linearized as the step's check is, negative when violated
         (joint limits and locks included). For audits and sweeps; a step does not compute it."""
         with self._lock:
-            qv = self.robot.check_q(q)
-            cmd = real_vector(command, 6, "command")
+            self._load_checked(q, command)
             d = real_vector(dq, self.robot.n, "dq")
-            broken = self._load(qv, cmd)
-            if broken:
-                raise InputError(broken)
             return margins(self.problem, d)
 
     def clearances(self, q: Any) -> dict[str, float]:
@@ -445,15 +437,21 @@ class Controller(Sealed):
         distance its margin is measured against (negative: past the boundary). Disabled
         envelopes give inf. For audits, plots and sweeps; a step does not compute it."""
         with self._lock:
-            qv = self.robot.check_q(q)
-            broken = self._load(qv, np.zeros(6))
-            if broken:
-                raise InputError(broken)
+            self._load_checked(q, np.zeros(6))
             out: dict[str, float] = {}
             for name in self.envelope_names:
                 rows: Any = self.compiled.constraint(name).rows
                 out[name] = float(min(rows.clearance))
             return out
+
+    def _load_checked(self, q: Any, command: Any) -> Array:
+        """Load the step's problem at (q, command) for an audit (under the lock); the checked q.
+        InputError for bad input or kinematics that are not finite."""
+        qv = self.robot.check_q(q)
+        broken = self._load(qv, real_vector(command, 6, "command"))
+        if broken:
+            raise InputError(broken)
+        return qv
 
     def load(self, q: Any, command: Any) -> StepProblem:
         """The stacked problem of a step at (q, command), loaded, with the cvxpy problem's

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ccmc.errors import CcmcError, InputError, SpecError, SpecIssue
+from ccmc.errors import CcmcError, SpecError, SpecIssue
 from ccmc.spec.loader import Source, load_source
 
 if TYPE_CHECKING:
@@ -303,69 +303,17 @@ def check_on_robot(robot: Robot, task: Task, loaded: dict[str, Any] | None = Non
     problem is built (frames, DOF, units, weights, bounds, ``when``, task checks), and the names a
     stage's weights and bounds refer to. Imports no solver. ``loaded``: files already read
     without error by :func:`check_task` (its mesh regions)."""
-    from ccmc import terms as _terms  # noqa: F401  (registers the shipped kinds' builders)
     from ccmc.resolve import Resolver
-    from ccmc.terms.base import Constraint, Objective, Term
-    from ccmc.terms.registry import BUILDERS, TASK_CHECKS
+    from ccmc.task_terms import build_terms
 
     spec = task.spec
     res = Resolver(robot, task.source, spec.command, spec)
     res.shared.update(loaded or {})
     res.scene()
-    if spec.command == "joints":
-        res.error(("command",), "the command frame must be a Cartesian frame, not joints")
-    else:
-        res.frame(spec.command, ("command",))
-    if not spec.objectives:
-        res.error(("objectives",), "a task needs at least one objective, e.g. {frame: joints, weights: L}")
-    names: set[str] = set()
-    built: dict[str, list[Term]] = {"objectives": [], "constraints": []}
-    every: dict[str, list[Term]] = {"objectives": [], "constraints": []}
-    for section in ("objectives", "constraints"):
-        for i, entry in enumerate(getattr(spec, section)):
-            path: PathKey = (section, i)
-            builder = BUILDERS.get(type(entry))
-            if builder is None:
-                res.error(path, f"no builder is registered for {type(entry).__name__} (ccmc.terms.registry.builds)")
-                continue
-            made = builder(res, entry, path)
-            if made is None:
-                continue
-            try:  # a value the term itself refuses is located, as compile_task does
-                term = made.make(_unique(entry.name or made.name, names))
-            except InputError as exc:
-                res.error(path, str(exc))
-                continue
-            every[section].append(term)
-            if _applies(entry.when, robot):
-                built[section].append(term)
-    objectives = [t for t in built["objectives"] if isinstance(t, Objective)]
-    constraints = [t for t in built["constraints"] if isinstance(t, Constraint)]
-    for check in TASK_CHECKS:
-        check(res, [*objectives, *constraints])
-    if spec.objectives and not objectives and not res.issues:
-        kind = "redundant" if robot.redundant else "deficient"
-        res.error(
-            ("objectives",),
-            f"no objective applies to robot '{robot.name}' ({kind}: {robot.n_free} free axes); "
-            "give at least one objective `when: always` or `when: " + kind + "`",
-        )
+    objectives, constraints = build_terms(res, spec, robot, make_all=True)
     if spec.stages and not res.issues:
         _check_stage_names(res, spec, objectives, constraints)
     return res.issues
-
-
-def _applies(when: str, robot: Robot) -> bool:
-    """Whether an entry with ``when`` is part of the problem on ``robot`` (as in the compiler)."""
-    return when == "always" or (when == "redundant") == robot.redundant
-
-
-def _unique(name: str, taken: set[str]) -> str:
-    out, i = name, 2
-    while out in taken:
-        out, i = f"{name} #{i}", i + 1
-    taken.add(out)
-    return out
 
 
 def _check_stage_names(res: Resolver, spec: Any, objectives: Sequence[Any], constraints: Sequence[Any]) -> None:

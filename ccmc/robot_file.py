@@ -16,6 +16,7 @@ from ccmc.kinematics.chain import Chain, FrameMount, JointElement
 from ccmc.kinematics.transforms import AXES, Array, elementary
 from ccmc.limits import MAX_EXTEND_DEPTH, MAX_FRAMES, MAX_JOINTS, MAX_LIST_ITEMS, MAX_SPEC_BYTES, MAX_VALUE
 from ccmc.robot import RESERVED_FRAMES, Robot
+from ccmc.spec.files import resolve_path
 from ccmc.spec.loader import (
     MAX_ISSUES,
     Budget,
@@ -75,7 +76,7 @@ def extend_chain(path: str | Path) -> list[tuple[Source, Path]]:
     first = load_source(path, budget)
     check_kind(RobotSpec, first)
     try:  # the first file's folder is the one it was named in (it may be a link to elsewhere)
-        resolved, folder = Path(path).resolve(), Path(path).absolute().parent.resolve()
+        resolved, folder = resolve_path(Path(path)), resolve_path(Path(path).absolute().parent)
     except (OSError, ValueError, RuntimeError):
         resolved = Path(os.path.abspath(path))
         folder = resolved.parent
@@ -102,7 +103,7 @@ def _extended(source: Source, folder: Path, base: object, seen: list[Path], budg
     # shown as the user would write it (relative to the extending file's place), read resolved
     label = os.path.normpath(Path(source.file).parent / base)
     try:
-        target = (folder / base).resolve()
+        target = resolve_path(folder / base)
     except (OSError, ValueError, RuntimeError) as exc:  # too long, NUL, unencodable characters, a symlink loop
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc) or type(exc).__name__
         raise fail(f"cannot use {shown(base)} as a file name: {reason}") from None

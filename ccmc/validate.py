@@ -35,11 +35,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ccmc.errors import CcmcError, SpecError, SpecIssue
-from ccmc.spec.loader import Source, load_source
 
 if TYPE_CHECKING:
     from ccmc.resolve import Resolver
     from ccmc.robot import Robot
+    from ccmc.spec.loader import Source
     from ccmc.task_file import Task
 
 ROBOT_KEYS = {"chain", "joints", "extend", "lock"}
@@ -142,6 +142,8 @@ def kind_of_source(source: Source) -> str:
 
 def file_kind(path: Path) -> str:
     """'robot', 'task' or 'sweep', from the file's top-level keys; SpecError if none."""
+    from ccmc.spec.loader import load_source
+
     return kind_of_source(load_source(path))
 
 
@@ -378,7 +380,7 @@ def validate_paths(
     when it cannot be read safely (the loader refuses it).
     """
     from ccmc.robot_file import load_robot
-    from ccmc.spec.loader import validate
+    from ccmc.spec.loader import load_source, validate
     from ccmc.spec.task import TaskSpec
     from ccmc.task_file import Task
 

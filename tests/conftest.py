@@ -8,6 +8,7 @@ so that such a test cannot leak its change into the tests after it.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -15,6 +16,11 @@ import pytest
 import shipped
 
 from ccmc import Robot
+
+# ccmc validate's cache is off in the tests (a test that changes ccmc in the process, or runs
+# the CLI in a subprocess to see what it imports, must check the files); tests/test_validate_cache.py
+# turns it on in a folder of its own.
+os.environ["CCMC_NO_CACHE"] = "1"
 
 
 @pytest.fixture(scope="session")

@@ -12,6 +12,8 @@ if TYPE_CHECKING:
     from ccmc.errors import SpecIssue
     from ccmc.validate import FileResult, ValidationReport
 
+CACHED_NOTE = "nothing changed since an earlier run on these files: its findings (--no-cache: check again)"
+"""What ``--verbose`` says when the report comes from the cache (ccmc/validate_cache.py)."""
 FORMATS = ("text", "json", "github")
 """Output formats: one ``file:line:col: field: message`` line per problem, JSON, or GitHub Actions
 annotations (``::error file=...,line=...,col=...::...``)."""
@@ -36,6 +38,12 @@ def validate(
         ),
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="print only the errors (no summary)")] = False,
+    no_cache: Annotated[
+        bool,
+        typer.Option(
+            "--no-cache", help="check again even when nothing changed since a run on the same files (docs/cli.md)"
+        ),
+    ] = False,
 ) -> None:
     """Check robot and task files, and each task on the robots.
 
@@ -44,11 +52,12 @@ def validate(
     Every problem is one file:line:col line on stdout, then a summary. A task is checked
     without a robot (units, DOF names, list lengths, weight symbols), then on the robots: the
     --robot files (it must compile on each), else the robot files among PATHS (on at least
-    one). With no robot at all, the summary says what was not checked.
+    one). With no robot at all, the summary says what was not checked. A run on files that
+    have not changed since the last one reuses its report (--no-cache: check again).
     """
     with cli_errors():
         from ccmc.errors import InputError, SpecIssue
-        from ccmc.validate import ValidationReport, validate_paths
+        from ccmc.validate import ValidationReport
 
         check_choice("--format", output_format, FORMATS)
         # a path that cannot be read is an error line like any other, and is not opened
@@ -69,7 +78,11 @@ def validate(
             else:
                 robot_problems.append(SpecIssue(path, 0, 0, "", problem))
         given = robots if robot else None
-        report = validate_paths(readable, given, every_pair=verbose) if readable or robot else ValidationReport()
+        cached = False
+        if readable or robot:
+            report, cached = _checked(readable, given, verbose, use_cache=not no_cache)
+        else:
+            report = ValidationReport()
         report.files[:0] = unreadable
         report.robot_issues[:0] = robot_problems
         if not report.files:
@@ -86,11 +99,32 @@ def validate(
             if verbose:
                 for note in report.notes:
                     typer.echo(_annotation("notice", note) if github else one_line(f"note: {note}"))
+                if cached and not github:
+                    typer.echo(f"note: {CACHED_NOTE}")
             if not quiet:
                 for line in summary(report, given=robot or []):
                     typer.echo(one_line(line))
         if report.issues:
             raise typer.Exit(EXIT_SPEC)
+
+
+def _checked(
+    paths: list[str], robots: list[str] | None, verbose: bool, *, use_cache: bool
+) -> tuple[ValidationReport, bool]:
+    """The report of checking ``paths`` (on ``robots``), and whether it came from the cache."""
+    from ccmc.spec.files import recording
+    from ccmc.validate import validate_paths
+    from ccmc.validate_cache import ValidateCache
+
+    cache = ValidateCache.for_run(paths, robots, verbose) if use_cache else None
+    report = cache.load() if cache is not None else None
+    if report is not None:
+        return report, True
+    with recording() as noted:
+        report = validate_paths(paths, robots, every_pair=verbose)
+    if cache is not None:
+        cache.store(report, noted)
+    return report, False
 
 
 def _unreadable(path: str, problem: str) -> FileResult:

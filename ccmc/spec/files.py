@@ -5,18 +5,58 @@ without opening it, so a FIFO cannot block and a device sees no ``open``), opene
 ``O_NONBLOCK`` (a file swapped for a FIFO in between still cannot block), checked again on
 the open descriptor, and read up to ``limit + 1`` bytes: a file that is larger, or grows
 while it is read, is refused after at most that many bytes.
+
+Inside :func:`recording`, every read (its bytes' SHA-256, or why it failed) and every path
+resolved with :func:`resolve_path` is noted: the inputs a result depends on, which is how
+``ccmc validate``'s cache (:mod:`ccmc.validate_cache`) knows when a result is out of date.
 """
 
 from __future__ import annotations
 
 import errno
+import hashlib
 import os
 import stat
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 
 _FLAGS = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
 _FLAGS |= getattr(os, "O_BINARY", 0)
 _CHUNK = 1 << 16
+
+
+Dependency = tuple[str, str, int, str]
+"""One input noted by :func:`recording`: ("read", path, limit, sha256 or "!" + why it could
+not be read), or ("resolve", path, 0, the resolved path or "!" + the error's type)."""
+
+_noted: ContextVar[list[Dependency] | None] = ContextVar("ccmc_files_noted", default=None)
+
+
+@contextmanager
+def recording() -> Iterator[list[Dependency]]:
+    """Note every file read and path resolved (in this thread or task) into the list yielded."""
+    noted: list[Dependency] = []
+    token = _noted.set(noted)
+    try:
+        yield noted
+    finally:
+        _noted.reset(token)
+
+
+def resolve_path(path: Path) -> Path:
+    """``path.resolve()`` (symlinks followed), noted inside :func:`recording`; its errors pass through."""
+    noted = _noted.get()
+    try:
+        resolved = path.resolve()
+    except (OSError, ValueError, RuntimeError) as exc:
+        if noted is not None:
+            noted.append(("resolve", str(path), 0, "!" + type(exc).__name__))
+        raise
+    if noted is not None:
+        noted.append(("resolve", str(path), 0, str(resolved)))
+    return resolved
 
 
 class UnreadableFileError(Exception):
@@ -57,6 +97,19 @@ def _reason(exc: OSError | ValueError) -> str:
 
 def read_bounded(path: str | Path, limit: int) -> bytes:
     """The bytes of the regular file ``path``; :class:`UnreadableFileError` if not one or over ``limit`` bytes."""
+    noted = _noted.get()
+    if noted is None:
+        return _read(path, limit)
+    try:
+        data = _read(path, limit)
+    except UnreadableFileError as exc:
+        noted.append(("read", str(path), limit, "!" + exc.message))
+        raise
+    noted.append(("read", str(path), limit, hashlib.sha256(data).hexdigest()))
+    return data
+
+
+def _read(path: str | Path, limit: int) -> bytes:
     try:
         problem = _kind(os.stat(path).st_mode)
         if problem is not None:

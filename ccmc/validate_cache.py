@@ -49,6 +49,11 @@ MAX_ENTRIES = 256
 """The most reports kept; storing one more removes the oldest quarter."""
 MAX_ENTRY_BYTES = 8 * 1024 * 1024
 """The largest entry stored or read (a report of that size is checked again each time)."""
+MAX_INPUTS = 100_000
+"""The most inputs an entry may list (each is read again before the entry is used)."""
+MAX_READ = 256 * 1024 * 1024
+"""The largest read limit an entry may give for an input: the largest a check uses (a mesh
+file's, :data:`ccmc.envelope.mesh.MAX_MESH_BYTES`), so an edited entry cannot make a lookup read more."""
 PACKAGES = ("pydantic", "pydantic_core", "yaml", "numpy", "coal")
 """The installed packages a report may depend on (their absence too: a mesh region needs coal)."""
 
@@ -131,7 +136,7 @@ class ValidateCache:
             if not isinstance(data, dict) or data.get("version") != CACHE_VERSION or data.get("key") != self.key:
                 return None
             noted = data["inputs"]
-            if not isinstance(noted, list) or not all(_unchanged(d) for d in noted):
+            if not isinstance(noted, list) or len(noted) > MAX_INPUTS or not all(_unchanged(d) for d in noted):
                 return None
             return _report_from(data["report"])
         except (UnreadableFileError, ValueError, TypeError, KeyError, RecursionError, OSError):
@@ -182,6 +187,8 @@ def _unchanged(noted: object) -> bool:
         return False
     what, path, limit, seen = noted
     if not (isinstance(path, str) and isinstance(limit, int) and isinstance(seen, str)) or isinstance(limit, bool):
+        return False
+    if not 0 <= limit <= MAX_READ:
         return False
     if what == "read":
         try:

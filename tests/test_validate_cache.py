@@ -188,6 +188,7 @@ def test_a_change_of_code_or_folder_is_another_entry(
         "tampered",
         "wrong types",
         "not a report",
+        "reads too much",
     ],
 )
 def test_a_damaged_entry_is_a_miss(cache: Path, counted: list[int], damage: bytes | str) -> None:
@@ -200,6 +201,9 @@ def test_a_damaged_entry_is_a_miss(cache: Path, counted: list[int], damage: byte
         entry.write_text(json.dumps(data))
     elif damage == "wrong types":
         data["report"]["files"][0]["issues"] = [[1, 2, 3, 4, 5]]
+        entry.write_text(json.dumps(data))
+    elif damage == "reads too much":  # an edited limit: refused, not read (nor is a huge list of inputs)
+        data["inputs"][0][2] = 1 << 40
         entry.write_text(json.dumps(data))
     elif damage == "not a report":
         data["report"] = {"files": "x"}
@@ -272,3 +276,10 @@ def test_recording_notes_reads_and_resolved_paths(tmp_path: Path) -> None:
         pass
     load_robot(ROOT / "robots" / "plrcm.yaml")  # outside a recording: nothing noted
     assert outside == []
+
+
+def test_the_largest_read_an_entry_may_ask_for_is_the_largest_a_check_makes() -> None:
+    from ccmc.envelope.mesh import MAX_MESH_BYTES
+    from ccmc.limits import MAX_SPEC_BYTES
+
+    assert cache_module.MAX_READ >= max(MAX_MESH_BYTES, MAX_SPEC_BYTES)

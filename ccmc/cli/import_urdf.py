@@ -9,7 +9,6 @@ import typer
 from ccmc.cli.app import app, cli_errors, one_line
 from ccmc.cli.fk import parse_vector
 from ccmc.errors import InputError
-from ccmc.output import OutputError
 
 
 def parse_frames(items: list[str]) -> dict[str, str]:
@@ -90,6 +89,8 @@ def import_urdf(
         try:
             typer.echo(message, nl=False)
         except OSError as exc:  # a full or closed standard output
+            from ccmc.output import OutputError
+
             raise OutputError(f"cannot write to standard output: {exc.strerror or exc}") from None
         say = [result.home_text(), *(f"note: {n}" for n in result.notes), *(f"warning: {w}" for w in result.warnings)]
         for line in say:

@@ -282,4 +282,4 @@ def test_the_largest_read_an_entry_may_ask_for_is_the_largest_a_check_makes() ->
     from ccmc.envelope.mesh import MAX_MESH_BYTES
     from ccmc.limits import MAX_SPEC_BYTES
 
-    assert cache_module.MAX_READ >= max(MAX_MESH_BYTES, MAX_SPEC_BYTES)
+    assert max(MAX_MESH_BYTES, MAX_SPEC_BYTES) <= cache_module.MAX_READ

@@ -175,6 +175,32 @@ def cli_errors() -> Iterator[None]:
         raise typer.Exit(report(exc)) from None
 
 
+@contextmanager
+def failed_on(kind: type[Exception]) -> Iterator[None]:
+    """An exception of ``kind`` (a step log that is not whole) is the answer no: its line and EXIT_FAILED."""
+    try:
+        yield
+    except kind as exc:
+        _say(one_line(f"error: {exc}"))
+        raise typer.Exit(EXIT_FAILED) from None
+
+
+MAX_KEY_BYTES = 4096
+"""Largest key file of a keyed step log (``--key-file``)."""
+
+
+def read_key(path: Path) -> bytes:
+    """The key in ``path`` (a regular file of 16 to 4096 bytes; a final newline is not part of it)."""
+    from ccmc.steplog import UnusableFileError
+    from ccmc.steplog.files import read_regular
+
+    try:
+        key = read_regular(path, MAX_KEY_BYTES)
+    except UnusableFileError as exc:
+        raise InputError(f"cannot read the key file {path}: {exc}") from None
+    return key[:-1] if key.endswith(b"\n") else key
+
+
 def usage_line(exc: Any) -> str:
     """A click usage error as one line, with where to get help."""
     message = exc.format_message().replace("\n", " ").strip()

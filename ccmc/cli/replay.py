@@ -2,29 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from ccmc.cli.app import BACKEND_CHOICES, EXIT_FAILED, app, choices, cli_errors, one_line
-
-MAX_KEY_BYTES = 4096
-
-
-def _read_key(path: Path) -> bytes:
-    """The key in ``path`` (a regular file of 16 to 4096 bytes; a final newline is not part of it)."""
-    from ccmc.errors import InputError
-    from ccmc.steplog import UnusableFileError
-    from ccmc.steplog.files import read_regular
-
-    try:
-        key = read_regular(path, MAX_KEY_BYTES)
-    except UnusableFileError as exc:
-        raise InputError(f"cannot read the key file {path}: {exc}") from None
-    return key[:-1] if key.endswith(b"\n") else key
+from ccmc.cli.app import BACKEND_CHOICES, EXIT_FAILED, app, choices, cli_errors, failed_on, read_key
 
 
 @app.command()
@@ -73,10 +56,10 @@ def replay(
     from ccmc.steplog import LogIntegrityError
     from ccmc.steplog import replay as run_replay
 
-    with cli_errors(), _failed_on(LogIntegrityError):
+    with cli_errors(), failed_on(LogIntegrityError):
         if not tol >= 0:
             raise InputError(f"--tol must be >= 0, got {tol}")
-        key = _read_key(key_file) if key_file is not None else None
+        key = read_key(key_file) if key_file is not None else None
         report = run_replay(
             log,
             backend=backend,
@@ -89,13 +72,3 @@ def replay(
         typer.echo(report.summary())
         if not report.identical:
             raise typer.Exit(EXIT_FAILED)
-
-
-@contextmanager
-def _failed_on(kind: type[Exception]) -> Iterator[None]:
-    """An exception of ``kind`` (the log is not whole) is the answer no: its line and EXIT_FAILED."""
-    try:
-        yield
-    except kind as exc:
-        typer.echo(one_line(f"error: {exc}"), err=True)
-        raise typer.Exit(EXIT_FAILED) from None

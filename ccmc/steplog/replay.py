@@ -21,7 +21,7 @@ from ccmc.limits import MAX_WEIGHT
 from ccmc.steplog.fingerprint import fingerprint
 from ccmc.steplog.reader import LoggedSteps, LogIntegrityError, read_log
 from ccmc.steplog.records import LogHeader, Where
-from ccmc.steplog.sources import given_file, logged_file
+from ccmc.steplog.sources import load_sources
 
 
 def _version() -> str:
@@ -168,29 +168,12 @@ def replay(
     with another backend. ``allow_unproven`` replays a log that cannot prove it is complete
     (no closing record, format 1) instead of raising :class:`LogIntegrityError`.
     """
-    from ccmc.robot_file import load_robot
-    from ccmc.task_file import load_task
-
     if isinstance(tolerance, bool) or not isinstance(tolerance, int | float) or not tolerance >= 0:
         raise InputError(f"the tolerance must be a number >= 0 (mm, rad), got {tolerance!r}")
     file = str(path)
     header, checked = _check_whole(file, key, allow_unproven)
     notes = list(checked.notes)
-    if robot_path is not None:
-        robot_file = given_file(header, "robot", robot_path, notes)
-    else:
-        robot_file = logged_file(header, "robot", file)
-    if task_path is not None:
-        task_file = given_file(header, "task", task_path, notes)
-    else:
-        task_file = logged_file(header, "task", file)
-    robot = load_robot(robot_file)
-    task = load_task(task_file)
-    if tuple(robot.joint_names) != header.joints:
-        raise InputError(
-            f"the robot's joints ({', '.join(robot.joint_names)}) are not the log's ({', '.join(header.joints)}); "
-            "give the robot of the run with --robot"
-        )
+    robot, task, _, _ = load_sources(header, file, robot_path, task_path, notes)
     name = backend or header.backend
     controller = Controller(
         robot,
@@ -200,11 +183,7 @@ def replay(
         nonlinear_check=header.nonlinear_check,
         diagnose_infeasible=header.diagnose_infeasible,
     )
-    if tuple(controller.objective_names) != header.objectives:
-        raise InputError(
-            f"the task's objectives ({', '.join(controller.objective_names)}) are not the log's "
-            f"({', '.join(header.objectives)}); give the task of the run with --task"
-        )
+    check_objectives(controller, header)
     if header.ccmc != _version():
         notes.append(f"the log was written by ccmc {header.ccmc}; this is ccmc {_version()}")
     if name != header.backend:
@@ -256,6 +235,15 @@ def replay(
     if steps.steps != checked.steps or steps.final != checked.final or steps.complete != checked.complete:
         raise _changed_meanwhile(file, steps.steps + 1)
     return report
+
+
+def check_objectives(controller: Controller, header: LogHeader) -> None:
+    """InputError unless ``controller``'s task has the log's objectives (it is the run's task)."""
+    if tuple(controller.objective_names) != header.objectives:
+        raise InputError(
+            f"the task's objectives ({', '.join(controller.objective_names)}) are not the log's "
+            f"({', '.join(header.objectives)}); give the task of the run with --task"
+        )
 
 
 def _max_abs_difference(a: Array, b: Array) -> float:

@@ -13,12 +13,16 @@ from __future__ import annotations
 import os
 import shlex
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from ccmc.errors import InputError, SpecError, SpecIssue
 from ccmc.limits import MAX_SPEC_BYTES
 from ccmc.steplog.files import UnusableFileError, read_regular, sha256
 from ccmc.steplog.records import MAX_ROBOT_FILES, LoggedFiles, LogHeader, Where
+
+if TYPE_CHECKING:
+    from ccmc.robot import Robot
+    from ccmc.task_file import Task
 
 CCMC_SUFFIXES = (".yaml", ".yml")
 
@@ -126,3 +130,37 @@ def given_file(header: LogHeader, kind: str, path: str | Path, notes: list[str])
         note += " (not the logged file: its SHA-256 differs; changed since the run, or another file)"
     notes.append(note)
     return file
+
+
+class LoggedRun(NamedTuple):
+    """The robot and task of a logged run, loaded from the files :func:`load_sources` found."""
+
+    robot: Robot
+    task: Task
+    robot_file: Path
+    task_file: Path
+
+
+def load_sources(
+    header: LogHeader, log: str, robot_path: str | Path | None, task_path: str | Path | None, notes: list[str]
+) -> LoggedRun:
+    """The robot and task of the run a log records: the files its header names (checked:
+    :func:`logged_file`), or ``robot_path`` / ``task_path`` instead (noted: :func:`given_file`).
+
+    InputError when the robot's joints are not the log's.
+    """
+    from ccmc.robot_file import load_robot
+    from ccmc.task_file import load_task
+
+    files = []
+    for kind, given in (("robot", robot_path), ("task", task_path)):
+        files.append(given_file(header, kind, given, notes) if given is not None else logged_file(header, kind, log))
+    robot_file, task_file = files
+    robot = load_robot(robot_file)
+    task = load_task(task_file)
+    if tuple(robot.joint_names) != header.joints:
+        raise InputError(
+            f"the robot's joints ({', '.join(robot.joint_names)}) are not the log's ({', '.join(header.joints)}); "
+            "give the robot of the run with --robot"
+        )
+    return LoggedRun(robot, task, robot_file, task_file)

@@ -10,12 +10,14 @@ that ties them together with the part's clearance per state, as the controller m
 (:meth:`ccmc.Controller.clearances`: the exact distance the check after each step holds to the
 margin). Regions are placed where the controller has them: a scene pose set on a controller
 during a run is not in a run's files (give that controller to :func:`ccmc.view.write_html` to
-draw its poses).
+draw its poses); a step log records them per step, and :func:`envelopes_per_state` draws each
+state's.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -164,6 +166,57 @@ def task_envelopes(controller: Controller, q: Array | None = None) -> Envelopes:
     series = np.array([[c[e.name] for e in found.envelopes] for c in map(controller.clearances, q)])
     envelopes = [replace(e, clearance=frozen(series[:, i])) for i, e in enumerate(found.envelopes)]
     return found._replace(envelopes=envelopes)
+
+
+def envelopes_per_state(controller: Controller, q: Array, apply: Callable[[int], None]) -> Envelopes:
+    """The envelopes of a controller's task as they were at each drawn state (``q``: one row
+    of joints per state), when scene poses or envelopes changed during the run.
+
+    Before state ``k`` is measured, ``apply(k)`` sets the controller's scene poses and
+    envelopes as they were then (a step log's record of the step). Each region gets its pose,
+    margin and on/off per state where they change (fixed where they do not), each envelope its
+    clearance per state and its margin at the start.
+    """
+    apply(0)
+    found = _drawn(controller.compiled)
+    constraints = {c.name: c for c in envelope_constraints(controller.compiled)}
+    drawn = [constraints[r.name] for r in found.regions]
+    own = []  # each region's shape pose in its placement (what the placement's pose moves)
+    for region, c in zip(found.regions, drawn, strict=True):
+        base = c.rows.placement.base()
+        own.append(_rigid_inverse(base) @ region.pose)
+    states = len(q)
+    poses = np.empty((states, len(drawn), 4, 4))
+    margins = np.empty((states, len(drawn)))
+    enabled = np.empty((states, len(drawn)), dtype=bool)
+    series = np.empty((states, len(found.envelopes)))
+    for k in range(states):
+        if k:
+            apply(k)
+        for r, c in enumerate(drawn):
+            poses[k, r] = c.rows.placement.base() @ own[r]
+            margins[k, r], enabled[k, r] = c.margin, c.enabled
+        clearance = controller.clearances(q[k])
+        series[k] = [clearance[e.name] for e in found.envelopes]
+    regions = []
+    for r, region in enumerate(found.regions):
+        changes: dict[str, Any] = {}
+        if np.any(poses[:, r] != poses[0, r]):
+            changes["pose"] = poses[:, r]
+        if np.any(margins[:, r] != margins[0, r]):
+            changes["margins"] = margins[:, r]
+        if np.any(enabled[:, r] != enabled[0, r]):
+            changes["enabled_states"] = enabled[:, r]
+        regions.append(replace(region, **changes) if changes else region)
+    envelopes = [replace(e, clearance=frozen(series[:, i])) for i, e in enumerate(found.envelopes)]
+    return found._replace(regions=regions, envelopes=envelopes)
+
+
+def _rigid_inverse(T: Array) -> Array:
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return out
 
 
 def _drawn(compiled: CompiledTask) -> Envelopes:

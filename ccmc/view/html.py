@@ -106,6 +106,9 @@ def page_data(scene: Scene, geometry: Geometry | None = None) -> dict[str, Any]:
             "closed": region.closed,
             "scene": region.scene,
             "enabled": region.enabled,
+            # per drawn state, when the envelope changes during the run (else null: the two above)
+            "margins": None if region.margins is None else _b64(region.margins, "<f4"),
+            "enabled_states": None if region.enabled_states is None else _b64(region.enabled_states, "u1"),
         }
         if region.kind in ("polytope", "mesh"):
             try:

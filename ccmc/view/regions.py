@@ -3,7 +3,8 @@
 A :class:`Region` is a shape in its own frame, placed by a pose in base coordinates (mm), fixed
 or one pose per drawn state: a half-space, a box, a sphere, a finite cylinder, a cone, a convex
 polytope or a triangle mesh, with a margin (mm) and whether the robot must stay inside it
-(``keep="in"``) or outside it (``keep="out"``). The safety envelopes of a task
+(``keep="in"``) or outside it (``keep="out"``); the margin and whether the region is enabled may
+also be given per state (an envelope changed during a run). The safety envelopes of a task
 (``keep-in`` / ``keep-out`` constraints) become regions in :mod:`ccmc.view.envelopes`; a
 region can also be made in Python and added to a view.
 
@@ -66,8 +67,10 @@ class Region:
     """A keep-in or keep-out shape to draw (mm, rad, base coordinates); see the module docstring.
 
     ``pose`` is one 4x4 pose, or one per drawn state (``(states, 4, 4)``: the start, then
-    after each step) for a region that moves. Every value is checked when the region is made
-    (:class:`~ccmc.errors.InputError` names the field).
+    after each step) for a region that moves; ``margins`` and ``enabled_states`` likewise give
+    the margin and the on/off per state of a region whose envelope changes during the run
+    (``margin`` and ``enabled`` are then the start's: set from them). Every value is checked
+    when the region is made (:class:`~ccmc.errors.InputError` names the field).
     """
 
     name: str
@@ -85,6 +88,10 @@ class Region:
     """The scene frame the region is given in (shown on the page; the pose already holds it)."""
     enabled: bool = True
     """False: the constraint ignores the region until it is enabled at run time."""
+    margins: Array | None = None
+    """The margin per drawn state (mm), when it changes during the run (None: ``margin`` throughout)."""
+    enabled_states: Array | None = None
+    """Whether the region is enabled per drawn state, when that changes (None: ``enabled`` throughout)."""
 
     def __post_init__(self) -> None:
         label = f"region {str(self.name)[:80]!r}"
@@ -99,10 +106,22 @@ class Region:
             raise InputError(f"{label}: pose must be a 4x4 pose or one per state (states, 4, 4)")
         pose = _finite(pose, f"{label}: pose", (None,) * pose.ndim)
         object.__setattr__(self, "pose", frozen(pose))
+        if self.margins is not None:
+            margins = _finite(self.margins, f"{label}: margins", (None,))
+            if not len(margins) or np.any(margins < 0):
+                raise InputError(f"{label}: margins must be one margin >= 0 mm per drawn state")
+            object.__setattr__(self, "margins", frozen(margins))
+            object.__setattr__(self, "margin", float(margins[0]))
         margin = float(_finite(self.margin, f"{label}: margin", ()))
         if margin < 0:
             raise InputError(f"{label}: margin must be >= 0 mm, got {margin:g}")
         object.__setattr__(self, "margin", margin)
+        if self.enabled_states is not None:
+            states = np.asarray(self.enabled_states)
+            if states.ndim != 1 or not len(states) or states.dtype != np.bool_:
+                raise InputError(f"{label}: enabled_states must be one true or false per drawn state")
+            object.__setattr__(self, "enabled_states", frozen(states, dtype=np.bool_))
+            object.__setattr__(self, "enabled", bool(states[0]))
         names = SIZES[self.kind]
         size = _finite(self.size, f"{label}: size", (len(names),))
         if np.any(size <= 0):
@@ -154,6 +173,14 @@ class Region:
     def pose_at(self, state: int) -> Array:
         """The region's pose at drawn state ``state`` (0: the start)."""
         return self.pose[state] if self.moves else self.pose
+
+    def margin_at(self, state: int) -> float:
+        """The region's margin at drawn state ``state`` (mm)."""
+        return self.margin if self.margins is None else float(self.margins[state])
+
+    def enabled_at(self, state: int) -> bool:
+        """Whether the region is enabled at drawn state ``state``."""
+        return self.enabled if self.enabled_states is None else bool(self.enabled_states[state])
 
     @property
     def bounded(self) -> bool:
@@ -266,9 +293,11 @@ def check_regions(regions: Sequence[Region], states: int) -> list[Region]:
         faces += 0 if r.faces is None else len(r.faces)
         if faces > MAX_REGION_FACES:
             raise InputError(f"the regions have more than {MAX_REGION_FACES} mesh faces together (ccmc.limits)")
-        if r.moves and len(r.pose) != states:
-            raise InputError(
-                f"region '{r.name}' has {len(r.pose)} poses; a moving region needs one per drawn state ({states}: "
-                "the start and one after each step)"
-            )
+        for what, values in (("poses", r.pose if r.moves else None), ("margins", r.margins),
+                             ("enabled_states", r.enabled_states)):  # fmt: skip
+            if values is not None and len(values) != states:
+                raise InputError(
+                    f"region '{r.name}' has {len(values)} {what}; a region that changes needs one per drawn state "
+                    f"({states}: the start and one after each step)"
+                )
     return out

@@ -391,52 +391,82 @@
     }
   }
   function meshFaces(r) { return r.faces ? decode(r.faces, Uint32Array).length / 3 : 0; }
+  // a region whose envelope changes during the run (a step log) has its margin and on/off per state
   var regions = D.regions.map(function (r) {
     var g = placed(new THREE.Group());
     var keepIn = r.keep === "in";
     var color = keepIn ? COLORS.keepIn : COLORS.keepOut;
-    var faint = r.enabled ? 1 : 0.4;  // a disabled envelope's region is drawn fainter
+    var margins = r.margins ? decode(r.margins, Float32Array) : null;
+    var enabledAt = r.enabled_states ? decode(r.enabled_states, Uint8Array) : null;
+    // a disabled envelope's region is drawn fainter: its surfaces more see-through, its edges
+    // nearer the stage's colour (not see-through: that would be one more shader program)
+    var faded = [];
+    function fading(mat) { faded.push({ mat: mat, opacity: mat.opacity, color: mat.color.clone() }); return mat; }
+    function edgeLines(geometry, c) { return new THREE.LineSegments(geometry, fading(new THREE.LineBasicMaterial({ color: c }))); }
     var hasShape = !(r.kind === "polytope" || r.kind === "mesh") || meshFaces(r) > 0;
     var geom = hasShape ? regionGeometry(r, 0) : null;
     var curved = r.kind === "sphere" || r.kind === "cylinder" || r.kind === "cone";
     if (geom && r.kind === "mesh") {
       // a mesh is lit (its front faces, the lit material of the joints) over a faint fill,
       // so that the shape of an organ or a cavity reads; its sharp edges outlined
-      var surface = lit(color, (keepIn ? 0.16 : 0.5) * faint);
-      g.add(new THREE.Mesh(geom, seeThrough(color, (keepIn ? 0.04 : 0.12) * faint)));
-      g.add(new THREE.Mesh(geom, surface));
-      g.add(new THREE.LineSegments(new THREE.EdgesGeometry(geom, 40), new THREE.LineBasicMaterial({ color: keepIn ? color : 0x7f1010, transparent: !r.enabled, opacity: faint })));
+      g.add(new THREE.Mesh(geom, fading(seeThrough(color, keepIn ? 0.04 : 0.12))));
+      g.add(new THREE.Mesh(geom, fading(lit(color, keepIn ? 0.16 : 0.5))));
+      g.add(edgeLines(new THREE.EdgesGeometry(geom, 40), keepIn ? color : 0x7f1010));
     } else if (geom && keepIn) {
-      g.add(new THREE.Mesh(geom, seeThrough(color, 0.05 * faint)));
-      var cage = r.kind === "half-space" ? new THREE.WireframeGeometry(geom) : new THREE.EdgesGeometry(geom, curved ? 1 : 15);
-      g.add(new THREE.LineSegments(cage, new THREE.LineBasicMaterial({ color: color, transparent: !r.enabled, opacity: faint })));
+      g.add(new THREE.Mesh(geom, fading(seeThrough(color, 0.05))));
+      g.add(edgeLines(r.kind === "half-space" ? new THREE.WireframeGeometry(geom) : new THREE.EdgesGeometry(geom, curved ? 1 : 15), color));
     } else if (geom) {
-      g.add(new THREE.Mesh(geom, seeThrough(color, 0.3 * faint)));
-      g.add(new THREE.LineSegments(new THREE.EdgesGeometry(geom, 15), new THREE.LineBasicMaterial({ color: 0x7f1010, transparent: !r.enabled, opacity: faint })));
+      g.add(new THREE.Mesh(geom, fading(seeThrough(color, 0.3))));
+      g.add(edgeLines(new THREE.EdgesGeometry(geom, 15), 0x7f1010));
     }
-    var shellGrow = keepIn ? -r.margin : r.margin;
-    if (geom && r.margin > 0 && r.kind !== "cone" && r.kind !== "polytope" && r.kind !== "mesh") {
-      var edges = new THREE.EdgesGeometry(regionGeometry(r, shellGrow), 15).attributes.position.array;
+    // the margin's boundary, dashed, where it has a simple shape
+    var dashedShell = geom !== null && r.kind !== "cone" && r.kind !== "polytope" && r.kind !== "mesh";
+    function shell(margin) {
+      if (!dashedShell || !(margin > 0)) return null;
+      var edges = new THREE.EdgesGeometry(regionGeometry(r, keepIn ? -margin : margin), 15).attributes.position.array;
       var cut = [];
       for (var e = 0; e + 5 < edges.length; e += 6) cut.push(dashes(edges.subarray(e, e + 6), R * 0.01, R * 0.01).attributes.position.array);
       var all = new Float32Array(cut.reduce(function (n, c) { return n + c.length; }, 0));
       cut.reduce(function (at, c) { all.set(c, at); return at + c.length; }, 0);
       var shellGeom = new THREE.BufferGeometry();
       shellGeom.setAttribute("position", new THREE.BufferAttribute(all, 3));
-      g.add(new THREE.LineSegments(shellGeom, new THREE.LineBasicMaterial({ color: color })));
+      var lines = new THREE.LineSegments(shellGeom, new THREE.LineBasicMaterial({ color: color }));
+      g.add(lines);
+      return lines;
     }
     regionLayer.add(g);
-    var notes = [];
-    if (r.margin > 0) notes.push("margin " + fmt(r.margin, 2) + " mm");
-    if (r.scene) notes.push("in scene frame " + r.scene);
-    if (r.kind === "mesh" && !r.closed) notes.push("an open surface, the region on its back");
-    if (!r.bounded && r.kind === "polytope") notes.push("unbounded, cut to the view");
-    if (!r.enabled) notes.push("disabled");
-    var text = r.name + " (keep " + r.keep + (notes.length ? ", " + notes.join(", ") : "") + ")";
+    function text(margin, enabled) {
+      var notes = [];
+      if (margin > 0) notes.push("margin " + fmt(margin, 2) + " mm");
+      if (r.scene) notes.push("in scene frame " + r.scene);
+      if (r.kind === "mesh" && !r.closed) notes.push("an open surface, the region on its back");
+      if (!r.bounded && r.kind === "polytope") notes.push("unbounded, cut to the view");
+      if (!enabled) notes.push("disabled");
+      return r.name + " (keep " + r.keep + (notes.length ? ", " + notes.join(", ") : "") + ")";
+    }
     // a mesh's label at its middle, not at its frame's origin (the base, for a file's mesh)
     var middle = new THREE.Vector3();
     if (geom && (r.kind === "mesh" || r.kind === "polytope")) { geom.computeBoundingBox(); geom.boundingBox.getCenter(middle); }
-    return { r: r, group: g, middle: middle, label: label(text, css(keepIn ? 0x1d6e1d : 0x9c1b1b), regionLayer) };
+    var rg = { r: r, group: g, middle: middle, label: label(text(r.margin, r.enabled), css(keepIn ? 0x1d6e1d : 0x9c1b1b), regionLayer),
+      margin: r.margin, enabled: r.enabled, shell: shell(r.margin) };
+    rg.marginAt = function (k) { return margins ? margins[k] : r.margin; };
+    rg.enabledAt = function (k) { return enabledAt ? enabledAt[k] === 1 : r.enabled; };
+    rg.show = function (k) {  // this state's margin and on/off (a region that changes only)
+      var m = rg.marginAt(k), on = rg.enabledAt(k);
+      if (m !== rg.margin) {
+        if (rg.shell) { g.remove(rg.shell); rg.shell.geometry.dispose(); rg.shell.material.dispose(); }
+        rg.shell = shell(m);
+      }
+      if (m !== rg.margin || on !== rg.enabled) rg.label.el.textContent = text(m, on);
+      rg.margin = m;
+      rg.enabled = on;
+      faded.forEach(function (f) {
+        if (f.mat.isLineBasicMaterial) f.mat.color.copy(f.color).lerp(scene.background, on ? 0 : 0.6);
+        else f.mat.opacity = f.opacity * (on ? 1 : 0.4);
+      });
+    };
+    rg.show(0);
+    return rg;
   });
 
   // the robot parts the envelopes keep in or out, in their frames' coordinates
@@ -466,7 +496,9 @@
   var envelopes = D.envelopes.map(function (e) {
     return { e: e, clearance: e.clearance ? decode(e.clearance, Float32Array) : null };
   });
-  function atMargin(ev, k) { return ev.clearance !== null && ev.clearance[k] <= ev.e.margin + ev.e.at_margin; }
+  // an envelope's margin at state k: its region's, when that changes during the run
+  function marginAt(ev, k) { return regions[ev.e.region].r.margins ? regions[ev.e.region].marginAt(k) : ev.e.margin; }
+  function atMargin(ev, k) { return ev.clearance !== null && ev.clearance[k] <= marginAt(ev, k) + ev.e.at_margin; }
 
   // grid in the base xy-plane, its squares D.grid mm
   var cells = Math.max(2, Math.min(400, 2 * Math.ceil(1.3 * R / D.grid)));
@@ -520,6 +552,7 @@
     });
     regions.forEach(function (rg) {
       place(rg.group, k, rg.r.slot);
+      if (rg.r.margins || rg.r.enabled_states) rg.show(k);
       rg.label.position.copy(rg.middle).applyMatrix4(rg.group.matrix);
     });
     parts.forEach(function (pt, pi) {
@@ -563,8 +596,9 @@
     envelopes.forEach(function (ev) {
       var e = ev.e, part = D.parts[e.part].name, c = ev.clearance;
       var shown = c === null ? "" : isFinite(c[k]) ? " clearance " + fmt(c[k], 3) + " mm" : " (disabled)";
-      var text = "keep-" + e.keep + " " + e.name + ": " + part + shown + " (margin " + fmt(e.margin, 3) + " mm)";
-      var line = el("div", text, c !== null && c[k] < e.margin - 1e-6 ? "ccmc-envelope ccmc-bad" : atMargin(ev, k) ? "ccmc-envelope ccmc-touch" : "ccmc-envelope");
+      var m = marginAt(ev, k);
+      var text = "keep-" + e.keep + " " + e.name + ": " + part + shown + " (margin " + fmt(m, 3) + " mm)";
+      var line = el("div", text, c !== null && c[k] < m - 1e-6 ? "ccmc-envelope ccmc-bad" : atMargin(ev, k) ? "ccmc-envelope ccmc-touch" : "ccmc-envelope");
       pp.appendChild(line);
     });
     drawPlot(k);

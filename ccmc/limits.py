@@ -113,6 +113,10 @@ MAX_RUN_CSV_BYTES = 64 * 1024 * 1024
 """Largest run CSV ``ccmc view`` reads: 64 MiB (a 10 000-step run of a 256-joint robot is
 about 45 MB; the PLRCM's 100 steps are 40 KB)."""
 
+MAX_VIEW_LOG_BYTES = 256 * 1024 * 1024
+"""Largest step log ``ccmc view`` reads: 256 MiB (10 000 steps of envelope-elbow on the Panda,
+scene and envelopes recorded with each, are about 10 MB; of a 256-joint robot, about 150 MB)."""
+
 MAX_RUN_SIDECAR_BYTES = 16 * 1024 * 1024
 """Largest run JSON sidecar ``ccmc view`` reads: 16 MiB (with a per-step command profile of
 10 000 steps it is about 1.5 MB; with a constant command, 2 KB)."""

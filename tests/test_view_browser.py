@@ -253,6 +253,48 @@ def test_envelopes_are_drawn_keep_in_and_keep_out_apart_with_their_clearances(ch
         view.page.close()
 
 
+@pytest.fixture(scope="module")
+def log_view(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The view of a step log of envelope-elbow whose patient frame moves 40 mm before log step 20
+    (the view's step 21), whose margin goes to 25 mm from step 11 and which is disabled from step
+    31 (tests/test_steplog_envelopes.py), written by ``ccmc view LOG.jsonl``."""
+    from test_steplog_envelopes import _run
+
+    log = tmp_path_factory.mktemp("log") / "moved.jsonl"
+    _run(log)
+    assert CliRunner().invoke(app, ["view", str(log), "-q"]).exit_code == 0
+    return log.with_suffix(".html")
+
+
+def test_a_log_s_view_moves_the_region_at_its_step(chromium: Any, log_view: Path) -> None:
+    view = Page(chromium, log_view.as_uri())
+    try:
+        assert view.errors() == []
+        assert len(view.page.evaluate("ccmcView.programs()")) <= 6  # a region that changes adds none
+        clip = view.canvas_clip()
+        others = ("robot", "frames", "paths", "port and shaft", "envelope parts", "labels", "grid")
+        for layer in others:
+            view.page.get_by_label(layer, exact=True).uncheck()  # only the region is drawn
+        shown = {}
+        for k in (19, 20, 21):
+            view.page.evaluate(f"ccmcView.setStep({k})")
+            view.page.wait_for_timeout(50)
+            shown[k] = view.pixels(clip)
+        still, moved = ((np.abs(shown[k] - shown[k + 1]).max(axis=2) > 20).mean() for k in (19, 20))
+        assert still == 0 and moved > 0.005, (still, moved)  # the box moves at step 21, not before
+        view.page.get_by_label("labels", exact=True).check()
+        for k, margin, disabled in ((10, "10.00", ""), (11, "25.00", ""), (31, "25.00", ", disabled")):
+            view.page.evaluate(f"ccmcView.setStep({k})")
+            view.page.wait_for_timeout(50)
+            label = f"patient (keep out, margin {margin} mm, in scene frame patient{disabled})"
+            assert label in view.page.inner_text("#ccmc-labels"), k
+        line = view.page.inner_text("#ccmc-ports .ccmc-envelope")
+        assert line == "keep-out patient: forearm (disabled) (margin 25.000 mm)"
+        assert view.errors() == []
+    finally:
+        view.page.close()
+
+
 def test_without_webgl_the_page_says_so_and_still_steps(playwright: Any, pivot_view: Path) -> None:
     browser = playwright.chromium.launch(executable_path=find_chromium(), args=["--disable-webgl", "--disable-3d-apis"])
     try:

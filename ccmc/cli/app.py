@@ -42,7 +42,8 @@ EXIT_SPEC = 2
 """An input file (robot, task, step log, URDF) is missing, unreadable or invalid, or a task does
 not compile on the robot (``SpecError``, ``CompileError``); ``validate``: some file is invalid."""
 EXIT_FAILED = 3
-"""The command ran and its answer is no: ``replay`` found a step that differs."""
+"""The command ran and its answer is no: ``replay`` found a step that differs; ``replay`` or
+``view`` found a step log that is not whole."""
 EXIT_IO = 4
 """An output cannot be written: a path that is a directory or under a file, permission denied,
 disk full, a FIFO nobody reads, standard output closed."""

@@ -93,8 +93,9 @@ class Scene:
 
     ``q[0]`` is the start and ``q[k]`` the joints after step k; ``status``, ``message`` and
     ``blocking`` have one entry per step. ``commanded`` and ``achieved`` are the positions of
-    the command frame (states, 3). Build one with :func:`scene_from_trajectory` or from a run's
-    files (:func:`ccmc.view.run_file.scene_from_run`).
+    the command frame (states, 3). Build one with :func:`scene_from_trajectory`, from a run's
+    files (:func:`ccmc.view.run_file.scene_from_run`) or from a step log
+    (:func:`ccmc.view.log_file.scene_from_log`).
     """
 
     robot: Robot

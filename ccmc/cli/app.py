@@ -42,7 +42,8 @@ EXIT_SPEC = 2
 """An input file (robot, task, step log, URDF) is missing, unreadable or invalid, or a task does
 not compile on the robot (``SpecError``, ``CompileError``); ``validate``: some file is invalid."""
 EXIT_FAILED = 3
-"""The command ran and its answer is no: ``replay`` found a step that differs."""
+"""The command ran and its answer is no: ``replay`` found a step that differs; ``replay`` or
+``view`` found a step log that is not whole."""
 EXIT_IO = 4
 """An output cannot be written: a path that is a directory or under a file, permission denied,
 disk full, a FIFO nobody reads, standard output closed."""
@@ -173,6 +174,32 @@ def cli_errors() -> Iterator[None]:
         raise
     except BaseException as exc:
         raise typer.Exit(report(exc)) from None
+
+
+@contextmanager
+def failed_on(kind: type[Exception]) -> Iterator[None]:
+    """An exception of ``kind`` (a step log that is not whole) is the answer no: its line and EXIT_FAILED."""
+    try:
+        yield
+    except kind as exc:
+        _say(one_line(f"error: {exc}"))
+        raise typer.Exit(EXIT_FAILED) from None
+
+
+MAX_KEY_BYTES = 4096
+"""Largest key file of a keyed step log (``--key-file``)."""
+
+
+def read_key(path: Path) -> bytes:
+    """The key in ``path`` (a regular file of 16 to 4096 bytes; a final newline is not part of it)."""
+    from ccmc.steplog import UnusableFileError
+    from ccmc.steplog.files import read_regular
+
+    try:
+        key = read_regular(path, MAX_KEY_BYTES)
+    except UnusableFileError as exc:
+        raise InputError(f"cannot read the key file {path}: {exc}") from None
+    return key[:-1] if key.endswith(b"\n") else key
 
 
 def usage_line(exc: Any) -> str:

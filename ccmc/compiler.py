@@ -137,6 +137,8 @@ def compile_task(robot: Robot, task: Task | TaskSpec) -> CompiledTask:
     objectives, constraints = build_terms(res, spec, robot)
     scene = res.scene()  # every scene frame's pose checked, named by an entry or not
     res.raise_if_any()
+    for term in [*objectives, *constraints]:
+        term.rows.prepare()  # what the steps query (a mesh's hierarchy): now, not in the first step
     n = robot.n
     if robot.lock:
         index = np.array([robot.joint_names.index(j) for j in robot.lock], dtype=np.intp)

@@ -6,11 +6,12 @@ Three levels of checks, each reported with ``file:line:col``:
 2. **A task without a robot** (:func:`check_task`): everything that does not depend on one —
    the command frame, DOF names, units and bound values, list lengths (weights, scales,
    targets, ``H``), polygon and norm DOF, stage structure and lengths, scene poses, keep-in /
-   keep-out parts and regions (a mesh region's file is read as when the task runs: trimesh and
-   coal are imported for it, and the mesh is read once per task). Every entry on a Cartesian frame
-   goes through the same builder as when the task is compiled, against a stand-in robot that
-   has every frame (:class:`AnyRobot`); entries in joint space (``frame: joints``,
-   ``joint-limits``) and term kinds registered from outside ccmc need a robot.
+   keep-out parts and regions (a mesh region's file is read and checked as when the task runs,
+   by ccmc's own reader, once per task; coal, which only a controller's queries need, is not
+   imported). Every entry on a Cartesian frame goes through the same builder as when the task
+   is compiled, against a stand-in robot that has every frame (:class:`AnyRobot`); entries in
+   joint space (``frame: joints``, ``joint-limits``) and term kinds registered from outside
+   ccmc need a robot.
 3. **A task on a robot** (:func:`check_on_robot`): frame and joint names, joint-space sizes and
    units, ``when``, passive joints, stage weights and bounds by name: every check of
    :func:`ccmc.compiler.compile_task` before it builds the cvxpy problem (which only a ccmc bug

@@ -2,7 +2,9 @@
 
 A task's ``region: {mesh: {file: ...}}`` names a file relative to the task file's folder. Each
 case below writes a task beside (or away from) a mesh and loads it: the error must point at the
-``file:`` key of the task (file:line:col) and say what is wrong with the mesh.
+``file:`` key of the task (file:line:col) and say what is wrong with the mesh, when a controller
+is made and when ``ccmc validate`` checks the task. A controller builds the region's query
+structures (coal's hierarchy) when it is made; validate only reads and checks the file.
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ import ccmc
 from ccmc.envelope import mesh as mesh_module
 from ccmc.errors import SpecError
 
-pytest.importorskip("trimesh", reason="mesh regions need the mesh extra: pip install 'ccmc[mesh]'")
 pytest.importorskip("coal", reason="mesh regions need the mesh extra: pip install 'ccmc[mesh]'")
 
 FILE_LINE = 11  # the line of `region: {mesh: {file: ...}}` in TASK (1-based)
@@ -213,3 +214,81 @@ def test_the_nearest_point_of_each_face_is_the_minimum_over_the_triangle() -> No
             best = V[i] + float(u.value) * (V[j] - V[i]) + float(v.value) * (V[m] - V[i])
             assert np.linalg.norm(out[k] - point) == pytest.approx(np.linalg.norm(best - point), abs=1e-5)
             assert dist[k] == pytest.approx(np.linalg.norm(out[k] - point), abs=1e-12)
+
+
+def ascii_ply(vertices: np.ndarray, faces: np.ndarray, header: str = "") -> bytes:
+    head = f"ply\nformat ascii 1.0\n{header}element vertex {len(vertices)}\nproperty float x\nproperty float y\n"
+    head += f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    rows = [f"{x!r} {y!r} {z!r}" for x, y, z in vertices.tolist()] + [f"3 {a} {b} {c}" for a, b, c in faces.tolist()]
+    return (head + "\n".join(rows) + "\n").encode()
+
+
+def _bad_files() -> list[tuple[str, bytes, str]]:
+    v, f = tetrahedron()
+    stl = binary_stl(v, f)
+    far = v.copy()
+    far[0] = [2e9, 0, 0]
+    return [
+        ("short.stl", stl[:-60], "short.stl: truncated binary STL: 2 of 4 triangles"),
+        ("long.stl", stl + b"\0" * 9, "long.stl: binary STL of 4 triangles (284 bytes) with 9 bytes more after them"),
+        ("count.stl", stl[:80] + struct.pack("<I", 10**9) + stl[84:], "count.stl: truncated binary STL: 4 of 1,000,000,000 triangles"),
+        ("ascii.stl", b"solid a\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 1 0 0\n  endloop\n", "ascii.stl: line 6: a facet with 2 vertices; an STL facet is a triangle (3)"),
+        ("words.stl", b"solid a\nfacet normal 0 0 1\nouter loop\nvertex 0 0 zero\n", "words.stl: line 4: 'zero' is not a number"),
+        ("index.obj", obj(v, f) + b"f 1 2 40\n", "index.obj: line 9: a face names vertex 40, the file has 4"),
+        ("back.obj", b"v 0 0 0\nf -1 -2 -3\n" + obj(v, f), "back.obj: line 2: a face names vertex -2, counted back from the 1 vertices before it"),
+        ("line.obj", obj(v, f) + b"l 1 2\n", "line.obj: line 9: cannot read 'l' lines"),
+        ("slash.obj", obj(v, f).replace(b"f 1 3 2", b"f 1/ 3 2"), "slash.obj: line 5: '1/' is not a face's vertex (i, i/t, i//n or i/t/n)"),
+        ("header.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float128 x\nend_header\n", "header.ply: header line 4: a property is 'property TYPE NAME'"),
+        ("ends.ply", ascii_ply(v, f)[:-8], "ends.ply: the file ends after 3 of its 4 'face' records"),
+        ("names.ply", ascii_ply(v, f).replace(b"\n3 1 2 3\n", b"\n3 1 2 30\n"), "names.ply: line 17: a face names vertex 30, the file has 4 (numbered from 0)"),
+        ("claims.ply", b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 3000000000\nproperty list uchar int vertex_indices\nend_header\n", "claims.ply has more than 2000000 triangles; at most 2000000 (ccmc.envelope.mesh.MAX_MESH_FACES): simplify it"),
+        ("far.obj", obj(far, f), "far.obj has vertices more than 1e+09 mm from the origin (ccmc.limits.MAX_VALUE); check its units"),
+        ("nan.stl", binary_stl(np.where(np.arange(12).reshape(4, 3) == 4, np.nan, v), f), "nan.stl has vertices that are not finite numbers"),
+        ("flat.ply", ascii_ply(v * [1, 0, 0], f), "flat.ply: every triangle has zero area"),
+        ("empty.obj", b"# nothing\n", "empty.obj has no triangles"),
+    ]
+
+
+BAD_FILES = _bad_files()
+
+
+@pytest.mark.parametrize(("name", "content", "message"), BAD_FILES, ids=[n for n, _, _ in BAD_FILES])
+def test_every_unreadable_mesh_is_a_located_error_for_the_controller_and_validate(
+    tmp_path: Path, name: str, content: bytes, message: str
+) -> None:
+    from ccmc.validate import validate_paths
+
+    (tmp_path / name).write_bytes(content)
+    text = refused(tmp_path, name)
+    assert f": constraints[0].region.mesh.file: {message}" in text, text
+    (issue,) = validate_paths([tmp_path / "task.yaml"]).issues
+    assert issue.line == FILE_LINE and issue.message.startswith(message), issue
+
+
+def test_a_controller_builds_the_queries_when_it_is_made_and_validate_does_not(tmp_path: Path) -> None:
+    from ccmc.validate import check_task
+
+    (tmp_path / "tet.stl").write_bytes(binary_stl(*tetrahedron()))
+    ctrl = load(tmp_path, "tet.stl")
+    (region,) = {c.rows.region for c in ctrl.compiled.constraints if hasattr(c.rows, "region")}
+    assert region.prepared  # built by compile_task: the first step does not build it
+    loaded: dict[str, object] = {}
+    assert check_task(ccmc.load_task(tmp_path / "task.yaml"), loaded) == []
+    (checked,) = loaded.values()
+    assert isinstance(checked, mesh_module.MeshRegion) and not checked.prepared
+    assert checked.signed_distance((0.0, 0.0, 0.0)) == pytest.approx(region.signed_distance((0.0, 0.0, 0.0)))
+    assert checked.prepared  # a query builds what it needs when nothing did
+
+
+def test_without_coal_validate_and_a_controller_say_to_install_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from ccmc.validate import validate_paths
+
+    (tmp_path / "tet.stl").write_bytes(binary_stl(*tetrahedron()))
+    monkeypatch.setitem(sys.modules, "coal", None)  # import coal fails, find_spec finds none
+    message = "mesh regions need coal: pip install 'ccmc[mesh]'"
+    text = refused(tmp_path, "tet.stl")
+    assert text.endswith(message), text
+    issues = validate_paths([tmp_path / "task.yaml"]).issues
+    assert [(i.line, i.message) for i in issues] == [(FILE_LINE, message)]

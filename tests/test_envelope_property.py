@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 @pytest.mark.parametrize("kind", KINDS)
 def test_no_executed_step_leaves_its_envelope_and_every_hold_names_it(kind: str) -> None:
     if kind == "mesh":
-        pytest.importorskip("trimesh", reason="mesh regions need the mesh extra: pip install 'ccmc[mesh]'")
+        pytest.importorskip("trimesh", reason="the scenarios write their meshes with trimesh (the test extra)")
         pytest.importorskip("coal", reason="mesh regions need the mesh extra: pip install 'ccmc[mesh]'")
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Solution may be inaccurate")  # the oracle's, checked

@@ -560,7 +560,7 @@ def test_a_real_compile_is_announced_and_a_cache_load_is_not(tmp_path: Path) -> 
 
 HEAVY = ("cvxpy", "scipy", "numba", "trimesh", "coal")
 MESH_TASKS = ("envelope-organ.yaml", "envelope-cavity.yaml")
-"""The shipped tasks with a mesh region: checking them reads the mesh (trimesh, coal)."""
+"""The shipped tasks with a mesh region: checking them reads and checks the mesh file."""
 
 
 def _heavy_imports(*args: str, command: bool = True) -> set[str]:
@@ -587,15 +587,20 @@ def test_help_and_validate_import_no_solver_and_no_numba() -> None:
     assert _heavy_imports("validate", "robots", *no_mesh) == set()
 
 
-def test_trimesh_and_coal_are_imported_only_when_a_mesh_region_is_loaded() -> None:
+def test_coal_is_imported_only_when_a_controller_has_a_mesh_region() -> None:
     code = "import sys, ccmc; ccmc.load_task('tasks/envelope-organ.yaml')"
     assert _heavy_imports(code, command=False) == set()  # the spec names the file; nothing reads it
     code = "import sys, ccmc; ccmc.compile_task(ccmc.load_robot('robots/panda-laparoscope.yaml'), " \
            "ccmc.load_task('tasks/envelope-elbow.yaml'))"  # fmt: skip
     assert _heavy_imports(code, command=False) == {"cvxpy", "scipy"}  # a box region: no mesh
-    # validate reads a mesh region (its file checks): trimesh and coal, still no solver and no numba
-    pytest.importorskip("trimesh", reason="mesh regions need ccmc[mesh] (trimesh, coal)")
-    assert _heavy_imports("validate", "robots", "tasks/envelope-organ.yaml") == {"trimesh", "coal", "scipy"}
+    # validate reads and checks a mesh region's file (ccmc's own reader): nothing heavy at all
+    pytest.importorskip("coal", reason="mesh regions need ccmc[mesh] (coal)")
+    assert _heavy_imports("validate", "robots", "tasks/envelope-organ.yaml") == set()
+    assert _heavy_imports("validate", "robots", *(f"tasks/{name}" for name in MESH_TASKS)) == set()
+    # a controller on it builds coal's hierarchy when it is compiled: coal, and no trimesh
+    code = "import sys, ccmc; ccmc.compile_task(ccmc.load_robot('robots/plrcm.yaml'), " \
+           "ccmc.load_task('tasks/envelope-organ.yaml'))"  # fmt: skip
+    assert _heavy_imports(code, command=False) == {"cvxpy", "scipy", "coal"}
 
 
 def test_the_lazy_namespace_keeps_the_public_api() -> None:

@@ -262,7 +262,6 @@ def test_recorded_margins_are_controller_margins(task_name: str, command: list[f
     from ccmc.checker import margins
 
     if task_name.startswith("envelope"):
-        pytest.importorskip("trimesh", reason="the organ is a mesh (ccmc[mesh])")
         pytest.importorskip("coal", reason="the organ is a mesh (ccmc[mesh])")
     robot, task = ccmc.load_robot(ROOT / "robots/plrcm.yaml"), ccmc.load_task(ROOT / f"tasks/{task_name}.yaml")
     controller = ccmc.Controller(robot, task)
@@ -280,7 +279,6 @@ ENVELOPE_HEAD = f"tasks: [{ROOT}/tasks/envelope-organ.yaml]\nrobots: [{ROOT}/rob
 
 
 def envelope_plan(tmp_path: Path, body: str, name: str = "e.yaml") -> Path:
-    pytest.importorskip("trimesh", reason="the envelope-organ task's organ is a mesh (ccmc[mesh])")
     pytest.importorskip("coal", reason="the envelope-organ task's organ is a mesh (ccmc[mesh])")
     path = tmp_path / name
     path.write_text(ENVELOPE_HEAD + body)

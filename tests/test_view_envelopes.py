@@ -225,8 +225,7 @@ def test_clearances_of_a_shipped_run_hold_their_margins(panda: Robot) -> None:
         tip = panda.fk(scene.q[k], "camera")[:3, 3]
         assert organ.clearance[k] == pytest.approx(clearance(sphere, "out", [tip], 2.0), abs=1e-6)
     # the mesh is the file's, in mm
-    import trimesh
-
+    trimesh = pytest.importorskip("trimesh", reason="the reference reader (the test extra)")
     stl = trimesh.load(ROOT / "tasks" / "meshes" / "cavity.stl", force="mesh")
     vertices, faces = scene.regions[0].mesh()
     assert len(faces) == len(stl.faces) and np.allclose(np.sort(vertices, axis=0), np.sort(stl.vertices, axis=0))

@@ -1,5 +1,6 @@
-"""Triangle-mesh regions (``pip install 'ccmc[mesh]'``): trimesh reads the file, coal answers
-the distance queries on its bounding-volume hierarchy.
+"""Triangle-mesh regions (``pip install 'ccmc[mesh]'``): ccmc reads the file
+(:mod:`ccmc.envelope.mesh_file`, numpy alone), coal answers the distance queries on its
+bounding-volume hierarchy.
 
 A mesh bounds a region: a closed mesh the solid inside it, an open one (an organ's surface) the
 side opposite its face normals. Each step a part is kept from the surface by one row per
@@ -9,24 +10,36 @@ triangle is convex). The check after the solve asks coal for the exact distance 
 part's actual pose to the whole mesh, and which side it is on (the angle-weighted
 pseudo-normal of the nearest feature: face, edge or vertex).
 
+Reading a task's mesh only reads and checks the file (what ``ccmc validate`` does: no coal
+import, a few ms for the shipped meshes). What the queries need, coal's hierarchy and each
+face's neighbourhood and pseudo-normals, is built by :meth:`MeshRegion.prepare`, which
+:func:`ccmc.compiler.compile_task` calls for every term before the first step (a controller's
+first step does not build it).
+
 File checks, each a located error that says how to fix it: the path must stay inside the task
-file's folder, be a regular file of at most :data:`MAX_MESH_BYTES`; the mesh must have
-triangles (at most :data:`MAX_MESH_FACES`), finite vertices, no edge shared by more than two
-faces (non-manifold), be closed for a keep-in, and be at least :data:`MIN_MESH_EXTENT` mm
-across (a mesh in meters read as mm is 1000 times too small: give ``units: m``).
+file's folder, be a regular file of at most :data:`MAX_MESH_BYTES`, be readable as its format
+(:class:`~ccmc.envelope.mesh_file.MeshFileError`: what and where in the file); the mesh must
+have triangles (at most :data:`MAX_MESH_FACES`, checked against the counts a file declares
+before they are read), finite vertices within :data:`~ccmc.limits.MAX_VALUE` mm of the origin,
+no edge shared by more than two faces (non-manifold), be closed for a keep-in, and be at least
+:data:`MIN_MESH_EXTENT` mm across (a mesh in meters read as mm is 1000 times too small: give
+``units: m``).
 """
 
 from __future__ import annotations
 
-import io
+import importlib.util
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ccmc.envelope.mesh_file import MeshFileError, merge_vertices, read_mesh
 from ccmc.envelope.regions import INF, Plane, Region, Vec
+from ccmc.errors import CompileError
 from ccmc.jit import njit
+from ccmc.limits import MAX_VALUE
 from ccmc.spec.files import UnreadableFileError, read_bounded
 
 if TYPE_CHECKING:
@@ -51,12 +64,28 @@ class MeshRegion(Region):
     inner_count = 0
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, closed: bool, name: str = "mesh") -> None:
-        import coal
-
         self.name = name
         self.V = np.ascontiguousarray(vertices, dtype=float)
         self.F = np.ascontiguousarray(faces, dtype=np.int64)
         self.closed = closed
+        self._model: Any = None  # coal's hierarchy: None until prepare()
+        self._last: tuple[Vec, float, np.ndarray, int] | None = None  # the last point query
+
+    @property
+    def prepared(self) -> bool:
+        """Whether what the queries need is built (:meth:`prepare`)."""
+        return self._model is not None
+
+    def prepare(self) -> None:
+        """Build, once, what the queries need: the face normals, the pseudo-normals, each
+        face's ring and coal's bounding-volume hierarchy (milliseconds to a second, with the
+        mesh's size). ``compile_task`` calls it; a query before it builds it then."""
+        if self._model is not None:
+            return
+        try:
+            import coal
+        except ImportError as exc:
+            raise CompileError(f"mesh regions need coal: pip install 'ccmc[mesh]' ({exc})") from None
         A, B, C = self.V[self.F[:, 0]], self.V[self.F[:, 1]], self.V[self.F[:, 2]]
         normals = np.cross(B - A, C - A)
         self.N = normals / np.linalg.norm(normals, axis=1)[:, None]
@@ -67,14 +96,13 @@ class MeshRegion(Region):
         model.addVertices(self.V)
         model.addTriangles(self.F)
         model.endModel()
-        self._model = model
         self._identity = coal.Transform3s()
         self._point = coal.Sphere(0.0)
         self._request = coal.DistanceRequest()
         self._result = coal.DistanceResult()
         self._coal = coal
         self._eye = np.eye(3)
-        self._last: tuple[Vec, float, np.ndarray, int] | None = None  # the last point query
+        self._model = model
 
     def _pseudo_normals(self, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
         """Angle-weighted vertex normals and edge normals: the side of the nearest feature."""
@@ -113,6 +141,8 @@ class MeshRegion(Region):
         last = self._last
         if last is not None and last[0] == key:  # a step asks twice at one point: rows, clearance
             return last[1], last[2].copy(), last[3]
+        if self._model is None:
+            self.prepare()
         coal = self._coal
         res = self._result
         res.clear()
@@ -125,6 +155,8 @@ class MeshRegion(Region):
 
     def nearest_to_segment(self, a: Vec, b: Vec) -> tuple[float, np.ndarray, np.ndarray, int]:
         """(distance, nearest point of the surface, nearest point of the segment, its face)."""
+        if self._model is None:
+            self.prepare()
         coal = self._coal
         pa, pb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
         axis = pb - pa
@@ -298,13 +330,11 @@ def closest_on_faces(V: np.ndarray, F: np.ndarray, faces: np.ndarray, x: np.ndar
 
 
 def load_mesh_region(res: Resolver, spec: MeshSpec, path: PathKey) -> MeshRegion | None:
-    """The mesh region of a task entry, loaded once per file and units (errors located)."""
+    """The mesh region of a task entry, read and checked once per file and units (errors
+    located); its queries' structures are built later (:meth:`MeshRegion.prepare`)."""
     where = (*path, "file")
-    try:
-        import coal  # noqa: F401
-        import trimesh
-    except ImportError:
-        res.error(path, "mesh regions need trimesh and coal: pip install 'ccmc[mesh]'")
+    if not _coal_installed():
+        res.error(path, "mesh regions need coal: pip install 'ccmc[mesh]'")
         return None
     folder = res.folder or Path.cwd()
     file = _inside(res, folder, spec.file, where)
@@ -314,9 +344,17 @@ def load_mesh_region(res: Resolver, spec: MeshSpec, path: PathKey) -> MeshRegion
     if key in res.shared:
         made: MeshRegion | None = res.shared[key]
         return made
-    region = _read(res, trimesh, file, spec, where)
+    region = _read(res, file, spec, where)
     res.shared[key] = region
     return region
+
+
+def _coal_installed() -> bool:
+    """Whether coal can be imported, without importing it (~45 ms)."""
+    try:
+        return importlib.util.find_spec("coal") is not None
+    except (ImportError, ValueError):  # a broken entry in sys.modules
+        return False
 
 
 def _inside(res: Resolver, folder: Path, name: str, where: PathKey) -> Path | None:
@@ -342,62 +380,65 @@ def _inside(res: Resolver, folder: Path, name: str, where: PathKey) -> Path | No
     return file
 
 
-def _read(res: Resolver, trimesh: Any, file: Path, spec: MeshSpec, where: PathKey) -> MeshRegion | None:
+def _read(res: Resolver, file: Path, spec: MeshSpec, where: PathKey) -> MeshRegion | None:
+    name = file.name[:80]
     try:
         data = read_bounded(file, MAX_MESH_BYTES)
     except UnreadableFileError as exc:
-        res.error(where, f"{file.name[:80]}: {exc.message}")
+        res.error(where, f"{name}: {exc.message}")
         return None
     if not data:
-        res.error(where, f"{file.name[:80]} is empty: export the mesh again")
+        res.error(where, f"{name} is empty: export the mesh again")
         return None
-    try:
-        # unprocessed first: processing would drop non-finite vertices and their faces unsaid
-        mesh = trimesh.load(io.BytesIO(data), file_type=FORMATS[file.suffix.lower()], force="mesh", process=False)
-    except Exception as exc:  # the readers raise many kinds of errors on a broken file
-        res.error(where, f"{file.name[:80]}: not a readable {file.suffix[1:].upper()} mesh ({type(exc).__name__})")
+    try:  # as the file has them: its vertices are checked before they are merged
+        vertices, faces = read_mesh(data, FORMATS[file.suffix.lower()], MAX_MESH_FACES)
+    except MeshFileError as exc:
+        if exc.faces is not None:
+            count = f"{exc.faces}" if exc.exact else f"more than {MAX_MESH_FACES}"
+            res.error(where, f"{name} has {count} triangles; at most {MAX_MESH_FACES} "
+                             "(ccmc.envelope.mesh.MAX_MESH_FACES): simplify it")  # fmt: skip
+        else:
+            res.error(where, f"{name}: {exc.message}")
         return None
-    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
-    vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=float).reshape(-1, 3)
     if len(faces) == 0:
-        res.error(where, f"{file.name[:80]} has no triangles")
+        res.error(where, f"{name} has no triangles")
         return None
     if len(faces) > MAX_MESH_FACES:
-        res.error(where, f"{file.name[:80]} has {len(faces)} triangles; at most {MAX_MESH_FACES} "
+        res.error(where, f"{name} has {len(faces)} triangles; at most {MAX_MESH_FACES} "
                          "(ccmc.envelope.mesh.MAX_MESH_FACES): simplify it")  # fmt: skip
         return None
     if not np.isfinite(vertices).all():
-        res.error(where, f"{file.name[:80]} has vertices that are not finite numbers")
+        res.error(where, f"{name} has vertices that are not finite numbers")
+        return None
+    scale = UNITS[spec.units]
+    if len(vertices) and float(np.abs(vertices).max()) * scale > MAX_VALUE:
+        res.error(where, f"{name} has vertices more than {MAX_VALUE:g} mm from the origin (ccmc.limits.MAX_VALUE); "
+                         "check its units")  # fmt: skip
         return None
     if faces.min() < 0 or faces.max() >= len(vertices):
-        res.error(where, f"{file.name[:80]} has triangles that name vertices it does not have")
+        res.error(where, f"{name} has triangles that name vertices it does not have")
         return None
-    try:  # merge the vertices the file repeats (an STL's triangles each have their own)
-        merged = trimesh.Trimesh(vertices, faces, process=True, validate=False)
-    except Exception as exc:
-        res.error(where, f"{file.name[:80]}: not a usable mesh ({type(exc).__name__})")
-        return None
-    faces = np.asarray(merged.faces, dtype=np.int64).reshape(-1, 3)
-    vertices = np.asarray(merged.vertices, dtype=float).reshape(-1, 3)
-    vertices = vertices * UNITS[spec.units]
+    vertices, faces = merge_vertices(vertices, faces)  # an STL's triangles each have their own
+    vertices = vertices * scale
     A, B, C = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
     keep = np.linalg.norm(np.cross(B - A, C - A), axis=1) > 1e-12
     faces = faces[keep]
     if len(faces) == 0:
-        res.error(where, f"{file.name[:80]}: every triangle has zero area")
+        res.error(where, f"{name}: every triangle has zero area")
         return None
-    extent = float(np.ptp(vertices[np.unique(faces)], axis=0).max())
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces.ravel()] = True
+    extent = float(np.ptp(vertices[used], axis=0).max())
     if extent < MIN_MESH_EXTENT:
-        res.error(where, f"{file.name[:80]} is {extent:.3g} mm across; if the file is in meters or "
+        res.error(where, f"{name} is {extent:.3g} mm across; if the file is in meters or "
                          "centimeters, say so: units: m (or cm)")  # fmt: skip
         return None
-    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
+    # each edge once, as one number: lower vertex * count + higher
+    ends = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(ends[:, 0] * len(vertices) + ends[:, 1], return_counts=True)
     if (counts > 2).any():
-        res.error(where, f"{file.name[:80]} is not manifold: {int((counts > 2).sum())} edges are shared by "
+        res.error(where, f"{name} is not manifold: {int((counts > 2).sum())} edges are shared by "
                          "more than two triangles; repair the mesh (e.g. in MeshLab or Blender)")  # fmt: skip
         return None
     closed = bool((counts == 2).all())
-    if not math.isfinite(extent):
-        return None
     return MeshRegion(vertices, faces, closed, file.name)

@@ -89,6 +89,10 @@ class Region(ABC):
     """True when a keep-in's tangent planes are not conservative (a curved wall)."""
     convex = True
 
+    def prepare(self) -> None:
+        """Build what the queries need, before the first step (a mesh: its hierarchy)."""
+        return None  # a region given by numbers needs nothing
+
     @abstractmethod
     def signed_distance(self, x: Vec) -> float: ...
 

@@ -93,6 +93,10 @@ class EnvelopeRows(StepRows):
         self._row = np.empty(0)
         self.seal()
 
+    def prepare(self) -> None:
+        """The region's query structures (a mesh's hierarchy), built now rather than in the first step."""
+        self.region.prepare()
+
     # -- per step --------------------------------------------------------------------------
     def write(self, step: StepView, J: Array, t: Array) -> None:
         now = self._now

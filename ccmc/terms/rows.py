@@ -56,6 +56,10 @@ class Source(Sealed):
     frame_dofs = True
     """True when the rows are DOF of the frame, whose rank the controller's singular test checks."""
 
+    def prepare(self) -> None:
+        """Build what the per-step writes need, once, before the first step: ``compile_task``
+        calls it (``ccmc validate``, which makes terms but never steps, does not)."""
+
 
 @dataclass(eq=False)
 class FrameRows(Source):

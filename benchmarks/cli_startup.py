@@ -12,8 +12,8 @@ time, and CPU time (user + system), which varies less on a busy machine. One run
 command comes first, untimed, and the commands run with bytecode caching on (``ENV``). The target:
 ``ccmc --help``, ``ccmc schema`` and ``ccmc validate robots tasks`` each at most 3x the
 baseline. Also reported (no target): ``validate`` of the shipped tasks without the two that
-have a mesh region (reading a mesh imports trimesh and coal, and trimesh imports scipy), and
-with ``--robot``; and whether a command imported cvxpy, scipy, numba, trimesh or coal
+have a mesh region (which ccmc reads with its own reader, importing neither trimesh nor coal),
+and with ``--robot``; and whether a command imported cvxpy, scipy, numba, trimesh or coal
 (``-X importtime`` on one extra run). A script, not a timed test; ``tests/test_first_hour.py``
 checks that ``--help`` imports none of them.
 """
@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = Path(sys.executable).with_name("ccmc")
 BASELINE = [sys.executable, "-c", "import pydantic, yaml, typer"]
 MESH_TASKS = ("envelope-organ.yaml", "envelope-cavity.yaml")
-"""The shipped tasks with a mesh region: validating them reads the mesh (trimesh and coal)."""
+"""The shipped tasks with a mesh region: validating them reads and checks the mesh file."""
 NO_MESH = sorted(f"tasks/{p.name}" for p in (ROOT / "tasks").glob("*.yaml") if p.name not in MESH_TASKS)
 COMMANDS: dict[str, list[str]] = {
     "ccmc --help": ["--help"],

@@ -8,7 +8,9 @@
   closed half-ellipsoid, 300 x 240 mm wide, 200 mm deep, its flat top 5 mm under the port).
   tasks/envelope-cavity.yaml keeps the shaft's distal 100 mm inside it.
 
-    .venv/bin/python examples/make_meshes.py        # needs trimesh: pip install 'ccmc[mesh]'
+    .venv/bin/python examples/make_meshes.py        # needs trimesh: pip install trimesh
+
+(trimesh builds and writes the meshes here; ccmc reads them with its own reader.)
 """
 
 from __future__ import annotations

@@ -14,7 +14,8 @@ command comes first, untimed, and the commands run with bytecode caching on (``E
 reuse the untimed run's report, as a user's second run does). The target: ``ccmc --help``,
 ``ccmc schema`` and ``ccmc validate robots tasks`` each at most 3x the baseline. Also reported
 (no target): ``validate --no-cache`` (every file checked: the first run on new files), of the
-shipped files, of them without the two tasks with a mesh region, and with ``--robot``; and
+shipped files, of them without the two tasks with a mesh region (ccmc reads a mesh with its
+own reader, importing neither trimesh nor coal), and with ``--robot``; and
 whether a command imported cvxpy, scipy, numba, trimesh or coal (``-X importtime`` on one
 extra run). A script, not a timed test; ``tests/test_first_hour.py``
 checks that ``--help`` imports none of them.
@@ -36,7 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = Path(sys.executable).with_name("ccmc")
 BASELINE = [sys.executable, "-c", "import pydantic, yaml, typer"]
 MESH_TASKS = ("envelope-organ.yaml", "envelope-cavity.yaml")
-"""The shipped tasks with a mesh region: validating them reads the mesh (trimesh and coal)."""
+"""The shipped tasks with a mesh region: validating them reads and checks the mesh file."""
 NO_MESH = sorted(f"tasks/{p.name}" for p in (ROOT / "tasks").glob("*.yaml") if p.name not in MESH_TASKS)
 COMMANDS: dict[str, list[str]] = {
     "ccmc --help": ["--help"],

@@ -283,3 +283,27 @@ def test_the_largest_read_an_entry_may_ask_for_is_the_largest_a_check_makes() ->
     from ccmc.limits import MAX_SPEC_BYTES
 
     assert max(MAX_MESH_BYTES, MAX_SPEC_BYTES) <= cache_module.MAX_READ
+
+
+def test_a_mesh_symlink_that_leads_out_of_the_folder_is_an_input(
+    cache: Path, counted: list[int], tmp_path: Path
+) -> None:
+    """A mesh path refused because its link leads out of the task's folder is checked again when
+    the link is made to lead inside (no file was read: the resolved path is the input)."""
+    work = _copy_tree(tmp_path)
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    shutil.copy(work / "tasks" / "meshes" / "organ.stl", outside / "organ.stl")
+    link = work / "tasks" / "meshes" / "linked.stl"
+    link.symlink_to(outside / "organ.stl")
+    task = work / "tasks" / "envelope-organ.yaml"
+    task.write_text(task.read_text().replace("meshes/organ.stl", "meshes/linked.stl"))
+    args = (str(work / "robots" / "plrcm.yaml"), str(task))
+    code, out, _ = _run(*args)
+    assert code == 2 and "leads out of it" in out, out
+    assert _run(*args) == (code, out, "") or _run(*args)[0] == 2
+    assert len(counted) == 1
+    link.unlink()
+    link.symlink_to(work / "tasks" / "meshes" / "organ.stl")
+    code, out, _ = _run(*args)
+    assert len(counted) == 2 and code == 0, out

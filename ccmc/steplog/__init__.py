@@ -34,7 +34,7 @@ from ccmc.steplog.fingerprint import fingerprint
 from ccmc.steplog.reader import LoggedSteps, LogIntegrityError, read_log
 from ccmc.steplog.records import FORMAT, FORMAT_VERSION, LoggedStep, LogHeader
 from ccmc.steplog.replay import ReplayReport, StepDifference, replay
-from ccmc.steplog.writer import StepLog
+from ccmc.steplog.writer import StepLine, StepLog
 
 __all__ = [
     "FORMAT",
@@ -46,6 +46,7 @@ __all__ = [
     "LoggedSteps",
     "ReplayReport",
     "StepDifference",
+    "StepLine",
     "StepLog",
     "UnusableFileError",
     "decode",

@@ -10,19 +10,30 @@ import os
 import stat
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, NamedTuple
 
 from ccmc.controller import Controller
 from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_LOG_LINE_BYTES
-from ccmc.output import OutputError
+from ccmc.output import OutputError, ensure_directory
 from ccmc.result import StepResult
 from ccmc.steplog.chain import GENESIS, Chain
 from ccmc.steplog.encoding import encode, encode_input, log_message
 from ccmc.steplog.fingerprint import fingerprint
 from ccmc.steplog.records import FORMAT, FORMAT_VERSION, MAX_STEP
 from ccmc.steplog.sources import describe
+
+
+class StepLine(NamedTuple):
+    """A step's line, sealed by :meth:`StepLog.seal` and not yet written."""
+
+    step: int
+    data: bytes
+    """the line as written, with its newline (UTF-8)"""
+    prev: str
+    """the chain of the line it follows"""
+    chain: str
 
 
 def _version() -> str:
@@ -120,7 +131,7 @@ class StepLog:
 
     def _open(self) -> int:
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            ensure_directory(self.path.parent, "the step log", self.path)  # names the part of the path that is a file
             try:
                 mode = os.stat(self.path).st_mode
             except FileNotFoundError:
@@ -140,6 +151,10 @@ class StepLog:
         return fd
 
     def _write(self, record: dict[str, Any]) -> None:
+        self._put(*self._line(record))
+
+    def _line(self, record: dict[str, Any]) -> tuple[bytes, str]:
+        """``record`` sealed after the last line written: its bytes and its chain."""
         if self._fd is None:
             raise InputError(f"the step log {self.path} is closed")
         line, chain = self._chain.seal(record, self._prev)
@@ -149,6 +164,12 @@ class StepLog:
                 f"a line of the step log {self.path} would have {len(data)} bytes, over MAX_LOG_LINE_BYTES "
                 f"({MAX_LOG_LINE_BYTES}); the task has too many objectives to log"
             )
+        return data, chain
+
+    def _put(self, data: bytes, chain: str) -> None:
+        """One sealed line to the file, whole (one ``write`` unless the system writes less)."""
+        if self._fd is None:
+            raise InputError(f"the step log {self.path} is closed")
         view = memoryview(data)
         try:
             while view:
@@ -171,6 +192,16 @@ class StepLog:
         """Log one step: its inputs, the weights in effect, and the controller's answer.
 
         ``step`` numbers go up by one from the first (any number >= 0).
+        """
+        self.write(self.seal(step, q, command, result))
+
+    def seal(self, step: int, q: Any, command: Any, result: StepResult) -> StepLine:
+        """The line :meth:`record` writes for this step, made but not yet written (:meth:`write`).
+
+        All of a line's work but its write: the problem's fingerprint, the encoding, the chain.
+        A loop with a time budget makes the line, then decides whether the step is in time,
+        and writes the line of what it does (``ccmc.teleop.TeleopLoop``). Nothing changes
+        until :meth:`write`: a line sealed and not written is just dropped.
         """
         try:
             number = -1 if isinstance(step, bool) else operator.index(step)
@@ -195,8 +226,15 @@ class StepLog:
         state = self.controller.envelope_state()
         if state:  # the envelopes in effect (scene poses, margins, on/off): replay sets them
             record["envelopes"] = state
-        self._write(record)
-        self._last_step = step
+        data, chain = self._line(record)
+        return StepLine(step, data, self._prev, chain)
+
+    def write(self, line: StepLine) -> None:
+        """Write a line made by :meth:`seal` (it must follow the last line written)."""
+        if line.prev != self._prev:
+            raise InputError(f"a line sealed after another line of the step log {self.path} cannot be written now")
+        self._put(line.data, line.chain)
+        self._last_step = line.step
         self.steps += 1
 
     def on_step(self, step: int, q_before: Array, command: Array, result: StepResult) -> None:

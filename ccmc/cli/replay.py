@@ -1,4 +1,5 @@
-"""``ccmc replay``: check a step log (``ccmc simulate --log``), re-run it, report any difference."""
+"""``ccmc replay``: check a step log (``ccmc simulate --log``, ``ccmc teleop --log``), re-run it, report any
+difference."""
 
 from __future__ import annotations
 
@@ -12,7 +13,10 @@ from ccmc.cli.app import BACKEND_CHOICES, EXIT_FAILED, app, choices, cli_errors,
 
 @app.command()
 def replay(
-    log: Annotated[Path, typer.Argument(metavar="LOG", help="step log (JSON lines) written by ccmc simulate --log")],
+    log: Annotated[
+        Path,
+        typer.Argument(metavar="LOG", help="step log (JSON lines) written by ccmc simulate --log or ccmc teleop --log"),
+    ],
     backend: Annotated[
         str | None,
         typer.Option(metavar=choices(BACKEND_CHOICES), help="solve with this backend instead of the logged one"),

@@ -25,7 +25,7 @@ def view(
         Path,
         typer.Argument(
             help="run CSV written by ccmc simulate --out (its .json sidecar beside it), or a step log "
-            "(ccmc simulate --log), told apart by their content"
+            "(ccmc simulate --log, ccmc teleop --log), told apart by their content"
         ),
     ],
     out: Annotated[

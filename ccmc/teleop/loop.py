@@ -7,17 +7,21 @@ sink. Nothing a message holds and nothing the controller or the sink raises can 
 move on a stale command: an invalid message is an ``error`` record, a controller that
 raises holds that cycle, and any other internal error ends the loop with a zero-motion
 ``stopped`` record.
+
+With a step log (:class:`~ccmc.steplog.StepLog`) every step of the controller is logged
+before its record goes to the sink, so no motion reaches the sink unlogged; a log that
+cannot be written ends the loop like an internal error, with reason ``log-failed``.
 """
 
 from __future__ import annotations
 
-import contextlib
+import dataclasses
 import math
 import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -25,11 +29,15 @@ from ccmc.controller import Controller
 from ccmc.errors import InputError
 from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_TELEOP_RATE_HZ, MAX_TELEOP_SECONDS
-from ccmc.result import MOVING
+from ccmc.output import OutputError
+from ccmc.result import MOVING, STATUSES, StepResult
 from ccmc.teleop.mailbox import UNKNOWN, Batch, Entry, Mailbox
 from ccmc.teleop.protocol import Message, Protocol
 from ccmc.teleop.sink import OutputClosedError, Record, Sink
 from ccmc.teleop.sources import Clock, CommandSource
+
+if TYPE_CHECKING:
+    from ccmc.steplog import StepLine, StepLog
 
 LOOP_STATUSES: dict[str, str] = {
     "idle": "no motion command this cycle, the last one is within the timeout; zero motion",
@@ -40,7 +48,10 @@ LOOP_STATUSES: dict[str, str] = {
 }
 """Statuses of cycles that did not step the controller (the others are ``ccmc.STATUSES``)."""
 
-END_REASONS = ("stop", "eof", "max-cycles", "requested", "interrupt", "output-closed", "error")
+END_REASONS = ("stop", "eof", "max-cycles", "requested", "interrupt", "output-closed", "log-failed", "error")
+_NORMAL_ENDS = frozenset(("stop", "eof", "max-cycles", "requested", "interrupt"))
+WARM_UP_NOTE = "the loop's warm-up step before its first cycle (a zero command at the start joints); not executed"
+"""The message a step log gives the warm-up step (the controller's own message, if any, before it)."""
 
 
 def check_timing(rate_hz: float, timeout_s: float) -> None:
@@ -65,7 +76,7 @@ class TeleopSummary:
     """How a :meth:`TeleopLoop.run` ended."""
 
     reason: str
-    """stop, eof, max-cycles, requested, interrupt, output-closed or error"""
+    """stop, eof, max-cycles, requested, interrupt, output-closed, log-failed or error"""
     cycles: int
     missed: int
     """cycles that took longer than one period"""
@@ -74,11 +85,31 @@ class TeleopSummary:
     q: Array
     """the joint vector at the end (mm, rad)"""
     message: str = ""
-    """for output-closed and error: what happened"""
+    """for output-closed, log-failed and error: what happened"""
+    log_error: str = ""
+    """with a step log: why it could not be written to its closing record ("" if it was)"""
 
 
 class _OutputLost(Exception):  # noqa: N818 - a signal inside the loop, not an error for users
     pass
+
+
+class _LogLost(Exception):  # noqa: N818 - the same, for the step log
+    pass
+
+
+class _Outcome(NamedTuple):
+    """What a cycle's step gives the cycle: the joint command, its status, and what to log."""
+
+    dq: Array
+    status: str
+    message: str
+    blocking: list[str]
+    step_ms: float
+    q_next: Array | None = None
+    """the joints after the step, when it moves"""
+    line: StepLine | None = None
+    """the step's log line, to be written before the record"""
 
 
 class TeleopLoop:
@@ -90,6 +121,13 @@ class TeleopLoop:
     ``sleep`` default to the system's (``time.monotonic``: record times compare with other
     processes' on the same machine); tests pass a simulated pair, and the source must stamp
     arrivals on the same clock. :meth:`request_stop` may be called from any thread.
+
+    ``log``: a :class:`~ccmc.steplog.StepLog` of ``controller``. Every step of the controller
+    (the warm-up's too) is logged before the cycle's record goes to the sink; a step whose log
+    line cannot be written is not executed and the loop stops (reason ``log-failed``). With a
+    ``controller.deadline`` the line's making counts in the step's time: a step that is over it
+    once its line is made holds (status ``deadline``). :meth:`run` closes the log when the loop
+    ends (its closing record).
     """
 
     def __init__(
@@ -105,8 +143,11 @@ class TeleopLoop:
         warm_up: bool = True,
         clock: Clock = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
+        log: StepLog | None = None,
     ) -> None:
         check_timing(rate_hz, timeout_s)
+        if log is not None and getattr(log, "controller", None) is not controller:
+            raise InputError("the step log must be one of the loop's controller: StepLog(path, controller)")
         whole = isinstance(max_cycles, int) and not isinstance(max_cycles, bool)
         if max_cycles is not None and (not whole or max_cycles < 1):
             raise InputError(f"max cycles must be a whole number >= 1, got {max_cycles}")
@@ -132,10 +173,28 @@ class TeleopLoop:
         self._stop_next: str | None = None
         self._start = clock()
         self.cycles = self.missed = self.errors = 0
+        self.log = log
+        self.log_error = ""
+        self._writing = False  # between a step's log line and its record
+        self._interrupted = False
 
     def request_stop(self) -> None:
         """End the loop at its next cycle (thread-safe)."""
         self._stop_requested.set()
+
+    def interrupt(self) -> None:
+        """Ctrl-C, for a SIGINT handler in the loop's thread: raise ``KeyboardInterrupt`` now, or,
+        while a step's log line and its record are being written, as soon as both are out (so
+        that the log and the output agree on every step)."""
+        if self._writing:
+            self._interrupted = True
+            return
+        raise KeyboardInterrupt
+
+    def _deferred_interrupt(self) -> None:
+        if self._interrupted:
+            self._interrupted = False
+            raise KeyboardInterrupt
 
     # -- running ---------------------------------------------------------------------------------
     def run(self) -> TeleopSummary:
@@ -143,10 +202,7 @@ class TeleopLoop:
         reason, detail = "interrupt", ""
         try:
             if self.warm_up:
-                # the first solve of a problem is slow (solver set-up, caches); do it before cycle 0
-                # with a zero command and discard it, so that cycle 0 is not late
-                with contextlib.suppress(Exception):  # a controller that raises is handled at each cycle
-                    self.controller.step(self.q, np.zeros(6))
+                self._warm_up()
             self._start = self._clock()
             self._emit(self._ready())
             self._start = self._clock()  # cycle 0 is scheduled once the ready record is out
@@ -166,11 +222,16 @@ class TeleopLoop:
             reason = "interrupt"
             if not self._final("interrupted (Ctrl-C)"):
                 reason = "output-closed"
+        except _LogLost as exc:
+            reason, detail = "log-failed", str(exc)
+            if not self._final(f"the step log cannot be written ({self.log_error}); the loop stopped"):
+                reason = "output-closed"
         except _OutputLost as exc:
             reason, detail = "output-closed", str(exc)
         except Exception as exc:
             reason, detail = "error", f"{type(exc).__name__}: {exc}"
             self._final(f"internal error ({detail}); the loop stopped")
+        reason, detail = self._close_log(reason, detail)
         if reason != "output-closed":
             end = {
                 "type": "end",
@@ -180,6 +241,8 @@ class TeleopLoop:
                 "errors": self.errors,
                 "q": self.q.tolist(),
             }
+            if self.log is not None:
+                end["log_steps"] = self.log.steps
             if detail:
                 end["message"] = detail
             try:
@@ -188,7 +251,48 @@ class TeleopLoop:
                 reason, detail = "output-closed", str(exc)
             except Exception as exc:
                 reason, detail = "error", f"{type(exc).__name__}: {exc}"
-        return TeleopSummary(reason, self.cycles, self.missed, self.errors, self.q.copy(), detail)
+        return TeleopSummary(reason, self.cycles, self.missed, self.errors, self.q.copy(), detail, self.log_error)
+
+    def _warm_up(self) -> None:
+        """The first solve of a problem is slow (solver set-up, caches): make it before cycle 0,
+        with a zero command, and discard it, so that cycle 0 is not late.
+
+        A log holds it as its first step: it leaves the solver's state (its warm start, the last
+        problem data) as the first cycle finds it, so a replay must make it too.
+        """
+        command = np.zeros(6)
+        try:
+            result = self.controller.step(self.q, command)
+        except Exception:  # a controller that raises is handled at each cycle
+            return
+        if self.log is not None and self._loggable(result):
+            line = self._seal(self.q, command, _noted(result, WARM_UP_NOTE))
+            self._writing = True
+            try:
+                self._write_line(line)
+            finally:
+                self._writing = False
+            self._deferred_interrupt()
+
+    def _close_log(self, reason: str, detail: str) -> tuple[str, str]:
+        """The log's closing record, as the loop ends; a failure to write it is the loop's reason
+        to end unless it already had another than a stop."""
+        if self.log is None:
+            return reason, detail
+        self._writing = True
+        try:
+            self.log.close()
+        except Exception as exc:  # OutputError: the disk filled up; anything else is a bug in the log
+            self.log_error = self.log_error or str(exc)
+            if reason in _NORMAL_ENDS:
+                reason, detail = "log-failed", str(exc)
+        finally:
+            self._writing = False
+        if self._interrupted:  # a Ctrl-C during the closing record: the session ends anyway
+            self._interrupted = False
+            if reason in _NORMAL_ENDS:
+                reason = "interrupt"
+        return reason, detail
 
     def _final(self, why: str) -> bool:
         """A last zero-motion record after an interruption or a failure; False if it could not be written."""
@@ -212,6 +316,7 @@ class TeleopLoop:
             "input": self.source.description,
             "q": self.q.tolist(),
             "time": self._start,
+            **({"log": str(self.log.path)} if self.log is not None else {}),
         }
 
     def _emit(self, record: Record) -> None:
@@ -318,21 +423,31 @@ class TeleopLoop:
                 command, origin, arrival = self._velocity * self.period, "v", self._velocity_arrival
             else:
                 self._velocity = None  # a held velocity expires: the operator must send a new one
-        step_ms = 0.0
-        blocking: list[str] = []
         if command is None:
-            dq = self._zero
-            status, text = self._hold_status(now, refused)
+            outcome = _Outcome(self._zero, *self._hold_status(now, refused), [], 0.0)
         else:
-            dq, status, text, blocking, step_ms = self._step(command, arrival)
-        work = self._clock() - now
-        record = self._cycle_record(now, status, text, dq, command, origin, previous, late, work)
-        record["timing"]["step_ms"] = step_ms
-        if command is not None:
-            record["age_ms"] = (now - arrival) * 1e3
-        if blocking:
-            record["blocking"] = blocking
-        self._emit(record)
+            outcome = self._step(command, arrival)
+        self._writing = True  # from the step's log line to its record: a Ctrl-C waits until both are out
+        try:
+            if outcome.line is not None:
+                self._write_line(outcome.line)
+            if outcome.q_next is not None:
+                self.q = outcome.q_next  # logged: now it moves
+            work = self._clock() - now
+            record = self._cycle_record(
+                now, outcome.status, outcome.message, outcome.dq, command, origin, previous, late, work
+            )
+            record["timing"]["step_ms"] = outcome.step_ms
+            if command is not None:
+                record["age_ms"] = (now - arrival) * 1e3
+            if outcome.blocking:
+                record["blocking"] = outcome.blocking
+            if outcome.line is not None:
+                record["log_step"] = outcome.line.step
+            self._emit(record)
+        finally:
+            self._writing = False
+        self._deferred_interrupt()
         return None
 
     def _fresh(self, entry: Entry, now: float) -> bool:
@@ -364,11 +479,13 @@ class TeleopLoop:
             return "dead-man", "no motion command yet"
         return "dead-man", f"no motion command for {(now - last) * 1e3:.0f} ms (timeout {self.timeout * 1e3:g} ms)"
 
-    def _step(self, command: Array, arrival: float) -> tuple[Array, str, str, list[str], float]:
+    def _step(self, command: Array, arrival: float) -> _Outcome:
         """Step the controller; anything it raises or returns that cannot be executed holds this cycle.
 
         The command must still be fresh when the step is done: a step that ends later than the
         timeout after the command's arrival holds too (its dq would reach the servo too late).
+        With a log, the step's line is made first (its time counts), and a step over the
+        controller's deadline once its line is made holds as the controller's own would.
         """
         t0 = self._clock()
         try:
@@ -378,24 +495,65 @@ class TeleopLoop:
             blocking = [str(b) for b in result.blocking]
             step_ms = float(result.step_time) * 1e3
         except Exception as exc:
-            return self._zero, "solver-error", f"the controller raised {type(exc).__name__}: {exc}; holding", [], 0.0
+            text = f"the controller raised {type(exc).__name__}: {exc}; holding"
+            return _Outcome(self._zero, "solver-error", text, [], 0.0)
         if not math.isfinite(step_ms):
             step_ms = (self._clock() - t0) * 1e3
-        if status not in MOVING:
-            return self._zero, status, text, blocking, step_ms
-        q_next = self.q + dq if dq.shape == self.q.shape else None
-        if q_next is None or not np.all(np.isfinite(q_next)):
+        moving = status in MOVING
+        q_next = self.q + dq if moving and dq.shape == self.q.shape else None
+        if moving and (q_next is None or not np.all(np.isfinite(q_next))):
             text = f"the controller's dq is not {self.robot.n} finite numbers; holding"
-            return self._zero, "solver-error", text, [], step_ms
+            return _Outcome(self._zero, "solver-error", text, [], step_ms)
+        line = self._seal(self.q, command, result) if self.log is not None and self._loggable(result) else None
+        if not moving:
+            return _Outcome(self._zero, status, text, blocking, step_ms, line=line)
         age = self._clock() - arrival
         if age > self.timeout:
             text = (
                 f"the command went stale during its step ({age * 1e3:.0f} ms after it arrived, timeout "
                 f"{self.timeout * 1e3:g} ms); holding"
             )
-            return self._zero, "dead-man", text, [], step_ms
-        self.q = q_next
-        return dq, status, text, blocking, step_ms
+            if line is not None:  # logged as the controller answered, with why the loop held
+                line = self._seal(self.q, command, _noted(result, f"not executed: {text}"))
+            return _Outcome(self._zero, "dead-man", text, [], step_ms, line=line)
+        budget = self.controller.deadline
+        if line is not None and budget is not None:
+            took = self._clock() - t0
+            if took > budget:
+                text = (
+                    f"the step and its log line took {took * 1e3:.3f} ms, budget {budget * 1e3:.3f} ms; "
+                    "hold position"
+                )
+                held = StepResult(dq=np.zeros(self.robot.n), status="deadline", message=text, step_time=took)
+                return _Outcome(self._zero, "deadline", text, [], step_ms, line=self._seal(self.q, command, held))
+        return _Outcome(dq, status, text, blocking, step_ms, q_next, line)
+
+    # -- the step log ----------------------------------------------------------------------------
+    def _loggable(self, result: StepResult) -> bool:
+        """True for what a Controller returns: a status, and n finite numbers that are zero unless it moves
+        (a fake controller's junk is not logged: a log holds no step that replay could not read)."""
+        try:
+            dq = np.asarray(result.dq, dtype=float)
+            return (
+                result.status in STATUSES
+                and dq.shape == (self.robot.n,)
+                and bool(np.all(np.isfinite(dq)))
+                and (result.status in MOVING or not dq.any())
+            )
+        except Exception:
+            return False
+
+    def _seal(self, q: Array, command: Array, result: StepResult) -> StepLine:
+        assert self.log is not None
+        return self.log.seal(self.log.steps + 1, q, command, result)
+
+    def _write_line(self, line: StepLine) -> None:
+        assert self.log is not None
+        try:
+            self.log.write(line)
+        except OutputError as exc:  # the file could not take the line: the log ends here, without its closing record
+            self.log_error = str(exc)
+            raise _LogLost(str(exc)) from None
 
     def _apply_state(self, entries: Iterable[Entry]) -> set[int]:
         """Apply ``q`` and ``weights`` of each message in order; the lines of those refused."""
@@ -492,3 +650,8 @@ class TeleopLoop:
 
     def _stopped_record(self, now: float, why: str, previous: float | None, late: float | None, work: float) -> Record:
         return self._cycle_record(now, "stopped", why, self._zero, None, "none", previous, late, work)
+
+
+def _noted(result: StepResult, note: str) -> StepResult:
+    """``result`` with ``note`` after its message: what a log says of a step the loop did not execute."""
+    return dataclasses.replace(result, message=f"{result.message}; {note}" if result.message else note)

@@ -1,15 +1,15 @@
 """``ccmc validate``'s cache: a report is reused while nothing it was computed from has changed.
 
-Checking the shipped robots and tasks takes a fraction of a second, most of it importing numpy
+Checking the shipped robots and tasks takes about half a second, most of it importing numpy
 and building the pydantic models; a pre-commit hook or an editor runs it again on the same
 files many times. So the CLI keeps each run's report (never a controller: loading a task to
-run it always checks it in full), keyed by everything the report depends on:
+run it always checks it in full), an entry of :mod:`ccmc.cache` keyed by everything the
+report depends on:
 
+- the code (:func:`ccmc.cache.code_fingerprint`): ccmc's modules, Python, pydantic,
+  pydantic-core, PyYAML, numpy and coal;
 - the command's inputs: the working directory, the paths as given and the files they expand
   to, the ``--robot`` files, ``--verbose`` (which pairs are checked);
-- the code: this cache's format, ccmc's version and the size and modification time of each of
-  its modules, the Python version, and the installed pydantic, pydantic-core, PyYAML, numpy
-  and coal (the place, size and modification time of each one's ``__init__``; absent counts);
 - what was read while checking: each file's SHA-256 (or why it could not be read), and each
   path resolved to follow ``extend:`` or a mesh file (where its symlinks led), as
   :func:`ccmc.spec.files.recording` noted them.
@@ -18,82 +18,28 @@ A report is used only when the key matches and every file and path noted still r
 resolves the same (each is read again and hashed: ~1 ms for the shipped files); anything else,
 including an entry that is damaged, edited or unreadable, is a miss, and the files are checked
 as if there were no cache. A run that checks a sweep file (which compiles its tasks with
-cvxpy) is not stored.
-
-Where: ``$CCMC_CACHE_DIR/validate``, else ``$XDG_CACHE_HOME/ccmc/validate``, else
-``~/.cache/ccmc/validate``; one JSON file per key, at most :data:`MAX_ENTRIES` (the oldest go
-first) of at most :data:`MAX_ENTRY_BYTES` each, written atomically. ``--no-cache`` or
-``CCMC_NO_CACHE=1`` turns it off; a folder that cannot be written only means no cache.
+cvxpy) is not stored. ``--no-cache`` or ``CCMC_NO_CACHE=1`` turns it off.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import os
-import sys
 from collections.abc import Sequence
-from contextlib import suppress
 from dataclasses import dataclass
-from importlib.util import find_spec
 from pathlib import Path
 from typing import Any
 
+from ccmc.cache import cache_folder, code_fingerprint, key_of, read_entry, write_entry
 from ccmc.errors import SpecIssue
 from ccmc.spec.files import Dependency, UnreadableFileError, read_bounded
 from ccmc.validate import FileResult, ValidationReport, expand_paths
 
-CACHE_VERSION = 1
-"""The entries' format; a change makes every earlier entry a miss."""
-MAX_ENTRIES = 256
-"""The most reports kept; storing one more removes the oldest quarter."""
-MAX_ENTRY_BYTES = 8 * 1024 * 1024
-"""The largest entry stored or read (a report of that size is checked again each time)."""
 MAX_INPUTS = 100_000
 """The most inputs an entry may list (each is read again before the entry is used)."""
 MAX_READ = 256 * 1024 * 1024
 """The largest read limit an entry may give for an input: the largest a check uses (a mesh
 file's, :data:`ccmc.envelope.mesh.MAX_MESH_BYTES`), so an edited entry cannot make a lookup read more."""
-PACKAGES = ("pydantic", "pydantic_core", "yaml", "numpy", "coal")
-"""The installed packages a report may depend on (their absence too: a mesh region needs coal)."""
-
-
-def cache_folder() -> Path | None:
-    """Where entries are kept, or None when the cache is off (``CCMC_NO_CACHE``)."""
-    if os.environ.get("CCMC_NO_CACHE", "") not in ("", "0"):
-        return None
-    given = os.environ.get("CCMC_CACHE_DIR", "")
-    if given:
-        return Path(given) / "validate"
-    base = os.environ.get("XDG_CACHE_HOME", "") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "ccmc" / "validate"
-
-
-def _code_fingerprint() -> list[Any]:
-    """ccmc's modules (size and modification time of each), Python, and the packages a report depends on."""
-    import ccmc
-
-    root = Path(ccmc.__file__).parent
-    modules = []
-    for folder, dirs, files in os.walk(root):
-        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
-        for name in sorted(files):
-            if name.endswith(".py"):
-                st = os.stat(os.path.join(folder, name))
-                modules.append((os.path.relpath(os.path.join(folder, name), root), st.st_size, st.st_mtime_ns))
-    packages: list[tuple[str, str | None, int, int]] = []
-    for name in PACKAGES:
-        try:
-            spec = find_spec(name)
-        except (ImportError, ValueError):
-            spec = None
-        origin = spec.origin if spec is not None else None
-        if origin and os.path.isfile(origin):
-            st = os.stat(origin)
-            packages.append((name, origin, st.st_size, st.st_mtime_ns))
-        else:
-            packages.append((name, None, 0, 0))
-    return [CACHE_VERSION, ccmc.__version__, str(root), modules, sys.version, packages]
 
 
 @dataclass
@@ -108,77 +54,39 @@ class ValidateCache:
         cls, paths: Sequence[str], robots: Sequence[str] | None, every_pair: bool, folder: Path | None = None
     ) -> ValidateCache | None:
         """The entry for checking ``paths`` on ``robots`` (None: the robot files among the paths)."""
-        folder = folder if folder is not None else cache_folder()
+        folder = folder if folder is not None else cache_folder("validate")
         if folder is None:
             return None
         try:
             inputs = [
-                _code_fingerprint(),
+                code_fingerprint(),
                 os.getcwd(),
                 list(paths),
                 [str(p) for p in expand_paths(paths)],
                 None if robots is None else list(robots),
                 bool(every_pair),
             ]
-            text = json.dumps(inputs, ensure_ascii=True, separators=(",", ":"))
+            return cls(folder, key_of(inputs))
         except (OSError, ValueError):  # a folder that vanished, a path that cannot be listed: no cache
             return None
-        return cls(folder, hashlib.sha256(text.encode()).hexdigest())
-
-    @property
-    def file(self) -> Path:
-        return self.folder / f"{self.key}.json"
 
     def load(self) -> ValidationReport | None:
         """The stored report when it is still true of the files, else None (a miss)."""
+        data = read_entry(self.folder, self.key)
+        if data is None:
+            return None
         try:
-            data = json.loads(read_bounded(self.file, MAX_ENTRY_BYTES))
-            if not isinstance(data, dict) or data.get("version") != CACHE_VERSION or data.get("key") != self.key:
-                return None
             noted = data["inputs"]
             if not isinstance(noted, list) or len(noted) > MAX_INPUTS or not all(_unchanged(d) for d in noted):
                 return None
             return _report_from(data["report"])
-        except (UnreadableFileError, ValueError, TypeError, KeyError, RecursionError, OSError):
-            return None  # missing, damaged or edited: check the files again
+        except (TypeError, KeyError, ValueError):
+            return None  # damaged or edited: check the files again
 
     def store(self, report: ValidationReport, noted: Sequence[Dependency]) -> None:
         """Keep ``report``, computed from the inputs ``noted``; nothing when the folder cannot be written."""
-        if any(f.kind == "sweep" for f in report.files):
-            return
-        entry = {"version": CACHE_VERSION, "key": self.key, "inputs": [list(d) for d in noted],
-                 "report": _report_data(report)}  # fmt: skip
-        text = json.dumps(entry, ensure_ascii=True, separators=(",", ":"))
-        if len(text) > MAX_ENTRY_BYTES:
-            return
-        import tempfile
-
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-            fd, temp = tempfile.mkstemp(prefix=".entry-", suffix=".tmp", dir=self.folder)
-            try:
-                with os.fdopen(fd, "w", encoding="ascii") as fh:
-                    fh.write(text)
-                os.replace(temp, self.file)
-            except BaseException:
-                with suppress(OSError):  # another run removed it first
-                    os.unlink(temp)
-                raise
-            self._prune()
-        except OSError:
-            return
-
-    def _prune(self) -> None:
-        entries = []
-        for item in os.scandir(self.folder):
-            if item.name.endswith(".json") and item.is_file(follow_symlinks=False):
-                entries.append((item.stat(follow_symlinks=False).st_mtime_ns, item.path))
-        if len(entries) <= MAX_ENTRIES:
-            return
-        entries.sort()
-        for _, path in entries[: len(entries) - (MAX_ENTRIES * 3) // 4]:
-            with suppress(OSError):  # another run removed it first
-                os.unlink(path)
+        if not any(f.kind == "sweep" for f in report.files):
+            write_entry(self.folder, self.key, {"inputs": [list(d) for d in noted], "report": _report_data(report)})
 
 
 def _unchanged(noted: object) -> bool:

@@ -12,6 +12,7 @@ import pytest
 from shipped import ROOT
 from typer.testing import CliRunner
 
+import ccmc.cache
 import ccmc.validate
 import ccmc.validate_cache as cache_module
 from ccmc.cli.main import app
@@ -171,8 +172,8 @@ def test_a_change_of_code_or_folder_is_another_entry(
     assert ValidateCache.for_run(files, None, True) != key
     assert ValidateCache.for_run(files, [files[0]], False) != key
     assert ValidateCache.for_run(files[::-1], None, False) != key
-    real = cache_module._code_fingerprint
-    monkeypatch.setattr(cache_module, "_code_fingerprint", lambda: [*real(), "another ccmc"])
+    real = cache_module.code_fingerprint
+    monkeypatch.setattr(cache_module, "code_fingerprint", lambda: [*real(), "another ccmc"])
     assert ValidateCache.for_run(files, None, False) != key
 
 
@@ -247,7 +248,7 @@ def test_no_cache_writes_nothing(cache: Path, counted: list[int], monkeypatch: p
 
 
 def test_the_cache_keeps_at_most_max_entries(cache: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    monkeypatch.setattr(cache_module, "MAX_ENTRIES", 8)
+    monkeypatch.setattr(ccmc.cache, "MAX_ENTRIES", 8)
     robot = ROOT / "robots" / "plrcm.yaml"
     for k in range(20):
         copy = tmp_path / f"robot{k}.yaml"
@@ -307,3 +308,36 @@ def test_a_mesh_symlink_that_leads_out_of_the_folder_is_an_input(
     link.symlink_to(work / "tasks" / "meshes" / "organ.stl")
     code, out, _ = _run(*args)
     assert len(counted) == 2 and code == 0, out
+
+
+def test_schema_comes_from_the_cache_exactly_as_generated(
+    cache: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    import ccmc.cli.schema as schema_module
+
+    fresh = runner.invoke(app, ["schema", "--no-cache"])
+    assert fresh.exit_code == 0
+    assert not (cache.parent / "schema").exists()  # --no-cache kept nothing
+    generated: list[int] = []
+    real = schema_module.schemas
+
+    def generating() -> dict[str, dict[str, object]]:
+        generated.append(1)
+        return real()
+
+    monkeypatch.setattr(schema_module, "schemas", generating)
+    first = runner.invoke(app, ["schema"])
+    second = runner.invoke(app, ["schema"])
+    assert first.stdout == second.stdout == fresh.stdout
+    assert generated == [1]
+    out = tmp_path / "out"
+    assert runner.invoke(app, ["schema", "--out", str(out)]).exit_code == 0 and generated == [1]
+    for kind, name in schema_module.SCHEMA_FILES.items():  # the files the repository ships, byte for byte
+        assert (out / name).read_text() == (ROOT / "schemas" / name).read_text(), kind
+    # a damaged entry, or one of other code: generated again
+    (entry,) = (cache.parent / "schema").glob("*.json")
+    entry.write_text(json.dumps({"version": 1, "key": entry.stem, "schemas": {"robot": []}}))
+    assert runner.invoke(app, ["schema"]).stdout == fresh.stdout and generated == [1, 1]
+    real_fingerprint = ccmc.cache.code_fingerprint
+    monkeypatch.setattr(ccmc.cache, "code_fingerprint", lambda: [*real_fingerprint(), "another ccmc"])
+    assert runner.invoke(app, ["schema"]).stdout == fresh.stdout and generated == [1, 1, 1]

@@ -11,6 +11,27 @@ from ccmc.cli.app import app, cli_errors
 SCHEMA_FILES = {"robot": "robot.schema.json", "task": "task.schema.json", "sweep": "sweep.schema.json"}
 
 
+def cached_schemas(use_cache: bool = True) -> dict[str, dict[str, Any]]:
+    """:func:`schemas`, from ccmc's cache when this code generated them before (:mod:`ccmc.cache`:
+    keyed by the code alone, since nothing else goes into them), else generated and kept."""
+    from ccmc.cache import cache_folder, code_fingerprint, key_of, read_entry, write_entry
+
+    folder = cache_folder("schema") if use_cache else None
+    if folder is None:
+        return schemas()
+    try:
+        key = key_of(code_fingerprint())
+    except (OSError, ValueError):
+        return schemas()
+    entry = read_entry(folder, key)
+    found = entry.get("schemas") if entry is not None else None
+    if isinstance(found, dict) and set(found) == set(SCHEMA_FILES) and all(isinstance(v, dict) for v in found.values()):
+        return found
+    generated = schemas()
+    write_entry(folder, key, {"schemas": generated})
+    return generated
+
+
 def schemas() -> dict[str, dict[str, Any]]:
     """The JSON Schemas of robot, task and sweep files, generated from the pydantic models."""
     from ccmc.spec.robot import RobotSpec
@@ -38,19 +59,24 @@ def schema(
         str | None,
         typer.Option(metavar="DIR", help="write robot.schema.json, task.schema.json and sweep.schema.json here"),
     ] = None,
+    no_cache: Annotated[
+        bool, typer.Option("--no-cache", help="generate them again, not from the cache of an earlier run (docs/cli.md)")
+    ] = False,
 ) -> None:
     """JSON Schemas of robot, task and sweep files, for editors.
 
     Printed, or written to --out DIR as robot.schema.json, task.schema.json and sweep.schema.json.
+    Generated from the pydantic models, or taken from the cache when this same code generated
+    them before (--no-cache: generate them again).
     """
     with cli_errors():
         from ccmc.output import Outputs, prepare_directory, strict_json
 
-        if out is None:
-            typer.echo(strict_json(schemas(), sort_keys=True))
+        folder = None if out is None else prepare_directory(out, "--out")  # checked before the work
+        generated = cached_schemas(use_cache=not no_cache)
+        if folder is None:
+            typer.echo(strict_json(generated, sort_keys=True))
             return
-        folder = prepare_directory(out, "--out")
-        generated = schemas()
         with Outputs() as outs:
             for kind, name in SCHEMA_FILES.items():
                 outs.add(folder / name, f"the {kind} schema")

@@ -10,14 +10,16 @@ environment); the figures are medians over ``--runs`` rounds and their ratios to
 baseline's medians measured in the same rounds, so machine load affects both alike: wall
 time, and CPU time (user + system), which varies less on a busy machine. One run of each
 command comes first, untimed, and the commands run with bytecode caching on (``ENV``) and
-``validate``'s cache in a fresh folder of this run (so the timed ``validate robots tasks`` runs
-reuse the untimed run's report, as a user's second run does). The target: ``ccmc --help``,
-``ccmc schema`` and ``ccmc validate robots tasks`` each at most 3x the baseline. Also reported
-(no target): ``validate --no-cache`` (every file checked: the first run on new files), of the
-shipped files, of them without the two tasks with a mesh region (ccmc reads a mesh with its
-own reader, importing neither trimesh nor coal), and with ``--robot``; and
-whether a command imported cvxpy, scipy, numba, trimesh or coal (``-X importtime`` on one
-extra run). A script, not a timed test; ``tests/test_first_hour.py``
+ccmc's cache (ccmc/cache.py) in a fresh folder of this run, so that the timed ``validate
+robots tasks`` and ``schema`` runs reuse the untimed run's answer, as a user's second run does.
+
+The target: ``ccmc --help``, ``ccmc schema`` and ``ccmc validate robots tasks`` each at most 3x
+the baseline. Also reported (no target): ``schema --no-cache`` (generated from the models) and
+``validate --no-cache`` (every file checked, as in the first run on new files) of the shipped
+files, of them without the two tasks with a mesh region (ccmc reads a mesh with its own
+reader, importing neither trimesh nor coal), and with ``--robot``; and whether a command
+imported cvxpy, scipy, numba, trimesh or coal (``-X importtime`` on one extra run). A script,
+not a timed test; ``tests/test_first_hour.py``
 checks that ``--help`` imports none of them.
 """
 
@@ -42,6 +44,7 @@ NO_MESH = sorted(f"tasks/{p.name}" for p in (ROOT / "tasks").glob("*.yaml") if p
 COMMANDS: dict[str, list[str]] = {
     "ccmc --help": ["--help"],
     "ccmc schema": ["schema"],
+    "ccmc schema --no-cache": ["schema", "--no-cache"],
     "ccmc validate robots tasks": ["validate", "robots", "tasks"],
     "ccmc validate --no-cache robots tasks": ["validate", "--no-cache", "robots", "tasks"],
     "ccmc validate --no-cache robots <the tasks without a mesh region>": ["validate", "--no-cache", "robots", *NO_MESH],

@@ -7,9 +7,9 @@ wrote (also the few that trimesh does not read: binary PLY lists of different le
 comments after values, negative OBJ indices between vertices). Then a seeded mutation fuzz: a
 few hundred flipped, inserted, cut or renumbered versions of a file of each format, each
 checked as ``ccmc validate`` checks a task's mesh region: the only outcomes are a clean pass or
-located errors (file:line:col, one line each), never another exception, a numpy warning or a
-long wait; and a few bytes that claim a billion triangles are refused without allocating for
-them.
+located errors (file:line:col, one line each), never another exception or a numpy warning
+(benchmarks/fuzz_meshes.py runs 10^4 of them with their times and memory); and a few bytes
+that claim a billion triangles are refused without allocating for them.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import io
 import struct
-import time
 import tracemalloc
 from pathlib import Path
 from typing import NamedTuple
@@ -310,19 +309,6 @@ def test_merging_rounds_to_1e_8_and_drops_unused_vertices() -> None:
     assert merged.faces.tolist() == [[0, 1, 2], [0, 1, 3]]
 
 
-def test_the_shipped_meshes_read_in_a_few_ms() -> None:
-    for path in sorted(MESHES.glob("*.stl")):
-        data = path.read_bytes()
-        best = min(_timed(lambda: merge_vertices(*read_mesh(data, "stl", LIMIT))) for _ in range(5))  # noqa: B023
-        assert best < 0.05, (path.name, best)
-
-
-def _timed(run: object) -> float:
-    start = time.perf_counter()
-    run()  # type: ignore[operator]
-    return time.perf_counter() - start
-
-
 # -- what the reader refuses -----------------------------------------------------------------------
 
 
@@ -583,7 +569,6 @@ def test_mutated_files_are_a_located_error_or_a_mesh(tmp_path: Path, kind: str, 
     (tmp_path / "task.yaml").write_text(TASK.format(file=f"m.{kind}"))
     task = ccmc.load_task(tmp_path / "task.yaml")
     mesh = tmp_path / f"m.{kind}"
-    start = time.perf_counter()
     outcomes = {"ok": 0, "refused": 0}
     for mutated in _mutations(data, rng, 150):
         mesh.write_bytes(mutated)
@@ -592,8 +577,7 @@ def test_mutated_files_are_a_located_error_or_a_mesh(tmp_path: Path, kind: str, 
             assert (issue.file, issue.line) == (str(tmp_path / "task.yaml"), FILE_LINE), str(issue)
             assert "\n" not in str(issue), str(issue)
         outcomes["refused" if issues else "ok"] += 1
-    assert outcomes["refused"] > 0
-    assert time.perf_counter() - start < 5.0
+    assert outcomes["refused"] > 0  # (benchmarks/fuzz_meshes.py: 10^4 of them, with times and memory)
 
 
 def test_the_reader_opens_no_other_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -36,7 +36,7 @@ from ccmc.steplog.records import LoggedStep, LogHeader, Where
 from ccmc.steplog.sources import load_sources, shown_path
 from ccmc.task_file import Task
 from ccmc.view.envelopes import envelopes_per_state
-from ccmc.view.scene import CAMERA_FRAME, GAZE_FRAME, Scene, known_frame, task_ports
+from ccmc.view.scene import CAMERA_FRAME, GAZE_FRAME, Scene, drawn_scene
 
 if TYPE_CHECKING:
     from ccmc.controller import Controller
@@ -162,8 +162,10 @@ def log_scene(run: LogRun, *, camera_frame: str | None = CAMERA_FRAME, gaze_fram
         "robot file": run.shown_files[0],
         "run by ccmc": header.ccmc,
     }
-    return Scene(
-        robot=r,
+    return drawn_scene(
+        r,
+        controller,
+        envelopes,
         task=run.task.name,
         command_frame=frame,
         q=q,
@@ -172,15 +174,11 @@ def log_scene(run: LogRun, *, camera_frame: str | None = CAMERA_FRAME, gaze_fram
         blocking=[_blocking(s) for s in steps],
         commanded=commanded,
         achieved=achieved,
-        ports=task_ports(controller.compiled),
-        regions=envelopes.regions,
-        parts=envelopes.parts,
-        envelopes=envelopes.envelopes,
-        camera_frame=known_frame(r, camera_frame),
-        gaze_frame=known_frame(r, gaze_frame),
-        info={k: v for k, v in info.items() if v},
-        notes=[*notes, *envelopes.notes],
-    ).check()
+        info=info,
+        notes=notes,
+        camera_frame=camera_frame,
+        gaze_frame=gaze_frame,
+    )
 
 
 def _chain(run: LogRun) -> str:

@@ -28,7 +28,7 @@ from ccmc.spec.text import cut
 from ccmc.task_file import Task
 from ccmc.view.envelopes import task_envelopes
 from ccmc.view.run_data import RunSidecar, RunTable, issue, read_sidecar, read_table
-from ccmc.view.scene import CAMERA_FRAME, GAZE_FRAME, Scene, known_frame, task_ports
+from ccmc.view.scene import CAMERA_FRAME, GAZE_FRAME, Scene, drawn_scene
 
 SPEC_SUFFIXES = (".yaml", ".yml")
 FK_TOLERANCE = 1e-6
@@ -256,7 +256,6 @@ def run_scene(run: RunFiles, *, camera_frame: str | None = CAMERA_FRAME, gaze_fr
         )
     messages, blocking = _diagnosed(run, q, notes)
     controller = Controller(r, run.task)  # the ports and envelopes, and their clearances
-    compiled = controller.compiled
     envelopes = task_envelopes(controller, q)
     info = {
         "run": run.csv_path.name,
@@ -267,8 +266,10 @@ def run_scene(run: RunFiles, *, camera_frame: str | None = CAMERA_FRAME, gaze_fr
         "robot file": run.shown_files[0],
         "run by ccmc": side.ccmc_version if side is not None and side.ccmc_version else "",
     }
-    return Scene(
-        robot=r,
+    return drawn_scene(
+        r,
+        controller,
+        envelopes,
         task=run.task.name,
         command_frame=frame,
         q=q,
@@ -277,12 +278,8 @@ def run_scene(run: RunFiles, *, camera_frame: str | None = CAMERA_FRAME, gaze_fr
         blocking=blocking,
         commanded=np.vstack([start[:3, 3], table.commanded[:, :3]]),
         achieved=np.vstack([start[:3, 3], table.achieved[:, :3]]),
-        ports=task_ports(compiled),
-        regions=envelopes.regions,
-        parts=envelopes.parts,
-        envelopes=envelopes.envelopes,
-        camera_frame=known_frame(r, camera_frame),
-        gaze_frame=known_frame(r, gaze_frame),
-        info={k: v for k, v in info.items() if v},
-        notes=[*notes, *envelopes.notes],
-    ).check()
+        info=info,
+        notes=notes,
+        camera_frame=camera_frame,
+        gaze_frame=gaze_frame,
+    )

@@ -22,7 +22,14 @@ from ccmc.kinematics.chain import Chain, FrameMount
 from ccmc.kinematics.transforms import Array
 from ccmc.limits import MAX_VALUE, MAX_VIEW_POSES, MAX_VIEW_STEPS
 from ccmc.robot import Robot
-from ccmc.view.envelopes import DrawnEnvelope, DrawnPart, check_envelopes, task_envelopes, task_regions
+from ccmc.view.envelopes import (
+    DrawnEnvelope,
+    DrawnPart,
+    Envelopes,
+    check_envelopes,
+    task_envelopes,
+    task_regions,
+)
 from ccmc.view.regions import Region, check_regions
 
 if TYPE_CHECKING:
@@ -319,7 +326,6 @@ def scene_from_trajectory(
         controller = Controller(robot, run.task)
     elif not isinstance(controller, Controller) or controller.robot.joint_names != robot.joint_names:
         raise InputError("controller must be a ccmc.Controller for the run's robot (the same joints)")
-    compiled = controller.compiled
     start = robot.fk(run.q0, run.command_frame)[:3, 3]
     q = np.vstack([run.q0, run.q])
     envelopes = task_envelopes(controller, q)
@@ -330,8 +336,10 @@ def scene_from_trajectory(
         "task file": run.task.source.file if run.task.source else "",
         "robot file": robot.source,
     }
-    return Scene(
-        robot=robot,
+    return drawn_scene(
+        robot,
+        controller,
+        envelopes,
         task=run.task.name,
         command_frame=run.command_frame,
         q=q,
@@ -340,14 +348,54 @@ def scene_from_trajectory(
         blocking=[tuple(r.blocking) for r in run.results],
         commanded=np.vstack([start, run.desired[:, :3, 3]]),
         achieved=np.vstack([start, run.achieved[:, :3, 3]]),
-        ports=task_ports(compiled),
-        regions=[*envelopes.regions, *(regions or ())],
+        info=info,
+        extra_regions=regions or (),
+        camera_frame=camera_frame,
+        gaze_frame=gaze_frame,
+    )
+
+
+def drawn_scene(
+    robot: Robot,
+    controller: Controller,
+    envelopes: Envelopes,
+    *,
+    task: str,
+    command_frame: str,
+    q: Array,
+    status: list[str],
+    message: list[str],
+    blocking: list[tuple[str, ...]],
+    commanded: Array,
+    achieved: Array,
+    info: dict[str, Any],
+    notes: Sequence[str] = (),
+    extra_regions: Sequence[Region] = (),
+    camera_frame: str | None = CAMERA_FRAME,
+    gaze_frame: str | None = GAZE_FRAME,
+) -> Scene:
+    """A run's states and step outcomes with what ``controller`` draws around them (its ports,
+    ``envelopes``: regions, parts, clearances), checked: the one place the three inputs of a
+    view (a run in memory, a run's files, a step log) become a :class:`Scene`. ``info`` values
+    that are empty are left out; ``notes`` come before the envelopes' own."""
+    return Scene(
+        robot=robot,
+        task=task,
+        command_frame=command_frame,
+        q=q,
+        status=status,
+        message=message,
+        blocking=blocking,
+        commanded=commanded,
+        achieved=achieved,
+        ports=task_ports(controller.compiled),
+        regions=[*envelopes.regions, *extra_regions],
         parts=envelopes.parts,
         envelopes=envelopes.envelopes,
-        notes=list(envelopes.notes),
         camera_frame=known_frame(robot, camera_frame),
         gaze_frame=known_frame(robot, gaze_frame),
         info={k: str(v) for k, v in info.items() if v},
+        notes=[*notes, *envelopes.notes],
     ).check()
 
 
